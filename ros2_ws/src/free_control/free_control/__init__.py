@@ -1,0 +1,1 @@
+"""PID and cubic-trajectory control of FREE rotation, controller node and tuning tools."""

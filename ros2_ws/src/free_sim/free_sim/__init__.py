@@ -1,0 +1,1 @@
+"""Lumped dynamic model of a FREE (thesis ch. 2-3) and the simulator node (drop-in for the rig)."""

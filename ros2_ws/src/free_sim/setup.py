@@ -1,0 +1,35 @@
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'free_sim'
+
+
+def _data(folder, pattern):
+    files = sorted(glob(os.path.join(folder, pattern)))
+    return [(os.path.join('share', package_name, folder), files)] if files else []
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        *_data('config', '*.yaml'),
+        *_data('launch', '*.launch.py'),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='FREE bench developers',
+    maintainer_email='bench@free-bench.invalid',
+    description='Lumped dynamic model of a FREE (thesis ch. 2-3) and the simulator node (drop-in for the rig).',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'simulator = free_sim.simulator_node:main',
+        ],
+    },
+)
