@@ -82,6 +82,9 @@ _free_build() {
 
 free_env() {
   local mode=wheels venv="$FREE_ROOT/.venv"
+  # Serialise set-up/build between concurrent ./free invocations.
+  exec 9>"$FREE_ROOT/.free.lock"
+  flock 9 2>/dev/null || true
   if [ "${ROS_DISTRO:-}" = jazzy ] && python3 -c 'import rclpy' >/dev/null 2>&1; then
     mode=system; venv="$FREE_ROOT/.venv-system"
   fi
@@ -89,6 +92,8 @@ free_env() {
   # shellcheck disable=SC1091
   VIRTUAL_ENV_DISABLE_PROMPT=1 . "$venv/bin/activate"
   _free_build || return 1
+  flock -u 9 2>/dev/null || true
+  exec 9>&-
   set +u
   # shellcheck disable=SC1091
   . "$FREE_ROOT/ros2_ws/install/setup.bash"

@@ -1,0 +1,68 @@
+"""Shared pytest fixtures for FREE bench (unit and system tests).
+
+System tests run nodes as separate processes over real DDS.  Each test gets its own
+``ROS_DOMAIN_ID`` (allocated with an exclusive lock file so concurrent pytest runs on one
+host never share a domain) and localhost-only discovery.
+"""
+import os
+import tempfile
+
+import pytest
+
+_DOMAIN_DIR = os.path.join(tempfile.gettempdir(), 'free-bench-domains')
+
+
+def _allocate_domain():
+    os.makedirs(_DOMAIN_DIR, exist_ok=True)
+    start = (os.getpid() * 7) % 100
+    for k in range(100):
+        dom = 1 + (start + k) % 100
+        path = os.path.join(_DOMAIN_DIR, str(dom))
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            # stale lock from a dead process?
+            try:
+                pid = int(open(path).read().strip() or 0)
+                os.kill(pid, 0)
+                continue
+            except (ValueError, ProcessLookupError, PermissionError):
+                try:
+                    os.unlink(path)
+                except FileNotFoundError:
+                    pass
+                continue
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        return dom, path
+    raise RuntimeError('no free ROS_DOMAIN_ID')
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """An isolated ROS 2 domain for this test: returns the domain id (also in os.environ)."""
+    dom, path = _allocate_domain()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(dom))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.setenv('PYTHONUNBUFFERED', '1')
+    try:
+        yield dom
+    finally:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    """An initialised rclpy context on the test's own domain (for in-process node tests)."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    try:
+        yield ctx
+    finally:
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)

@@ -1,0 +1,50 @@
+"""``free_bench`` / ``./free``: one command line for the bench.
+
+Each sub-command lives in its own module and exposes ``main(argv) -> int``; this file
+only dispatches (modules are imported lazily so ``./free info`` does not pay for rclpy).
+"""
+import importlib
+import sys
+
+COMMANDS = {
+    # name: (module:function, one-line help)
+    'experiment': ('free_bringup.experiments:main', 'run a named experiment (sim or rig), record a bag, report'),
+    'launch': ('free_bringup.launcher:main', 'start a node graph (sim, rig, module) as separate processes'),
+    'report': ('free_bringup.report:main', 're-derive metrics.json and plots from a run directory or bag'),
+    'compare': ('free_bringup.compare:main', 'overlay two runs, normalised RMSD (thesis Eq. 6.3)'),
+    'validate': ('free_bringup.validate:main', 'open-loop model validation against a bag\'s measured pressure'),
+    'info': ('free_bringup.bagtools:info_main', 'topics, types, counts, duration, run metadata of a bag'),
+    'export': ('free_bringup.bagtools:export_main', 'export topics to CSV on one time base'),
+    'recover': ('free_bringup.bagtools:recover_main', 'make a bag from a killed recorder readable again'),
+    'play': ('free_bringup.player:main', 'play a bag into a live graph'),
+    'identify': ('free_bringup.identify:main', 'identify stiffness / damping / regulator parameters from bags'),
+    'tune': ('free_control.tuning:main', 'root loci and gain search (thesis Sec. 3.2)'),
+}
+
+
+def _usage() -> str:
+    lines = ['usage: ./free <command> [args]   (./free test runs the test suite)', '', 'commands:']
+    lines += [f'  {name:<11} {help_}' for name, (_, help_) in COMMANDS.items()]
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
+        return 2
+    target, _ = COMMANDS[name]
+    mod_name, func_name = target.split(':')
+    func = getattr(importlib.import_module(mod_name), func_name)
+    try:
+        return int(func(rest) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,222 @@
+"""Process launcher for bench graphs (for labs without ``launch_ros``).
+
+Starts every :class:`~free_bringup.graphs.NodeSpec` as its own process, finding the
+executable through the ament index the way ``ros2 run`` does, with its parameters in a
+generated ``--params-file``.  Ctrl-C / SIGTERM stop the graph (SIGINT to every node,
+then SIGTERM, then SIGKILL after a grace period).  If a required node dies the launcher
+names it, stops the rest and exits non-zero.
+
+    ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from free_bringup.graphs import GRAPHS, NodeSpec
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+def find_executable(package: str, executable: str) -> str:
+    """Path of ``executable`` of ``package`` from the ament index (like ``ros2 run``)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError as exc:
+        raise LaunchError(f'package {package!r} not found in AMENT_PREFIX_PATH '
+                          '(is ros2_ws built and install/setup.bash sourced? ./free does both)') from exc
+    path = os.path.join(prefix, 'lib', package, executable)
+    if not os.access(path, os.X_OK):
+        raise LaunchError(f'executable {executable!r} not found in package {package!r} ({path})')
+    return path
+
+
+def params_file_for(spec: NodeSpec, directory: Path) -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f'{spec.fq_name.strip("/").replace("/", "__")}.params.yaml'
+    with open(path, 'w') as fh:
+        yaml.safe_dump({spec.fq_name: {'ros__parameters': spec.parameters}}, fh, sort_keys=True)
+    return path
+
+
+def command_for(spec: NodeSpec, params_dir: Path) -> list[str]:
+    cmd = [find_executable(spec.package, spec.executable), '--ros-args', '-r', f'__node:={spec.name}']
+    if spec.namespace:
+        cmd += ['-r', f'__ns:={spec.namespace}']
+    if spec.parameters:
+        cmd += ['--params-file', str(params_file_for(spec, params_dir))]
+    for src, dst in spec.remappings:
+        cmd += ['-r', f'{src}:={dst}']
+    return cmd
+
+
+class NodeProcess:
+    def __init__(self, spec: NodeSpec, popen: subprocess.Popen, log_path: Path):
+        self.spec = spec
+        self.popen = popen
+        self.log_path = log_path
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            return ''.join(self.log_path.read_text(errors='replace').splitlines(keepends=True)[-n:])
+        except OSError:
+            return ''
+
+
+class GraphRunner:
+    """Start, watch and stop a graph of node processes.  Use as a context manager."""
+
+    def __init__(self, specs: list[NodeSpec], log_dir: Path, env: dict | None = None, echo: bool = False):
+        self.specs = specs
+        self.log_dir = Path(log_dir)
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault('PYTHONUNBUFFERED', '1')
+        self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.echo = echo
+        self.procs: list[NodeProcess] = []
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def start(self):
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        cmds = [(s, command_for(s, self.log_dir / 'params')) for s in self.specs]  # fail before starting any
+        for spec, cmd in cmds:
+            log_path = self.log_dir / f'{spec.fq_name.strip("/").replace("/", "__")}.log'
+            out = None if self.echo else open(log_path, 'wb')
+            env = dict(self.env, **spec.env)
+            popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+            if out:
+                out.close()
+            self.procs.append(NodeProcess(spec, popen, log_path))
+
+    def process(self, name: str) -> NodeProcess:
+        for p in self.procs:
+            if p.spec.name == name or p.spec.fq_name == name:
+                return p
+        raise KeyError(name)
+
+    def dead_required(self) -> NodeProcess | None:
+        for p in self.procs:
+            if p.spec.required and p.popen.poll() is not None:
+                return p
+        return None
+
+    def stop(self, grace: float = 5.0) -> dict:
+        """SIGINT all, then SIGTERM, then SIGKILL; returns {fq_name: returncode}."""
+        alive = [p for p in self.procs if p.popen.poll() is None]
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            for p in alive:
+                try:
+                    p.popen.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline and any(p.popen.poll() is None for p in alive):
+                time.sleep(0.02)
+            alive = [p for p in alive if p.popen.poll() is None]
+            if not alive:
+                break
+        return {p.spec.fq_name: p.popen.returncode for p in self.procs}
+
+
+def describe_death(p: NodeProcess) -> str:
+    rc = p.popen.returncode
+    how = f'killed by signal {signal.Signals(-rc).name}' if rc is not None and rc < 0 else f'exit code {rc}'
+    tail = p.tail()
+    return f'node {p.spec.fq_name} ({p.spec.package}/{p.spec.executable}) died: {how}' + (
+        f'\n--- last lines of {p.log_path} ---\n{tail}' if tail else '')
+
+
+# ---------------------------------------------------------------------- config
+def load_config(path: str | None, graph: str) -> dict:
+    """Graph config: package default ``config/<graph>.yaml`` unless ``path`` is given."""
+    if path is None:
+        from ament_index_python.packages import get_package_share_directory
+        path = os.path.join(get_package_share_directory('free_bringup'), 'config', f'{graph}.yaml')
+    with open(path) as fh:
+        cfg = yaml.safe_load(fh) or {}
+    if not isinstance(cfg, dict):
+        raise LaunchError(f'{path}: expected a mapping')
+    return cfg
+
+
+def apply_overrides(cfg: dict, sets: list[str]) -> dict:
+    """``node.param=value`` overrides (value parsed as YAML: 1e4, true, [0,0,1], text)."""
+    for item in sets or []:
+        key, sep, value = item.partition('=')
+        if not sep or '.' not in key:
+            raise LaunchError(f'--set expects node.param=value, got {item!r}')
+        node, param = key.split('.', 1)
+        cfg.setdefault(node, {})
+        if not isinstance(cfg[node], dict):
+            raise LaunchError(f'--set {item!r}: {node} is not a node section')
+        cfg[node][param] = yaml.safe_load(value)
+    return cfg
+
+
+def run_until_stopped(runner: GraphRunner) -> int:
+    stop = {'sig': None}
+
+    def _handler(signum, frame):
+        stop['sig'] = signum
+    old = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while stop['sig'] is None:
+            dead = runner.dead_required()
+            if dead is not None:
+                print(describe_death(dead), file=sys.stderr)
+                runner.stop()
+                return 1
+            time.sleep(0.1)
+        runner.stop()
+        return 0
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='free launch', description=__doc__.split('\n\n')[0])
+    ap.add_argument('graph', choices=sorted(GRAPHS))
+    ap.add_argument('--config', help='graph YAML (default: free_bringup/config/<graph>.yaml)')
+    ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE')
+    ap.add_argument('--out', help='run directory (default runs/<graph>-<time>)')
+    ap.add_argument('--no-record', action='store_true')
+    ap.add_argument('--echo', action='store_true', help='node output to this terminal instead of log files')
+    a = ap.parse_args(argv)
+    try:
+        cfg = apply_overrides(load_config(a.config, a.graph), a.set)
+        out = Path(a.out or Path('runs') / f'{a.graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+        if a.no_record:
+            cfg['record'] = False
+        else:
+            cfg.setdefault('recorder', {}).setdefault('bag_path', str(out / 'bag'))
+        specs = GRAPHS[a.graph](cfg)
+        runner = GraphRunner(specs, out / 'logs', echo=a.echo)
+        runner.start()
+    except (LaunchError, OSError, yaml.YAMLError, ValueError) as exc:
+        print(f'launch: {exc}', file=sys.stderr)
+        return 2
+    print(f'{a.graph} graph running ({len(specs)} nodes), logs in {out / "logs"}; Ctrl-C to stop')
+    return run_until_stopped(runner)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

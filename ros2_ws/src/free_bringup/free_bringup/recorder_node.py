@@ -1,0 +1,238 @@
+"""Recorder node: raw (serialized) subscriptions → a rosbag2 bag written with ``rosbags``.
+
+* Storage MCAP (default, as rosbag2 Jazzy) or sqlite3.
+* Topics: an explicit list (``topics``) and/or a regular expression (``regex``) matched
+  against the live graph every ``discovery_period`` (like ``ros2 bag record -e``).
+* Log time: ``header`` (default) uses the message's ``header.stamp`` when it has one —
+  sim time in lockstep, so two lockstep runs give identical bags — else the node clock.
+* Run metadata (JSON string) goes to the bag's ``custom_data['free_bench']``.
+* Crash safety: every ``flush_period`` the pending MCAP chunk is closed and the file
+  flushed (sqlite3: committed), so a SIGKILL loses at most that much;
+  ``./free recover`` rebuilds the index/metadata.  SIGINT/SIGTERM close the bag cleanly.
+* The output directory is checked for writability and free space at start, so a full
+  disk is a clear error before the experiment, not after it.
+"""
+import importlib
+import os
+import re
+import shutil
+import signal
+import struct
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from free_sim.param_utils import declare
+
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Types whose serialized form starts with std_msgs/Header (stamp = first 8 bytes after CDR header).
+_HEADER_TYPES = {
+    'sensor_msgs/msg/FluidPressure', 'sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState',
+    'trajectory_msgs/msg/JointTrajectory', 'diagnostic_msgs/msg/DiagnosticArray',
+    'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/PoseStamped',
+    'geometry_msgs/msg/QuaternionStamped', 'std_msgs/msg/Header', 'sensor_msgs/msg/Temperature',
+}
+_STAMP = struct.Struct('<iI')
+
+
+class RecorderError(RuntimeError):
+    """Clear, user-facing recorder start-up problem (bad path, full disk, ...)."""
+
+
+def check_output_dir(bag_path: Path, min_free_bytes: int) -> None:
+    """Fail early if ``bag_path`` cannot be created or the disk is (nearly) full."""
+    if bag_path.exists():
+        raise RecorderError(f'bag path {bag_path} already exists (rosbag2 bags are never overwritten)')
+    parent = bag_path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecorderError(f'cannot create run directory {parent}: {exc.strerror}') from exc
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RecorderError(f'run directory {parent} is not writable')
+    probe = parent / f'.free-write-probe-{os.getpid()}'
+    try:
+        with open(probe, 'wb') as fh:
+            fh.write(b'\0' * 4096)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise RecorderError(f'cannot write to {parent}: {exc.strerror}') from exc
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    free = shutil.disk_usage(parent).free
+    if free < min_free_bytes:
+        raise RecorderError(f'only {free / 1e6:.1f} MB free under {parent}; need at least '
+                            f'{min_free_bytes / 1e6:.1f} MB (parameter min_free_mb)')
+
+
+def _msg_class(type_name: str):
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class BagSink:
+    """rosbags Writer with periodic flushing (the crash-safety part of the recorder)."""
+
+    def __init__(self, path: Path, storage: str, custom_data: dict):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+        self.storage = storage
+        self.writer = Writer(path, version=9, storage_plugin=plugin)
+        for k, v in custom_data.items():
+            self.writer.set_custom_data(k, v)
+        self.writer.open()
+        self.connections = {}
+        self.count = 0
+
+    def add_topic(self, topic: str, msgtype: str):
+        self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+
+    def write(self, topic: str, t_ns: int, data: bytes):
+        self.writer.write(self.connections[topic], t_ns, data)
+        self.count += 1
+
+    def flush(self):
+        st = self.writer.storage
+        if st is None:
+            return
+        if self.storage == 'mcap':
+            if st.chunk.bio.tell():
+                st.close_chunk()
+            st.bio.flush()
+            os.fsync(st.bio.fileno())
+        else:
+            st.conn.commit()
+
+    def close(self):
+        if self.writer.storage is not None:
+            self.writer.close()
+
+
+class RecorderNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        bag_path = declare(self, 'bag_path', '', 'output bag directory (must not exist)')
+        storage = declare(self, 'storage', 'mcap', 'storage plugin', choices=['mcap', 'sqlite3'])
+        self.topics = list(declare(self, 'topics', [''], 'topics to record (absolute names)'))
+        self.topics = [t for t in self.topics if t]
+        regex = declare(self, 'regex', '', 'also record topics matching this regular expression')
+        metadata_json = declare(self, 'metadata_json', '{}', 'run metadata (JSON) stored as custom_data')
+        self.log_time = declare(self, 'log_time', 'header', 'log time source', choices=['header', 'receive'])
+        flush_period = declare(self, 'flush_period', 0.5, 'flush to disk at least this often, s (wall)',
+                               lo=0.05, hi=60.0)
+        min_free_mb = declare(self, 'min_free_mb', 50.0, 'refuse to start below this free space, MB',
+                              lo=0.0, hi=1e7)
+        discovery_period = declare(self, 'discovery_period', 0.2, 'graph scan period for new topics, s',
+                                   lo=0.01, hi=60.0)
+        if not bag_path:
+            raise RecorderError('parameter bag_path is required')
+        path = Path(bag_path).expanduser().resolve()
+        check_output_dir(path, int(min_free_mb * 1e6))
+        self.regex = re.compile(regex) if regex else None
+        self.sink = BagSink(path, storage, {'free_bench': metadata_json})
+        self.subs = {}
+        self.types = {}
+        self.received = 0
+        self.write_errors = 0
+        self._scan()
+        # wall-clock timers: with use_sim_time a paused or stalled sim clock must neither stop
+        # topic discovery nor hold data in memory
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_period, self._scan, clock=steady)
+        self.create_timer(flush_period, self.sink.flush, clock=steady)
+        self.get_logger().info(f'recording to {path} ({storage})')
+
+    def _scan(self):
+        live = dict(self.get_topic_names_and_types())
+        for topic, types in live.items():
+            if topic in self.subs or not types:
+                continue
+            wanted = topic in self.topics or (self.regex is not None and self.regex.search(topic))
+            if wanted:
+                self._subscribe(topic, types[0])
+
+    def _subscribe(self, topic: str, msgtype: str):
+        try:
+            cls = _msg_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warn(f'cannot record {topic}: message type {msgtype} not available')
+            self.subs[topic] = None
+            return
+        self.sink.add_topic(topic, msgtype)
+        has_header = msgtype in _HEADER_TYPES and self.log_time == 'header'
+        self.subs[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic, h=has_header: self._on_message(t, h, data), RECORD_QOS, raw=True)
+        self.types[topic] = msgtype
+        self.get_logger().info(f'recording {topic} [{msgtype}]')
+
+    def _on_message(self, topic: str, has_header: bool, data: bytes):
+        self.received += 1
+        t_ns = None
+        if has_header and len(data) >= 12:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            if sec or nsec:
+                t_ns = sec * 1_000_000_000 + nsec
+        if t_ns is None:
+            t_ns = self.get_clock().now().nanoseconds
+        try:
+            self.sink.write(topic, t_ns, data)
+        except Exception as exc:  # disk full mid-run etc.: keep the node (and earlier data) alive
+            self.write_errors += 1
+            self.get_logger().error(f'write failed ({self.write_errors}): {exc}', throttle_duration_sec=1.0)
+
+    def close(self):
+        self.sink.close()
+        self.get_logger().info(f'bag closed: {self.sink.count} messages')
+
+
+def main(args=None):
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = {'flag': False}
+
+    def _stop(signum, frame):
+        stop['flag'] = True
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    node = None
+    rc = 0
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop['flag'] and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        # drain what is already queued before closing
+        t_end = time.monotonic() + 0.2
+        while time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.01)
+    except RecorderError as exc:
+        print(f'recorder: {exc}', file=sys.stderr)
+        rc = 3
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,283 @@
+"""Write bench-topic bags from arrays (synthetic data for tests, benchmarks and tools).
+
+No rclpy.  Messages are serialised with small hand-written CDR encoders (a few µs per
+message, checked field by field against ``rosbags``' typestore in the tests) and written
+with ``rosbags.rosbag2.Writer`` (MCAP by default, sqlite3 on request), exactly like the
+recorder: log time = ``header.stamp`` for stamped types, run metadata as JSON under
+``custom_data['free_bench']``.
+
+    from free_bringup.synthbag import BagBuilder, encode_fluid_pressure
+    with BagBuilder(path, storage='mcap', metadata={'experiment': 'x', 'channel': 0}) as b:
+        b.add('/free0/pressure', 'sensor_msgs/msg/FluidPressure', t_ns,
+              encode_fluid_pressure(t_ns, 1234.0))
+
+``write_series_bag`` interleaves whole time series (arrays) in time order.
+"""
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import struct
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+FLUID_PRESSURE = 'sensor_msgs/msg/FluidPressure'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+IMU = 'sensor_msgs/msg/Imu'
+FLOAT64 = 'std_msgs/msg/Float64'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+
+_CDR_LE = b'\x00\x01\x00\x00'
+_PAD = b'\x00' * 8
+
+
+class _Cdr:
+    """Minimal little-endian CDR (XCDR1) writer; positions relative to after the 4-byte header."""
+
+    __slots__ = ('buf',)
+
+    def __init__(self):
+        self.buf = bytearray(_CDR_LE)
+
+    def align(self, n: int):
+        pos = len(self.buf) - 4
+        pad = (-pos) % n
+        if pad:
+            self.buf += _PAD[:pad]
+
+    def u32(self, v: int):
+        self.align(4)
+        self.buf += struct.pack('<I', v)
+
+    def stamp(self, ns: int):
+        sec, nsec = divmod(int(ns), 1_000_000_000)
+        self.align(4)
+        self.buf += struct.pack('<iI', sec, nsec)
+
+    def string(self, s: str):
+        b = s.encode()
+        self.u32(len(b) + 1)
+        self.buf += b + b'\x00'
+
+    def f64(self, *vals):
+        self.align(8)
+        self.buf += struct.pack(f'<{len(vals)}d', *vals)
+
+    def f64_seq(self, vals):
+        vals = [float(x) for x in vals]
+        self.u32(len(vals))
+        if vals:
+            self.f64(*vals)
+
+
+def encode_fluid_pressure(stamp_ns: int, pressure: float, variance: float = 0.0, frame_id: str = '') -> bytes:
+    w = _Cdr()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.f64(float(pressure), float(variance))
+    return bytes(w.buf)
+
+
+def encode_joint_state(stamp_ns: int, names: Sequence[str], position=(), velocity=(), effort=(),
+                       frame_id: str = '') -> bytes:
+    w = _Cdr()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    w.f64_seq(position)
+    w.f64_seq(velocity)
+    w.f64_seq(effort)
+    return bytes(w.buf)
+
+
+def _cov(v) -> list:
+    if v is None:
+        return [0.0] * 9
+    v = [float(x) for x in v]
+    if len(v) == 3:
+        return [v[0], 0, 0, 0, v[1], 0, 0, 0, v[2]]
+    if len(v) != 9:
+        raise ValueError('covariance needs 3 (diagonal) or 9 values')
+    return v
+
+
+def encode_imu(stamp_ns: int, orientation=(1.0, 0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+               linear_acceleration=(0.0, 0.0, 0.0), orientation_covariance=None,
+               angular_velocity_covariance=None, linear_acceleration_covariance=None,
+               frame_id: str = '') -> bytes:
+    """sensor_msgs/Imu; ``orientation`` is (w, x, y, z) (the bench convention), stored x, y, z, w."""
+    qw, qx, qy, qz = (float(x) for x in orientation)
+    w = _Cdr()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.f64(qx, qy, qz, qw)
+    w.f64(*_cov(orientation_covariance))
+    w.f64(*(float(x) for x in angular_velocity))
+    w.f64(*_cov(angular_velocity_covariance))
+    w.f64(*(float(x) for x in linear_acceleration))
+    w.f64(*_cov(linear_acceleration_covariance))
+    return bytes(w.buf)
+
+
+def encode_float64(value: float) -> bytes:
+    return _CDR_LE + struct.pack('<d', float(value))
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    w = _Cdr()
+    w.stamp(stamp_ns)
+    return bytes(w.buf)
+
+
+def imu_about_z(stamp_ns: int, phi: float, phi_dot: float = 0.0, frame_id: str = 'free_cap_imu',
+                accel=(0.0, 0.0, 9.81)) -> bytes:
+    """Imu with the bench convention: q = (cos φ/2, 0, 0, sin φ/2), angular_velocity.z = φ̇."""
+    return encode_imu(stamp_ns, (math.cos(phi / 2), 0.0, 0.0, math.sin(phi / 2)), (0.0, 0.0, phi_dot),
+                      accel, (1e-6, 1e-6, 1e-6), (1e-6, 1e-6, 1e-6), (1e-3, 1e-3, 1e-3), frame_id)
+
+
+class BagBuilder:
+    """Incremental bag writer (context manager).  ``add`` in non-decreasing time order."""
+
+    def __init__(self, path, storage: str = 'mcap', metadata: Mapping | None = None,
+                 custom_data: Mapping[str, str] | None = None, compress: bool = False,
+                 flush_every: int = 0):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+        plugins = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+        if storage not in plugins:
+            raise ValueError(f'storage must be mcap or sqlite3, got {storage!r}')
+        self.path = Path(path)
+        self.storage = storage
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
+        if compress:
+            self.writer.set_compression(CompressionMode.STORAGE if storage == 'mcap' else CompressionMode.MESSAGE,
+                                        CompressionFormat.ZSTD)
+        if metadata is not None:
+            self.writer.set_custom_data('free_bench', json.dumps(dict(metadata), default=float))
+        for k, v in (custom_data or {}).items():
+            self.writer.set_custom_data(k, v)
+        self.connections = {}
+        self.flush_every = int(flush_every)
+        self.count = 0
+
+    def __enter__(self):
+        self.writer.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.writer.close()
+        else:
+            self.writer.abort()
+        return False
+
+    def add(self, topic: str, msgtype: str, t_ns: int, data: bytes):
+        conn = self.connections.get(topic)
+        if conn is None:
+            conn = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+            self.connections[topic] = conn
+        self.writer.write(conn, int(t_ns), data)
+        self.count += 1
+        if self.flush_every and self.count % self.flush_every == 0:
+            self.flush()
+
+    def flush(self):
+        """Close the pending MCAP chunk / commit sqlite3 (what the recorder does periodically)."""
+        st = self.writer.storage
+        if st is None:
+            return
+        if self.storage == 'mcap':
+            if st.chunk.bio.tell():
+                st.close_chunk()
+            st.bio.flush()
+        else:
+            st.conn.commit()
+
+
+def merge_streams(streams: Iterable[Iterable[tuple]]):
+    """Merge iterables of (t_ns, topic, msgtype, data) into one time-ordered stream (stable)."""
+    return heapq.merge(*streams, key=lambda x: x[0])
+
+
+def write_messages(path, messages: Iterable[tuple], storage: str = 'mcap', metadata: Mapping | None = None,
+                   **kw) -> Path:
+    """Write (t_ns, topic, msgtype, data) tuples (time-ordered) to a new bag at ``path``."""
+    with BagBuilder(path, storage=storage, metadata=metadata, **kw) as b:
+        for t_ns, topic, msgtype, data in messages:
+            b.add(topic, msgtype, t_ns, data)
+    return Path(path)
+
+
+def _ns(t) -> np.ndarray:
+    return np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+
+
+def series_messages(namespace: str = '/free0', **series):
+    """Build per-topic message streams from arrays (times in s).  Keyword arguments:
+
+    pressure_cmd=(t, p)  pressure=(t, p)  rotation=(t, phi[, phi_dot])  reference=(t, phi_d[, rate])
+    imu=(t, phi[, phi_dot])  sim_state=(t, s, phi[, s_dot, phi_dot])  extension=(t, s[, s_dot])
+    controller_state=(t, {name: values})  setpoints=(t, values)  clock=t
+    Returns a list of iterables of (t_ns, topic, msgtype, data) ready for ``merge_streams``.
+    """
+    ns = namespace.rstrip('/')
+    out = []
+
+    def stream(topic, msgtype, t, enc):
+        tn = _ns(t)
+        return ((int(k), topic, msgtype, enc(i, int(k))) for i, k in enumerate(tn))
+
+    for key, arrays in series.items():
+        if arrays is None:
+            continue
+        if key in ('pressure_cmd', 'pressure'):
+            t, p = arrays
+            frame = '' if key == 'pressure_cmd' else 'regulator'
+            out.append(stream(f'{ns}/{key}', FLUID_PRESSURE, t,
+                              lambda i, k, p=p, f=frame: encode_fluid_pressure(k, p[i], 0.0, f)))
+        elif key in ('rotation', 'reference'):
+            t, phi, *rest = arrays
+            rate = rest[0] if rest else np.zeros(len(t))
+            out.append(stream(f'{ns}/{key}', JOINT_STATE, t,
+                              lambda i, k, a=phi, r=rate: encode_joint_state(k, ['rotation'], [a[i]], [r[i]])))
+        elif key == 'imu':
+            t, phi, *rest = arrays
+            rate = rest[0] if rest else np.zeros(len(t))
+            out.append(stream(f'{ns}/imu/data', IMU, t, lambda i, k, a=phi, r=rate: imu_about_z(k, a[i], r[i])))
+        elif key == 'sim_state':
+            t, s, phi, *rest = arrays
+            sd, pd = rest if rest else (np.zeros(len(t)), np.zeros(len(t)))
+            out.append(stream(f'{ns}/sim/state', JOINT_STATE, t, lambda i, k, s=s, a=phi, sd=sd, pd=pd:
+                              encode_joint_state(k, ['extension', 'rotation'], [s[i], a[i]], [sd[i], pd[i]])))
+        elif key == 'extension':
+            t, s, *rest = arrays
+            sd = rest[0] if rest else np.zeros(len(t))
+            out.append(stream(f'{ns}/extension', JOINT_STATE, t,
+                              lambda i, k, s=s, sd=sd: encode_joint_state(k, ['extension'], [s[i]], [sd[i]])))
+        elif key == 'controller_state':
+            t, cols = arrays
+            names = list(cols)
+            out.append(stream(f'{ns}/controller/state', JOINT_STATE, t, lambda i, k, n=names, c=cols:
+                              encode_joint_state(k, n, [c[x][i] for x in n])))
+        elif key == 'setpoints':
+            t, v = arrays
+            out.append(stream(f'{ns}/rotation_setpoint', FLOAT64, t, lambda i, k, v=v: encode_float64(v[i])))
+        elif key == 'clock':
+            out.append(stream('/clock', CLOCK, arrays, lambda i, k: encode_clock(k)))
+        else:
+            raise ValueError(f'unknown series {key!r}')
+    return out
+
+
+def write_series_bag(path, storage: str = 'mcap', metadata: Mapping | None = None, namespace: str = '/free0',
+                     **series) -> Path:
+    """Write time series (see ``series_messages``) as one time-ordered bag."""
+    return write_messages(path, merge_streams(series_messages(namespace, **series)), storage=storage,
+                          metadata=metadata)

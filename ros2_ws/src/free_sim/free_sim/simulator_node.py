@@ -1,0 +1,249 @@
+"""Simulator node: a drop-in for the rig (regulator driver + FREE + IMU) on one channel.
+
+Subscribes ``pressure_cmd`` and publishes exactly what the rig's drivers publish
+(``pressure``, ``imu/data``) plus the ground truth ``sim/state`` and ``extension``.
+
+Clock modes
+-----------
+``realtime``
+    Wall-clock timer at ``step_rate``; commands are applied as they arrive (zero-order
+    hold), a command watchdog vents like the real regulator driver.
+``lockstep``
+    The simulator owns ``/clock``.  For sample k it publishes ``/clock`` = t_k and the
+    sensor messages stamped t_k, then waits for the ``pressure_cmd`` stamped t_k (the
+    controller echoes the sample stamp) before integrating one control period.  Nothing
+    depends on wall time, so two runs give identical data and a loaded machine only
+    slows the run down.  With ``start_paused`` the first sample is published when
+    ``sim/run`` (std_msgs/Bool, latched) becomes true; ``duration`` stops the run.
+"""
+import math
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, Imu, JointState
+from std_msgs.msg import Bool
+
+from free_sim import contract
+from free_sim.imu_model import ImuModel, ImuNoise
+from free_sim.model import FreeModel, load_parameter_set
+from free_sim.msgs import fluid_pressure, joint_state, stamp_from_ns, stamp_to_ns
+from free_sim.param_utils import declare
+from free_sim.regulator import RegulatorModel
+
+PSI = 6894.757293168
+
+
+class SimulatorNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('simulator', **kwargs)
+        self.params_set = declare(self, 'params_set', 'thesis_sec6_2_40deg',
+                                  'FREE parameter set name (free_sim/config/free_params.yaml)')
+        self.params_file = declare(self, 'params_file', '', 'YAML with parameter sets (empty: package default)')
+        self.clock_mode = declare(self, 'clock_mode', 'realtime', 'realtime or lockstep',
+                                  choices=['realtime', 'lockstep'])
+        self.step_rate = declare(self, 'step_rate', 500.0, 'physics/sample rate, Hz', lo=1.0, hi=20000.0)
+        self.imu_rate = declare(self, 'imu_rate', 100.0,
+                                'IMU publish rate in realtime mode, Hz (lockstep: one sample per step)',
+                                lo=1.0, hi=20000.0)
+        self.imu_profile = declare(self, 'imu_profile', 'bno055', 'IMU stand-in profile',
+                                   choices=['ideal', 'bno055', 'razor', 'vmu931'])
+        self.imu_seed = declare(self, 'imu_seed', 1, 'seed of the IMU noise generator', lo=0, hi=2**31 - 1)
+        self.imu_frame_id = declare(self, 'imu_frame_id', 'free_cap_imu', 'frame_id of imu/data')
+        self.regulator_profile = declare(self, 'regulator_profile', 'enfield_tr', 'regulator stand-in',
+                                         choices=['ideal', 'enfield_tr'])
+        self.p_max = declare(self, 'p_max', 10.0 * PSI, 'pressure clamp like the rig driver, Pa',
+                             lo=0.0, hi=145.0 * PSI)
+        self.command_timeout = declare(self, 'command_timeout', 0.25,
+                                       'realtime: vent when no command for this long, s', lo=0.0, hi=60.0)
+        self.start_paused = declare(self, 'start_paused', False, 'wait for sim/run before the first step')
+        self.duration = declare(self, 'duration', 0.0, 'stop stepping after this much sim time (0: never), s',
+                                lo=0.0, hi=1e7)
+        self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
+                                           'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0)
+
+        self.free_params = load_parameter_set(self.params_set, self.params_file or None)
+        self.model = FreeModel(self.free_params)
+        self.regulator = RegulatorModel.from_profile(self.regulator_profile)
+        self.imu = ImuModel(ImuNoise.profile(self.imu_profile), seed=self.imu_seed)
+
+        q = contract.BENCH_QOS
+        self.pub_pressure = self.create_publisher(FluidPressure, contract.PRESSURE, q)
+        self.pub_imu = self.create_publisher(Imu, contract.IMU, q)
+        self.pub_state = self.create_publisher(JointState, contract.SIM_STATE, q)
+        self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
+        self.create_subscription(FluidPressure, contract.PRESSURE_CMD, self._on_command, q)
+
+        self.dt_ns = int(round(1e9 / self.step_rate))
+        self.dt = self.dt_ns * 1e-9
+        self.k = 0
+        self.command = 0.0
+        self.rejected_commands = 0
+        self.stale_commands = 0
+        self.watchdog_trips = 0
+        self.running = not self.start_paused
+        self.finished = False
+
+        if self.clock_mode == 'lockstep':
+            self.pub_clock = self.create_publisher(
+                Clock, '/clock', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            self.waiting_for = None
+            self.wait_started = None
+            self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
+        else:
+            self.last_command_time = None
+            self.last_tick = None
+            self.imu_every = max(1, int(round(self.step_rate / self.imu_rate)))
+            self.create_timer(self.dt, self._realtime_tick)
+        self.create_subscription(
+            Bool, 'sim/run', self._on_run,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.get_logger().info(
+            f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
+            f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
+            f'regulator {self.regulator_profile!r}' + (' (paused until sim/run)' if not self.running else ''))
+        if self.clock_mode == 'lockstep':
+            if self.running:
+                self._publish_sample()
+            else:  # give sim-time nodes a defined time while paused
+                self.pub_clock.publish(Clock(clock=stamp_from_ns(0)))
+
+    # ---------------------------------------------------------------- common
+    def _on_run(self, msg: Bool):
+        if msg.data and not self.running:
+            self.running = True
+            self.get_logger().info('sim/run: starting')
+            if self.clock_mode == 'lockstep':
+                self._publish_sample()
+        elif not msg.data:
+            self.running = False
+
+    def _accept_command(self, msg: FluidPressure):
+        p = msg.fluid_pressure
+        if not math.isfinite(p):
+            self.rejected_commands += 1
+            self.get_logger().warn(f'non-finite pressure_cmd rejected ({self.rejected_commands} so far)',
+                                   throttle_duration_sec=1.0)
+            return False
+        self.command = min(max(p, 0.0), self.p_max)
+        return True
+
+    def _publish_sample(self):
+        t_ns = self.k * self.dt_ns
+        stamp = stamp_from_ns(t_ns)
+        if self.clock_mode == 'lockstep':
+            self.pub_clock.publish(Clock(clock=stamp))
+        self._publish_sensors(stamp, imu=True)
+        if self.clock_mode == 'lockstep':
+            self.waiting_for = t_ns
+            self.wait_started = self.get_clock().now()
+
+    def _publish_sensors(self, stamp, imu: bool):
+        s, phi, s_dot, phi_dot = (float(x) for x in self.model.state)
+        self.pub_pressure.publish(fluid_pressure(stamp, self.regulator.pressure, 'regulator'))
+        if imu:
+            s_dd, phi_dd = self.model.last_accelerations
+            sample = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
+                                      else self.dt * self.imu_every)
+            self.pub_imu.publish(self._imu_msg(stamp, sample))
+        self.pub_state.publish(joint_state(
+            stamp, [contract.JOINT_EXTENSION, contract.JOINT_ROTATION], [s, phi], [s_dot, phi_dot],
+            [self.model.current_radius, self.model.current_fiber_angle]))
+        self.pub_ext.publish(joint_state(stamp, [contract.JOINT_EXTENSION], [s], [s_dot]))
+
+    def _imu_msg(self, stamp, sample) -> Imu:
+        msg = Imu()
+        msg.header.stamp = stamp
+        msg.header.frame_id = self.imu_frame_id
+        w, x, y, z = sample.orientation
+        msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z = w, x, y, z
+        gx, gy, gz = sample.angular_velocity
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = gx, gy, gz
+        ax, ay, az = sample.linear_acceleration
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = ax, ay, az
+        msg.orientation_covariance = list(sample.orientation_covariance)
+        msg.angular_velocity_covariance = list(sample.angular_velocity_covariance)
+        msg.linear_acceleration_covariance = list(sample.linear_acceleration_covariance)
+        return msg
+
+    def _advance(self):
+        p = self.regulator.step(self.command, self.dt)
+        self.model.step(p, self.dt)
+        self.k += 1
+
+    def _done(self) -> bool:
+        if self.duration > 0 and self.k * self.dt_ns >= int(round(self.duration * 1e9)):
+            if not self.finished:
+                self.finished = True
+                self.get_logger().info(f'duration {self.duration:g} s reached after {self.k} steps')
+            return True
+        return False
+
+    # ---------------------------------------------------------------- lockstep
+    def _on_command(self, msg: FluidPressure):
+        if self.clock_mode != 'lockstep':
+            if self._accept_command(msg):
+                self.last_command_time = self.get_clock().now()
+            return
+        if self.waiting_for is None or not self.running:
+            return
+        t_ns = stamp_to_ns(msg.header.stamp)
+        if t_ns != self.waiting_for:
+            self.stale_commands += 1
+            return
+        self._accept_command(msg)  # a rejected (NaN) command keeps the previous one
+        self.waiting_for = None
+        self._advance()
+        if self._done():
+            return
+        self._publish_sample()
+
+    def _lockstep_watch(self):
+        if self.waiting_for is None or self.wait_started is None:
+            return
+        late = (self.get_clock().now() - self.wait_started).nanoseconds * 1e-9
+        if late > self.lockstep_warn_after:
+            self.get_logger().warn(
+                f'lockstep: no pressure_cmd for t={self.waiting_for * 1e-9:.3f} s after {late:.1f} s wall '
+                '(is the controller running in trigger:=sample mode?)', throttle_duration_sec=5.0)
+
+    # ---------------------------------------------------------------- realtime
+    def _realtime_tick(self):
+        if not self.running or self._done():
+            return
+        now = self.get_clock().now()
+        if self.command_timeout > 0 and self.last_command_time is not None and self.command > 0.0:
+            if (now - self.last_command_time).nanoseconds * 1e-9 > self.command_timeout:
+                self.command = 0.0
+                self.watchdog_trips += 1
+                self.get_logger().warn('command watchdog: no pressure_cmd, venting to 0 Pa')
+        self._advance()
+        self._publish_sensors(now.to_msg(), imu=(self.k % self.imu_every == 0))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimulatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, KeyError) as exc:  # bad parameters: clear message, no traceback
+        print(f'simulator: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

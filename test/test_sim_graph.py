@@ -1,0 +1,109 @@
+"""System tests: simulator + controller + recorder as separate processes over real DDS."""
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+from bagread import metadata, read_raw, read_series  # noqa: E402
+
+from free_bringup.experiments import build_config, run_experiment  # noqa: E402
+from free_bringup.schedule import Experiment, step_sequence  # noqa: E402
+
+pytestmark = pytest.mark.system
+PSI = 6894.757293168
+NS = '/free0'
+
+
+class _Args:
+    """Stand-in for the CLI's argparse namespace (same fields as experiments.main)."""
+
+    def __init__(self, clock='lockstep', **kw):
+        self.clock = clock
+        self.graph = 'sim'
+        self.config = None
+        self.rate = kw.get('rate')
+        self.imu_profile = kw.get('imu_profile')
+        self.regulator = kw.get('regulator')
+        self.set = kw.get('set', [])
+
+
+def _short_experiment(setpoints_deg=(30.0, 60.0), hold=1.5) -> Experiment:
+    sp = [math.radians(x) for x in setpoints_deg]
+    return Experiment(name='short', description='test steps', kind='steps', params_set='thesis_sec6_2_40deg',
+                      commands=step_sequence(sp, hold), duration=hold * len(sp),
+                      controller={'kp': 17237.0, 'ki': 603290.0, 'kd': 0.0}, setpoints=sp)
+
+
+def _rotation(msg):
+    return msg.position[0]
+
+
+def test_main_job_fig6_16_lockstep(ros_domain, tmp_path):
+    """The README's main job, through the CLI: every set-point within 1°, p ≤ p_max, bag readable."""
+    out = tmp_path / 'run'
+    proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'experiment', 'fig6.16', '--out', str(out)],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert str(out) in proc.stdout
+    bag = out / 'bag'
+    info = metadata(bag)
+    assert info['storage_identifier'] == 'mcap'
+    assert info['message_count'] > 9 * 500 * 5
+    custom = json.loads(info['custom_data']['free_bench'])
+    assert custom['experiment'] == 'fig6_16' and custom['gains']['kp'] == 10342.0
+
+    t, phi = read_series(bag, f'{NS}/rotation', _rotation)
+    ts, truth = read_series(bag, f'{NS}/sim/state', lambda m: m.position[1])
+    tc, p_cmd = read_series(bag, f'{NS}/pressure_cmd', lambda m: m.fluid_pressure)
+    assert t[-1] == pytest.approx(9.0, abs=0.01)
+    for k, target in enumerate((50.0, 20.0, 80.0)):
+        end = 3.0 * (k + 1) - 0.01
+        i = np.searchsorted(t, end) - 1
+        assert math.degrees(phi[i]) == pytest.approx(target, abs=1.0), f'step {k}: measured'
+        j = np.searchsorted(ts, end) - 1
+        assert math.degrees(truth[j]) == pytest.approx(target, abs=1.0), f'step {k}: ground truth'
+    assert p_cmd.max() <= 10.0 * PSI + 1e-6
+    assert p_cmd.min() >= 0.0
+    assert p_cmd.max() > 1.0 * PSI  # it really pressurised
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert len(metrics['steps']) == 3
+    assert (out / 'plot.png').stat().st_size > 10_000
+
+
+def test_lockstep_is_reproducible(ros_domain, tmp_path):
+    """Two lockstep runs give the same messages with the same (sim-time) log stamps."""
+    exp = _short_experiment()
+    bags = []
+    for k in range(2):
+        cfg = build_config(exp, _Args(set=['simulator.imu_profile=razor']))
+        out = run_experiment(exp, cfg, tmp_path / f'run{k}')
+        bags.append(read_raw(out / 'bag'))
+    a, b = bags
+    assert set(a) == set(b)
+    for topic in a:
+        if topic.endswith('rotation_trajectory'):
+            continue  # stamped with the command start time, identical, but sent before the clock exists
+        assert sorted(a[topic]) == sorted(b[topic]), topic
+    assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)
+    # no wall-clock stamps in lockstep: every log time lies on the sim-time grid
+    for t_ns, _ in a[f'{NS}/imu/data']:
+        assert t_ns % 2_000_000 == 0 and t_ns <= exp.duration * 1e9
+
+
+def test_realtime_smoke(ros_domain, tmp_path):
+    """Wall-clock mode: the graph closes the loop and the FREE reaches the set-point."""
+    exp = _short_experiment(setpoints_deg=(40.0,), hold=2.5)
+    cfg = build_config(exp, _Args(clock='realtime', rate=200.0))
+    out = run_experiment(exp, cfg, tmp_path / 'rt')
+    bag = out / 'bag'
+    t, phi = read_series(bag, f'{NS}/rotation', _rotation)
+    assert len(t) > 200
+    assert math.degrees(phi[-1]) == pytest.approx(40.0, abs=2.0)
+    tc, p_cmd = read_series(bag, f'{NS}/pressure_cmd', lambda m: m.fluid_pressure)
+    assert p_cmd.max() <= 10.0 * PSI + 1e-6
