@@ -9,11 +9,14 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>free_sim</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- nidaqmx (pip) + the NI-DAQmx driver are needed only for backend:=nidaqmx; no rosdep key -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

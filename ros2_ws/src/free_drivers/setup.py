@@ -35,6 +35,8 @@ setup(
             'vmu931_imu = free_drivers.vmu931_node:main',
             'arduino_bridge = free_drivers.arduino_node:main',
             'module_commander = free_drivers.module_node:main',
+            'imu_emulator = free_drivers.emulator_node:main',
+            'device_emulator = free_drivers.emulators.cli:main',
         ],
     },
 )

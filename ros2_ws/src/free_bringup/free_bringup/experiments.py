@@ -185,7 +185,7 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         if lockstep:
             orch.start_sim()
         t_start_wall = time.monotonic()
-        end_sim = exp.duration - 1.5 / float(cfg['simulator'].get('step_rate', 500.0)) if lockstep else None
+        end_sim = exp.duration - 0.5 / float(cfg['simulator'].get('step_rate', 500.0)) if lockstep else None
         end_wall = t_start_wall + exp.duration + 1.0 if not lockstep else None
         while True:
             orch.spin(0.05)

@@ -31,7 +31,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from free_sim.param_utils import declare
 
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Types whose serialized form starts with std_msgs/Header (stamp = first 8 bytes after CDR header).
 _HEADER_TYPES = {
@@ -85,7 +85,7 @@ def _msg_class(type_name: str):
 class BagSink:
     """rosbags Writer with periodic flushing (the crash-safety part of the recorder)."""
 
-    def __init__(self, path: Path, storage: str, custom_data: dict):
+    def __init__(self, path: Path, storage: str, custom_data: dict, fsync: bool = False):
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -97,6 +97,7 @@ class BagSink:
         self.writer.open()
         self.connections = {}
         self.count = 0
+        self.fsync = fsync
 
     def add_topic(self, topic: str, msgtype: str):
         self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
@@ -112,8 +113,9 @@ class BagSink:
         if self.storage == 'mcap':
             if st.chunk.bio.tell():
                 st.close_chunk()
-            st.bio.flush()
-            os.fsync(st.bio.fileno())
+            st.bio.flush()  # in the OS page cache: survives a SIGKILL of this process
+            if self.fsync:   # survives a power cut too, but can stall the node for ~0.5 s
+                os.fsync(st.bio.fileno())
         else:
             st.conn.commit()
 
@@ -137,6 +139,7 @@ class RecorderNode(Node):
                                lo=0.05, hi=60.0)
         min_free_mb = declare(self, 'min_free_mb', 50.0, 'refuse to start below this free space, MB',
                               lo=0.0, hi=1e7)
+        fsync = declare(self, 'fsync', False, 'fsync at every flush (power-cut safety; may stall)')
         discovery_period = declare(self, 'discovery_period', 0.2, 'graph scan period for new topics, s',
                                    lo=0.01, hi=60.0)
         if not bag_path:
@@ -144,7 +147,7 @@ class RecorderNode(Node):
         path = Path(bag_path).expanduser().resolve()
         check_output_dir(path, int(min_free_mb * 1e6))
         self.regex = re.compile(regex) if regex else None
-        self.sink = BagSink(path, storage, {'free_bench': metadata_json})
+        self.sink = BagSink(path, storage, {'free_bench': metadata_json}, fsync=fsync)
         self.subs = {}
         self.types = {}
         self.received = 0

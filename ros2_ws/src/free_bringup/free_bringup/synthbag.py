@@ -281,3 +281,118 @@ def write_series_bag(path, storage: str = 'mcap', metadata: Mapping | None = Non
     """Write time series (see ``series_messages``) as one time-ordered bag."""
     return write_messages(path, merge_streams(series_messages(namespace, **series)), storage=storage,
                           metadata=metadata)
+
+
+# ---------------------------------------------------------------------------- offline runs
+PSI = 6894.757293168361
+
+
+def cubic_reference(phi0: float, phif: float, tf: float, t: float):
+    """Corrected thesis Eq. (3.29) with zero end rates: (φ_d, φ̇_d) at t ∈ [0, tf]."""
+    if t >= tf:
+        return phif, 0.0
+    if t <= 0:
+        return phi0, 0.0
+    d = phif - phi0
+    x = t / tf
+    return phi0 + d * (3 * x * x - 2 * x ** 3), d * (6 * x - 6 * x * x) / tf
+
+
+def simulate_closed_loop(params='thesis_sec6_2_40deg', setpoints_deg=(50.0, 20.0, 80.0), hold: float = 3.0,
+                         kind: str = 'steps', move_time: float = 1.5, kp: float = 10342.0, ki: float = 94803.0,
+                         kd: float = 0.0, rate: float = 500.0, regulator: str = 'enfield_tr',
+                         p_max: float = 10 * PSI, duration: float | None = None) -> dict:
+    """Offline lockstep-like run (no ROS): free_sim model + regulator, free_control PID.
+
+    Same sample order as the simulator node: at t_k the sensors are read, the controller
+    computes pressure_cmd(t_k), then regulator and model advance one period.  Returns
+    arrays t, p_cmd, p, phi, phi_dot, s, s_dot, ref, ref_rate (SI)."""
+    from free_control.pid import PidController, PidGains
+    from free_sim.model import FreeModel, FreeParams, load_parameter_set
+    from free_sim.regulator import RegulatorModel
+    fp = params if isinstance(params, FreeParams) else load_parameter_set(params)
+    sign = fp.handedness
+    model = FreeModel(fp)
+    reg = RegulatorModel.from_profile(regulator)
+    pid = PidController(PidGains(kp=kp, ki=ki, kd=kd, output_max=p_max))
+    sp = [math.radians(x) for x in setpoints_deg]
+    duration = hold * len(sp) if duration is None else duration
+    dt = 1.0 / rate
+    n = int(round(duration * rate))
+    out = {k: np.empty(n) for k in ('t', 'p_cmd', 'p', 'phi', 'phi_dot', 's', 's_dot', 'ref', 'ref_rate')}
+    prev = 0.0
+    for k in range(n):
+        t = k * dt
+        i = min(int(t / hold + 1e-9), len(sp) - 1)
+        if kind == 'steps':
+            r, rd = sp[i], 0.0
+        else:
+            start = sp[i - 1] if i > 0 else 0.0
+            r, rd = cubic_reference(start, sp[i], move_time, t - i * hold)
+        s, phi, s_dot, phi_dot = (float(x) for x in model.state)
+        u = pid.update(sign * r, sign * phi, dt, setpoint_rate=sign * rd, measurement_rate=sign * phi_dot)
+        for key, v in (('t', t), ('p_cmd', u), ('p', reg.pressure), ('phi', phi), ('phi_dot', phi_dot),
+                       ('s', s), ('s_dot', s_dot), ('ref', r), ('ref_rate', rd)):
+            out[key][k] = v
+        model.step(reg.step(u, dt), dt)
+        prev = r
+    del prev
+    return out
+
+
+def encode_trajectory(stamp_ns: int, waypoints, joint: str = 'rotation') -> bytes:
+    """trajectory_msgs/JointTrajectory with (time_from_start s, position rad) waypoints (typestore)."""
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    pts = []
+    for tfs, pos in waypoints:
+        s_, ns_ = divmod(int(round(float(tfs) * 1e9)), 1_000_000_000)
+        pts.append(T['trajectory_msgs/msg/JointTrajectoryPoint'](
+            positions=np.array([float(pos)]), velocities=np.array([0.0]), accelerations=np.array([], float),
+            effort=np.array([], float), time_from_start=T['builtin_interfaces/msg/Duration'](sec=s_, nanosec=ns_)))
+    msg = T['trajectory_msgs/msg/JointTrajectory'](
+        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=''),
+        joint_names=[joint], points=pts)
+    return bytes(ts.serialize_cdr(msg, 'trajectory_msgs/msg/JointTrajectory'))
+
+
+def write_run_bag(path, run: dict, storage: str = 'mcap', metadata: Mapping | None = None,
+                  namespace: str = '/free0', commands=None, t_offset: float = 0.0, imu: bool = True,
+                  include_sim_state: bool = True, **kw) -> Path:
+    """Write an offline run (``simulate_closed_loop`` output) like the recorder would.
+
+    ``commands``: [(start s, [(time_from_start, position), ...]), ...] -> rotation_trajectory.
+    ``t_offset`` shifts all stamps (e.g. 1.7e9 for a wall-clock 'realtime' bag)."""
+    t = run['t'] + t_offset
+    series = dict(pressure_cmd=(t, run['p_cmd']), pressure=(t, run['p']),
+                  rotation=(t, run['phi'], run['phi_dot']), reference=(t, run['ref'], run['ref_rate']),
+                  extension=(t, run['s'], run['s_dot']))
+    if imu:
+        series['imu'] = (t, run['phi'], run['phi_dot'])
+    if include_sim_state:
+        series['sim_state'] = (t, run['s'], run['phi'], run['s_dot'], run['phi_dot'])
+    streams = series_messages(namespace, **series)
+    if commands:
+        ns = namespace.rstrip('/')
+        cmd_msgs = [(int(round((t_offset + st) * 1e9)), f'{ns}/rotation_trajectory',
+                     'trajectory_msgs/msg/JointTrajectory', encode_trajectory(int(round((t_offset + st) * 1e9)), wp))
+                    for st, wp in commands]
+        streams.append(iter(cmd_msgs))
+    return write_messages(path, merge_streams(streams), storage=storage, metadata=metadata, **kw)
+
+
+def run_metadata(kind: str = 'steps', setpoints_deg=(50.0, 20.0, 80.0), hold: float = 3.0,
+                 move_time: float = 1.5, params_set: str = 'thesis_sec6_2_40deg', kp=10342.0, ki=94803.0,
+                 kd=0.0, p_max=10 * PSI, experiment='fig6_16'):
+    """Run metadata in the shape the experiment runner stores (custom_data['free_bench'])."""
+    sp = [math.radians(x) for x in setpoints_deg]
+    cmds = [{'start': i * hold, 'waypoints': [[0.0 if kind == 'steps' else move_time, p]]} for i, p in enumerate(sp)]
+    return {'experiment': experiment, 'kind': kind, 'params_set': params_set, 'duration': hold * len(sp),
+            'setpoints': sp, 'commands': cmds, 'channel': 0, 'clock_mode': 'lockstep', 'graph': 'sim',
+            'gains': {'kp': kp, 'ki': ki, 'kd': kd}, 'p_max': p_max}
+
+
+def commands_of(meta: Mapping):
+    return [(c['start'], [tuple(w) for w in c['waypoints']]) for c in meta.get('commands', [])]

@@ -26,9 +26,7 @@ control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 import math
 import sys
 
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -41,7 +39,9 @@ from free_control.rotation import RotationEstimator, plant_sign
 from free_control.trajectory import ReferenceGenerator
 from free_sim import contract
 from free_sim.model import load_parameter_set, pressure_for_rotation
-from free_sim.msgs import fluid_pressure, joint_state, stamp_from_ns, stamp_to_ns
+from free_sim.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
+from free_sim.msgs import fluid_pressure, stamp_to_ns
+from free_sim.node_main import run_node
 from free_sim.param_utils import declare
 
 PSI = 6894.757293168
@@ -106,7 +106,10 @@ class ControllerNode(Node):
         self.pub_rot = self.create_publisher(JointState, contract.ROTATION, q)
         self.pub_ref = self.create_publisher(JointState, contract.REFERENCE, q)
         self.pub_state = self.create_publisher(JointState, contract.CONTROLLER_STATE, q)
-        self.create_subscription(Imu, contract.IMU, self._on_imu, q)
+        # hot path: raw CDR (free_sim.cdr) — rclpy's Imu deserialisation alone costs ~90 µs
+        self.create_subscription(Imu, contract.IMU, self._on_imu, q, raw=True)
+        self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
+        self._enc_state = JointStateEncoder(b'', STATE_NAMES)
         self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
         schedule_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                                   reliability=ReliabilityPolicy.RELIABLE,
@@ -209,10 +212,15 @@ class ControllerNode(Node):
         return response
 
     # ------------------------------------------------------------ sensing
-    def _on_imu(self, msg: Imu):
-        q = (msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z)
-        gyro = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
-        t_ns = stamp_to_ns(msg.header.stamp)
+    def _on_imu(self, raw: bytes):
+        try:
+            sec, nsec, q, gyro = decode_imu(raw)
+        except CdrError as exc:
+            self.bad_samples += 1
+            self.get_logger().warn(f'malformed IMU message dropped ({self.bad_samples}): {exc}',
+                                   throttle_duration_sec=1.0)
+            return
+        t_ns = sec * 1_000_000_000 + nsec
         if not all(math.isfinite(v) for v in q + gyro) or math.fsum(v * v for v in q) < 1e-6:
             self.bad_samples += 1
             self.get_logger().warn(f'bad IMU sample dropped ({self.bad_samples})', throttle_duration_sec=1.0)
@@ -268,7 +276,7 @@ class ControllerNode(Node):
         phi_d, phi_d_dot, _ = self.reference.sample(t)
         dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
         self.last_update_ns = t_ns
-        stamp = stamp_from_ns(t_ns)
+        sec, nsec = divmod(t_ns, 1_000_000_000)
         ff = 0.0
         g = self.pid.gains
         if g.feedforward_gain > 0.0:
@@ -279,33 +287,17 @@ class ControllerNode(Node):
                                   measurement_rate=s * self.phi_dot, feedforward=ff)
         else:  # first cycle: no dt yet, command from feed-forward only
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
-        self.pub_cmd.publish(fluid_pressure(stamp, out))
-        self.pub_rot.publish(joint_state(stamp, [contract.JOINT_ROTATION], [self.phi], [self.phi_dot]))
-        self.pub_ref.publish(joint_state(stamp, [contract.JOINT_ROTATION], [phi_d], [phi_d_dot]))
+        self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', out))
+        self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (self.phi,), (self.phi_dot,)))
+        self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (phi_d,), (phi_d_dot,)))
         st = self.pid.state
-        if st is not None:
-            self.pub_state.publish(joint_state(stamp, STATE_NAMES, [
-                st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
-                st.output_unclamped, st.output, float(st.saturated), self.mode]))
+        self.pub_state.publish(self._enc_state.encode(sec, nsec, (
+            st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
+            st.output_unclamped, st.output, float(st.saturated), self.mode)))
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, KeyError) as exc:
-        print(f'controller: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(ControllerNode, 'controller', args)
 
 
 if __name__ == '__main__':

@@ -41,7 +41,7 @@ controller state untouched, so the caller can drop the cycle, count it and conti
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from enum import Enum
 from typing import Optional
 

@@ -66,7 +66,8 @@ def cubic_segment(phi0: float, phif: float, tf: float, t: float) -> Reference:
                      d * (6.0 - 12.0 * tau) / tf ** 2)
 
 
-def hermite_coefficients(p0: float, v0: float, p1: float, v1: float, T: float) -> Tuple[float, float, float, float]:
+def hermite_coefficients(p0: float, v0: float, p1: float, v1: float,
+                         T: float) -> Tuple[float, float, float, float]:
     """Coefficients ``(a0, a1, a2, a3)`` of Eq. (3.27) for phi(0)=p0, phi'(0)=v0,
     phi(T)=p1, phi'(T)=v1.  With v0 = v1 = 0 this reduces to Eq. (3.29)."""
     if T <= 0.0:

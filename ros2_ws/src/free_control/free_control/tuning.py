@@ -50,17 +50,25 @@ half-plane, the overshoot is <= ``overshoot_tol`` percent (default 0.1 %: "no
 overshoot" up to numerical noise), and the commanded pressure stays within
 ``[0, p_max]`` (so the clamp of the real controller is never active and the linear
 analysis holds).  The fastest feasible candidate - the smallest 2 % settling time, ties
-broken by the rise time - wins.  The linear model has no regulator lag, so check the
-result with :func:`verify_nonlinear` (``--check``) and on the rig.
+broken by the rise time - wins.  Optionally (``control_period``; the CLI uses ``--dt``)
+the *sampled* loop as the controller node runs it (:func:`sampled_closed_loop_poles`) must
+be stable at that period, with the plant gain at phi = 0 and at the step target.  The
+linear model has no regulator lag, so check the result with :func:`verify_nonlinear`
+(``--check``) and on the rig.
+
+Sampling matters: the Sec. 6.2 FREE has a lightly damped torsional mode
+(``sqrt(k_t/I_l)`` ~ 250 rad/s, zeta ~ 0.06); with the thesis's gains the sampled loop is
+stable only below a few ms of control period (:func:`max_stable_period`).
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import sys
 from dataclasses import dataclass, field
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -223,6 +231,81 @@ def closed_loop_poles(params, kp: float, ki: float, kd: float = 0.0) -> np.ndarr
     return poles[np.lexsort((poles.imag, poles.real))]
 
 
+@functools.lru_cache(maxsize=4096)
+def _zoh(I: float, c: float, k: float, b: float, dt: float):
+    """ZOH discretisation of ``I u'' + c u' + k u = b P`` (state [u, u']): (Ad, Bd).
+    Closed form by diagonalisation (2x2), scipy's expm when the poles (nearly) coincide."""
+    A = np.array([[0.0, 1.0], [-k / I, -c / I]])
+    B = np.array([[0.0], [b / I]])
+    lam = np.roots([I, c, k])
+    if k > 0.0 and abs(lam[0] - lam[1]) > 1e-6 * max(abs(lam[0]), 1.0):
+        V = np.array([[1.0, 1.0], lam], dtype=complex)
+        Ad = (V @ np.diag(np.exp(lam * dt)) @ np.linalg.inv(V)).real
+        Bd = np.linalg.solve(A, (Ad - np.eye(2)) @ B)
+    else:
+        from scipy.linalg import expm
+        M = np.zeros((3, 3))
+        M[:2, :2], M[:2, 2:] = A, B
+        E = expm(M * dt)
+        Ad, Bd = E[:2, :2], E[:2, 2:3]
+    return Ad, Bd
+
+
+def sampled_closed_loop_poles(params, kp: float, ki: float, kd: float, dt: float) -> np.ndarray:
+    """Poles (z-plane) of the loop as :class:`~free_control.pid.PidController` runs it:
+    the pressure is held over each period ``dt`` (ZOH, as the DAQ does), the integral is
+    the backward rectangle ``i_k = i_{k-1} + Ki e_k dt`` and the derivative uses the
+    measured rate (gyro) at the sample.  Stable iff all ``|z| < 1``.
+
+    The continuous analysis (Eq. 3.21) ignores sampling; for the lightly damped torsional
+    mode of the Sec. 6.2 FREE the control period matters (see :func:`max_stable_period`).
+    """
+    pl = _plant(params)
+    kp, ki, kd = _gains(kp, ki, kd)
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError('dt must be > 0')
+    Ad, Bd = _zoh(pl.inertia, pl.damping, pl.stiffness, pl.actuated_gain, dt)
+    # z = [u, u_dot, i_{k-1}];  P_k = -(Kp + Ki dt) u_k - Kd u_dot_k + i_{k-1}  (r = 0)
+    K = np.array([[-(kp + ki * dt), -kd, 1.0]])
+    cl = np.zeros((3, 3))
+    cl[:2, :2] = Ad
+    cl[:2, :] += Bd @ K
+    cl[2, 0], cl[2, 2] = -ki * dt, 1.0
+    return np.linalg.eigvals(cl)
+
+
+def max_stable_period(params, kp: float, ki: float, kd: float = 0.0,
+                      lo: float = 1e-6, hi: float = 0.1, n: int = 300) -> float:
+    """Largest control period (s) below which the sampled loop is stable for *every*
+    shorter period (:func:`sampled_closed_loop_poles`).  Stability is not monotonic in the
+    period (aliasing of the torsional mode), so the range ``[lo, hi]`` is scanned
+    (log-spaced, ``n`` points) up to the first unstable period, then refined by bisection.
+    Returns ``hi`` if stable throughout and 0 if unstable even at ``lo``."""
+    pl = _plant(params)
+
+    def stable(dt):
+        return float(np.max(np.abs(sampled_closed_loop_poles(pl, kp, ki, kd, dt)))) < 1.0
+    grid = np.geomspace(lo, hi, n)
+    if not stable(grid[0]):
+        return 0.0
+    prev = grid[0]
+    for dt in grid[1:]:
+        if not stable(dt):
+            a, b = prev, dt
+            for _ in range(40):
+                mid = math.sqrt(a * b)
+                if stable(mid):
+                    a = mid
+                else:
+                    b = mid
+                if b / a < 1.0005:
+                    break
+            return float(a)
+        prev = dt
+    return float(hi)
+
+
 # ---------------------------------------------------------------------- root locus
 @dataclass
 class RootLocus:
@@ -233,9 +316,32 @@ class RootLocus:
     open_loop_zeros: np.ndarray
     fixed: Dict[str, float]           # the two other gains
     loop: object = None               # the ct.TransferFunction num/den
+    break_points: List[Tuple[float, float]] = field(default_factory=list)  # (s, K) on the real axis
 
 
-def default_gain_range(which: str, nominal: float, n: int = 400) -> np.ndarray:
+def break_points(loop) -> List[Tuple[float, float]]:
+    """Real break-away / break-in points ``(s, K)`` (K >= 0) of ``1 + K num/den = 0``:
+    real roots of ``num den' - num' den = 0`` with ``K = -den(s)/num(s)``.  At a break-in
+    point the branches become real: for the Kp locus it is the smallest Kp without
+    oscillatory dominant poles."""
+    num = np.asarray(loop.num[0][0], dtype=float)
+    den = np.asarray(loop.den[0][0], dtype=float)
+    poly = np.polysub(np.polymul(num, np.polyder(den)), np.polymul(np.polyder(num), den))
+    out = []
+    for r in np.roots(poly):
+        if abs(r.imag) > 1e-6 * max(1.0, abs(r)):
+            continue
+        x = float(r.real)
+        nv = np.polyval(num, x)
+        if nv == 0.0:
+            continue
+        k = -np.polyval(den, x) / nv
+        if k >= 0.0:
+            out.append((x, float(k)))
+    return sorted(out, key=lambda sk: sk[1])
+
+
+def default_gain_range(which: str, nominal: float, n: int = 2000) -> np.ndarray:
     """0 plus log-spaced gains over six decades around ``nominal`` (or a generic range)."""
     centre = nominal if nominal > 0 else {'kp': 3e4, 'ki': 1e6, 'kd': 1e2}[which]
     return np.concatenate([[0.0], np.geomspace(centre * 1e-3, centre * 1e3, n)])
@@ -253,7 +359,8 @@ def root_locus(params, which: str, gains: Optional[Sequence[float]] = None,
     rl = ct.root_locus_map(loop, gains=g)
     fixed = {n: v for n, v in zip(GAIN_NAMES, (kp, ki, kd)) if n != which}
     return RootLocus(which, np.asarray(rl.gains, dtype=float), np.asarray(rl.loci, dtype=complex),
-                     np.asarray(loop.poles()), np.asarray(loop.zeros()), fixed, loop)
+                     np.asarray(loop.poles()), np.asarray(loop.zeros()), fixed, loop,
+                     break_points(loop))
 
 
 # ---------------------------------------------------------------------- step responses
@@ -399,18 +506,42 @@ class SearchResult:
     criteria: Dict[str, float] = field(default_factory=dict)
 
 
-def _feasible(a: StepAnalysis, p_max: float, overshoot_tol: float, p_min: float) -> bool:
-    return (a.stable and math.isfinite(a.settling_time) and a.overshoot <= overshoot_tol
-            and a.peak_pressure <= p_max and a.min_pressure >= p_min - 1e-9 * p_max)
+def _feasible(a: StepAnalysis, p_max: float, overshoot_tol: float, p_min: float,
+              min_damping_ratio: float = 0.0) -> bool:
+    if not (a.stable and math.isfinite(a.settling_time) and a.overshoot <= overshoot_tol
+            and a.peak_pressure <= p_max and a.min_pressure >= p_min - 1e-9 * p_max):
+        return False
+    if min_damping_ratio > 0.0:
+        zeta = -a.poles.real / np.abs(a.poles)
+        if float(np.min(zeta)) < min_damping_ratio:
+            return False
+    return True
+
+
+def target_gain_ratio(params, step: float) -> float:
+    """Plant gain at the step target relative to phi = 0: ``(r(0, phi)/R)^3`` with r from
+    Eq. (2.2) at ``phi = sign * |step|`` (the fibres unwind, r and the moment grow)."""
+    from free_sim.model import radius
+    p = resolve_params(params)
+    sigma = plant_sign(winding_angle=p.winding_angle)
+    return float(radius(p, 0.0, sigma * abs(step)) / p.radius) ** 3
 
 
 def search_gains(params, p_max: float = DEFAULT_OUTPUT_MAX, step: float = math.radians(25.0),
                  kp_values: Optional[Sequence[float]] = None,
                  ki_values: Optional[Sequence[float]] = None,
                  kd_values: Sequence[float] = (0.0,), overshoot_tol: float = 0.1,
-                 refine: bool = True, p_min: float = 0.0) -> SearchResult:
+                 refine: bool = True, p_min: float = 0.0,
+                 control_period: Optional[float] = None,
+                 min_damping_ratio: float = 0.0) -> SearchResult:
     """Fastest (Kp, Ki[, Kd]) without overshoot whose pressure stays in [p_min, p_max]
-    for a step of ``step`` rad from rest (see module doc for the procedure)."""
+    for a step of ``step`` rad from rest (see module doc for the procedure).
+
+    ``control_period``: also require the sampled loop (:func:`sampled_closed_loop_poles`)
+    to be stable at that period, both with the plant gain at phi = 0 and at the step target
+    (:func:`target_gain_ratio`; needs FreeParams, not a bare RotationPlant).
+    ``min_damping_ratio``: reject closed-loop poles less damped than this (default off).
+    """
     pl = _plant(params)
     p_max = float(p_max)
     if not p_max > 0.0:
@@ -421,26 +552,43 @@ def search_gains(params, p_max: float = DEFAULT_OUTPUT_MAX, step: float = math.r
     for name, arr in (('kp', kp_values), ('ki', ki_values), ('kd', np.asarray(kd_values))):
         if arr.size == 0 or not np.all(np.isfinite(arr)) or np.any(arr < 0):
             raise ValueError(f'{name} values must be finite, >= 0 and non-empty')
+    plants = [pl]
+    if control_period is not None:
+        control_period = float(control_period)
+        if not (math.isfinite(control_period) and control_period > 0):
+            raise ValueError('control_period must be > 0')
+        if not isinstance(params, RotationPlant):
+            ratio = target_gain_ratio(params, step)
+            plants.append(RotationPlant(pl.inertia, pl.damping, pl.stiffness, pl.gain * ratio, pl.sign))
     results: List[StepAnalysis] = []
+    feas: List[StepAnalysis] = []
+
+    def ok(a):
+        if not _feasible(a, p_max, overshoot_tol, p_min, min_damping_ratio):
+            return False
+        if control_period is None:
+            return True
+        return all(float(np.max(np.abs(sampled_closed_loop_poles(q, a.kp, a.ki, a.kd, control_period)))) < 1.0
+                   for q in plants)
 
     def run(kps, kis, kds):
         for kd in kds:
             for kp in kps:
                 for ki in kis:
-                    results.append(analyze_step(pl, kp, ki, kd, step))
+                    a = analyze_step(pl, kp, ki, kd, step)
+                    results.append(a)
+                    if ok(a):
+                        feas.append(a)
 
     run(kp_values, ki_values, kd_values)
-    feas = [a for a in results if _feasible(a, p_max, overshoot_tol, p_min)]
     key = (lambda a: (a.settling_time, a.rise_time))
     if refine and feas:
         b = min(feas, key=key)
-        rk = _local(kp_values, b.kp)
-        ri = _local(ki_values, b.ki)
-        run(rk, ri, [b.kd])
-        feas = [a for a in results if _feasible(a, p_max, overshoot_tol, p_min)]
+        run(_local(kp_values, b.kp), _local(ki_values, b.ki), [b.kd])
     feas.sort(key=key)
     return SearchResult(feas[0] if feas else None, feas, len(results),
-                        {'p_max': p_max, 'step': step, 'overshoot_tol': overshoot_tol, 'p_min': p_min})
+                        {'p_max': p_max, 'step': step, 'overshoot_tol': overshoot_tol, 'p_min': p_min,
+                         'control_period': control_period, 'min_damping_ratio': min_damping_ratio})
 
 
 def _local(grid: np.ndarray, centre: float, n: int = 11) -> np.ndarray:
@@ -484,10 +632,12 @@ class NonlinearResult:
     steps: List[StepMetrics]
     band: float
     gains: PidGains
+    diverged: Optional[str] = None    # why the run stopped early (model domain left), or None
 
     def passed(self, overshoot_limit: Optional[float] = None) -> bool:
         lim = self.band if overshoot_limit is None else overshoot_limit
-        return all(m.settling_time is not None and m.overshoot <= lim for m in self.steps)
+        return self.diverged is None and all(
+            m.settling_time is not None and m.overshoot <= lim for m in self.steps)
 
 
 def _model_dt(p) -> float:
@@ -511,6 +661,9 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     ``trajectory_time`` each change is a cubic (Eq. 3.29) of that duration instead of a
     step.  The PID runs in the actuated coordinate (handedness from Gamma, or the explicit
     ``winding_handedness`` which must agree) and uses phi_dot as measurement rate.
+    If the rotation runs away out of the model's domain (fibres unwound - the lumped model
+    has no equilibrium above ``free_sim.model.critical_pressure``) the run stops there and
+    ``diverged`` says why.
     """
     from free_sim.model import FreeModel
     p = resolve_params(params)
@@ -534,6 +687,7 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     PR = np.empty(n + 1)
     sat = np.zeros(n + 1, dtype=bool)
     k_sched = 0
+    diverged = None
     for k in range(n + 1):
         t = T[k]
         while k_sched < len(sched) and t >= sched[k_sched][0] - 1e-12:
@@ -549,18 +703,30 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
                        measurement_rate=sigma * phi_dot)
         PHI[k], REF[k], S[k], PR[k], sat[k] = phi, r.phi, float(st[0]), u, pid.state.saturated
         if k < n:
-            model.step(u, dt)
+            try:
+                model.step(u, dt)
+            except ValueError as exc:          # ModelDomainError: rotation ran away
+                diverged = f't = {t + dt:.4g} s: {exc}'
+                n = k
+                break
+    T, PHI, REF, S, PR, sat = T[:n + 1], PHI[:n + 1], REF[:n + 1], S[:n + 1], PR[:n + 1], sat[:n + 1]
     steps = []
     for j, (t0, target) in enumerate(sched):
         t1 = sched[j + 1][0] if j + 1 < len(sched) else t_end
         sel = (T >= t0 - 1e-12) & (T < t1 - 1e-12) if j + 1 < len(sched) else (T >= t0 - 1e-12)
         idx = np.nonzero(sel)[0]
+        if idx.size == 0:
+            steps.append(StepMetrics(float(t0), math.nan, float(target), math.nan, math.inf, None,
+                                     math.nan, math.nan))
+            continue
         start = PHI[idx[0]]
         direction = 1.0 if target >= start else -1.0
         over = max(0.0, float(np.max(direction * (PHI[idx] - target))))
         err = np.abs(PHI[idx] - target)
         outside = np.nonzero(err > band)[0]
-        if outside.size == 0:
+        if diverged is not None and (j + 1 == len(sched) or sched[j + 1][0] > T[-1]):
+            settle = None                      # the run stopped inside this step
+        elif outside.size == 0:
             settle = 0.0
         elif outside[-1] == idx.size - 1:
             settle = None
@@ -568,7 +734,7 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
             settle = float(T[idx[outside[-1] + 1]] - t0)
         steps.append(StepMetrics(float(t0), float(start), float(target), float(PHI[idx[-1]] - target),
                                  over, settle, float(np.max(PR[idx])), float(np.mean(sat[idx]))))
-    return NonlinearResult(T, PHI, REF, S, PR, steps, float(band), gains)
+    return NonlinearResult(T, PHI, REF, S, PR, steps, float(band), gains, diverged)
 
 
 def _schedule(setpoints, hold_time: float) -> List[Tuple[float, float]]:
@@ -614,8 +780,8 @@ def plot_root_locus(rl: RootLocus, path: str, mark: Optional[Dict[str, float]] =
     mags = np.sort(np.abs(ref_poles))
     zoom_r = 2.5 * max(float(mags[-2]) if mags.size > 1 else float(mags[-1]), 1.0)
     for ax, zoom in zip(axes, (False, True)):
-        for j in range(loci.shape[1]):
-            ax.plot(loci[:, j].real, loci[:, j].imag, '-', lw=1.5)
+        for j in range(loci.shape[1]):   # points, not lines: no branch-sorting artefacts
+            ax.plot(loci[:, j].real, loci[:, j].imag, '.', ms=2.5)
         ax.plot(rl.open_loop_poles.real, rl.open_loop_poles.imag, 'kx', ms=9, label='open-loop poles')
         if rl.open_loop_zeros.size:
             ax.plot(rl.open_loop_zeros.real, rl.open_loop_zeros.imag, 'ko', mfc='none', ms=8, label='zeros')
@@ -702,7 +868,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     'FREE rotation PID (thesis Sec. 3.2).')
     ap.add_argument('--params', required=True,
                     help='FREE parameter set name (free_sim config/free_params.yaml)')
-    ap.add_argument('--params-file', default=None, help='YAML file with parameter_sets (default: free_sim\'s)')
+    ap.add_argument('--params-file', default=None,
+                    help='YAML file with parameter_sets (default: free_sim\'s)')
     ap.add_argument('--kp', type=float, help='Pa/rad (default: the thesis gains for the set)')
     ap.add_argument('--ki', type=float, help='Pa/(rad s)')
     ap.add_argument('--kd', type=float, help='Pa s/rad')
@@ -717,6 +884,11 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--kp-range', type=float, nargs=3, metavar=('MIN', 'MAX', 'N'), default=(1e2, 1e6, 41))
     ap.add_argument('--ki-range', type=float, nargs=3, metavar=('MIN', 'MAX', 'N'), default=(1e3, 1e8, 51))
     ap.add_argument('--kd-values', type=float, nargs='+', default=[0.0])
+    ap.add_argument('--control-period', type=float, default=None,
+                    help='search: require the sampled loop to be stable at this period (s); '
+                         'default: --dt; 0 disables')
+    ap.add_argument('--min-damping', type=float, default=0.0,
+                    help='search: minimum damping ratio of every closed-loop pole (default off)')
     ap.add_argument('--check', action='store_true',
                     help='verify the gains (searched ones with --search) in the nonlinear model; '
                          'exit 1 if a step overshoots by more than the band or does not settle')
@@ -780,6 +952,8 @@ def _run(args) -> int:
     print('  poles: ' + ', '.join(f'{z:.5g}' for z in closed_loop_poles(pl, kp, ki, kd)))
     print(TABLE_HEADER)
     print(a.row())
+    print(f'  sampled loop (ZOH, as the controller node runs it): stable for control periods below '
+          f'{1e3 * max_stable_period(pl, kp, ki, kd):.3g} ms (at phi = 0)')
     if a.stable and a.peak_pressure > p_max:
         print(f'  note: the linear pressure peak exceeds p_max -> the clamp is active and the '
               'linear result is optimistic')
@@ -793,17 +967,20 @@ def _run(args) -> int:
                 lo, hi = args.gain_range
                 if not 0 < lo < hi:
                     raise ValueError('--gain-range needs 0 < MIN < MAX')
-                gains = np.concatenate([[0.0], np.geomspace(lo, hi, 400)])
+                gains = np.concatenate([[0.0], np.geomspace(lo, hi, 2000)])
             rl = root_locus(pl, which, gains, kp, ki, kd)
             print(f'\nroot locus for {which} ({", ".join(f"{k}={v:.4g}" for k, v in rl.fixed.items())}):')
             print(f'  open-loop poles {np.array2string(rl.open_loop_poles, precision=4)}, zeros '
                   f'{np.array2string(rl.open_loop_zeros, precision=4)}')
+            for sb, kb in rl.break_points:
+                print(f'  break point on the real axis at s = {sb:.5g} 1/s for {which} = {kb:.5g}')
             print(f'{which:>12}   closed-loop poles')
             idx = np.unique(np.linspace(0, len(rl.gains) - 1, 13).astype(int))
             for i in idx:
                 print(f'{rl.gains[i]:12.5g}   ' + '  '.join(f'{z:.5g}' for z in rl.loci[i]))
             if nominal > 0:
-                print(f'{nominal:12.5g}*  ' + '  '.join(f'{z:.5g}' for z in closed_loop_poles(pl, kp, ki, kd)))
+                poles = closed_loop_poles(pl, kp, ki, kd)
+                print(f'{nominal:12.5g}*  ' + '  '.join(f'{z:.5g}' for z in poles))
             if out:
                 path = plot_root_locus(rl, os.path.join(out, f'root_locus_{which}.png'),
                                        mark={which: nominal} if nominal > 0 else None)
@@ -815,12 +992,18 @@ def _run(args) -> int:
         for name, (lo, hi, n) in (('--kp-range', kpr), ('--ki-range', kir)):
             if not (0 < lo < hi and n >= 2):
                 raise ValueError(f'{name} needs 0 < MIN < MAX and N >= 2')
-        res = search_gains(pl, p_max, step, np.geomspace(kpr[0], kpr[1], int(kpr[2])),
+        period = args.dt if args.control_period is None else args.control_period
+        if period < 0:
+            raise ValueError('--control-period must be >= 0')
+        res = search_gains(p, p_max, step, np.geomspace(kpr[0], kpr[1], int(kpr[2])),
                            np.geomspace(kir[0], kir[1], int(kir[2])), args.kd_values,
-                           args.overshoot_tol)
+                           args.overshoot_tol, control_period=period or None,
+                           min_damping_ratio=args.min_damping)
         print(f'\ngain search: {res.evaluated} candidates, {len(res.feasible)} feasible '
               f'(stable, overshoot <= {args.overshoot_tol} %, 0 <= P <= {args.p_max_psi:.3g} psi '
-              f'for a {math.degrees(step):.3g} deg step)')
+              f'for a {math.degrees(step):.3g} deg step'
+              + (f', sampled loop stable at {period:g} s' if period else '')
+              + (f', damping >= {args.min_damping:g}' if args.min_damping > 0 else '') + ')')
         if res.best is None:
             print('  no feasible gains in the search range')
             return 1
@@ -828,7 +1011,9 @@ def _run(args) -> int:
         for r in res.feasible[:10]:
             print(r.row())
         best = res.best
-        print(f'best: Kp = {best.kp:.5g} Pa/rad, Ki = {best.ki:.5g} Pa/(rad s), Kd = {best.kd:.5g} Pa s/rad')
+        print(f'best: Kp = {best.kp:.5g} Pa/rad, Ki = {best.ki:.5g} Pa/(rad s), Kd = {best.kd:.5g} Pa s/rad'
+              f'  (max stable control period '
+              f'{1e3 * max_stable_period(pl, best.kp, best.ki, best.kd):.3g} ms)')
         if out:
             sets = {'best': (best.kp, best.ki, best.kd), 'given': (kp, ki, kd)}
             print('  plot: ' + plot_linear_steps(pl, sets, step, os.path.join(out, 'linear_steps.png')))
@@ -848,6 +1033,8 @@ def _run(args) -> int:
         print(NL_HEADER)
         for m in res_nl.steps:
             print(m.row())
+        if res_nl.diverged:
+            print(f'  the rotation ran away and left the model domain at {res_nl.diverged}')
         ok = res_nl.passed()
         print('check: ' + ('PASS' if ok else 'FAIL') + ' (every step settles within the band and '
               'overshoots by less than the band)')

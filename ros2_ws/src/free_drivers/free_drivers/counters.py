@@ -20,12 +20,13 @@ class DropCounter:
     def __getitem__(self, reason: str) -> int:
         return self._c.get(reason, 0)
 
+    # dict.copy is one C call under the GIL: safe while a reader thread adds reasons
     @property
     def total(self) -> int:
-        return sum(self._c.values())
+        return sum(dict.copy(self._c).values())
 
     def as_dict(self) -> dict:
-        return dict(sorted(self._c.items()))
+        return dict(sorted(dict.copy(self._c).items()))
 
     def merge(self, other: 'DropCounter') -> None:
         self._c.update(other._c)

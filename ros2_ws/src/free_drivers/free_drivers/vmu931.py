@@ -296,7 +296,7 @@ class Vmu931Session:
                 continue
             t_ms = val[0]
             since = (t_ms - self._last_emit) % 2**32 if self._last_emit is not None else None
-            if since is not None and since < self.min_interval * 1000.0 - 0.5:
+            if since is not None and since < 0.8 * self.min_interval * 1000.0:   # 20 % jitter slack
                 self.decimated += 1
                 continue
             sample = self._sample(t_ms, need_orientation=trigger == 'q')

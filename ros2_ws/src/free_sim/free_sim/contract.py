@@ -4,9 +4,12 @@ Every bench node imports its topic names and QoS from here so that simulator, dr
 controller and recorder cannot drift apart.  Names are relative: a node runs in the
 channel namespace ``/free<i>`` (default ``/free0``).
 
-QoS: everything on the bench is *reliable*, depth 10, volatile.  On loopback reliable
-costs nothing measurable against best effort, the lockstep simulator relies on every
-command arriving, and the recorder must not lose samples.  A best-effort subscriber
+QoS: everything on the bench is *reliable*, volatile, keep-last 1000.  On loopback
+reliable costs nothing measurable against best effort, the lockstep simulator relies on
+every command arriving, and the recorder must not lose samples: a reliable writer with
+keep-last N overwrites samples a slow reader has not acknowledged yet, so N must cover
+the longest stall of a reader (1000 samples = 2 s at 500 Hz; measured stalls of the
+recorder under load were ~0.6 s with depth 10 losing data).  A best-effort subscriber
 (e.g. a lab's rviz) still matches a reliable publisher.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,7 +31,7 @@ JOINT_EXTENSION = 'extension'
 
 BENCH_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -29,7 +29,7 @@ from .params import FreeParams
 
 
 class ModelDomainError(ValueError):
-    """A state outside the geometric domain of Eqs. (2.1)/(2.2) (l ≥ fibre length, l ≤ 0, r ≤ 0)."""
+    """State outside the domain of Eqs. (2.1)/(2.2): l ≥ fibre length, l ≤ 0 or r ≤ 0."""
 
 
 def _cos_gamma(p: FreeParams, s):

@@ -31,6 +31,7 @@ from typing import NamedTuple, Optional, Tuple, Union
 import numpy as np
 
 MIN_VARIANCE = 1e-12
+_BLOCK = 256            # readings' worth of noise drawn per numpy call
 _DEG = math.pi / 180.0
 
 
@@ -82,8 +83,8 @@ class ImuNoise:
 IMU_PROFILES = {
     # exact measurements
     'ideal': ImuNoise(rate_hz=1000.0),
-    # Bosch BNO055, NDOF fusion at 100 Hz: 0.014 °/s/√Hz·√50 Hz ≈ 0.1 °/s; 150 µg/√Hz·√50 Hz
-    # ≈ 0.010 m/s²; heading noise ~0.1°; small drift 0.1 °/s (estimate).
+    # Bosch BNO055, NDOF fusion at 100 Hz: 0.014 °/s/√Hz·√50 Hz ≈ 0.1 °/s;
+    # 150 µg/√Hz·√50 Hz ≈ 0.010 m/s²; heading noise ~0.1°; small drift 0.1 °/s (estimate).
     'bno055': ImuNoise(gyro_noise=0.1 * _DEG, accel_noise=0.010, orientation_noise=0.1 * _DEG,
                        gyro_bias_initial=0.1 * _DEG, gyro_bias_random_walk=1e-4, rate_hz=100.0),
     # SparkFun 9DoF Razor M0 (MPU-9250), 100 Hz default: 0.01 °/s/√Hz·√50 ≈ 0.07 °/s;
@@ -143,6 +144,8 @@ class ImuModel:
         if seed is not None:
             self._seed = seed
         self._rng = np.random.default_rng(self._seed)
+        self._buf = []          # pre-drawn standard normals, consumed 8 per reading
+        self._pos = 0
         self._bias = self.noise.gyro_bias_initial
         self._drift = 0.0
         self._time = 0.0
@@ -167,7 +170,12 @@ class ImuModel:
         if not math.isfinite(phi + phi_dot + s_ddot + phi_ddot):
             raise ValueError('IMU inputs must be finite')
         n = self.noise
-        z = self._rng.standard_normal(8).tolist()
+        pos = self._pos
+        if pos + 8 > len(self._buf):
+            self._buf = self._rng.standard_normal(8 * _BLOCK).tolist()
+            pos = 0
+        z = self._buf[pos:pos + 8]
+        self._pos = pos + 8
         # bias: trapezoidal integral of a random walk over dt
         b0 = self._bias
         self._bias = b0 + n.gyro_bias_random_walk * math.sqrt(dt) * z[0]

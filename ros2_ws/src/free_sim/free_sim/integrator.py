@@ -44,7 +44,8 @@ def _as_state(state) -> Tuple[float, float, float, float]:
     try:
         vals = tuple(float(x) for x in np.asarray(state, dtype=float).reshape(-1))
     except (TypeError, ValueError):
-        raise ValueError(f'state must be 4 numbers [s, phi, s_dot, phi_dot], got {state!r}') from None
+        raise ValueError(f'state must be 4 numbers [s, phi, s_dot, phi_dot], '
+                         f'got {state!r}') from None
     if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
         raise ValueError(f'state must be 4 finite numbers [s, phi, s_dot, phi_dot], got {state!r}')
     return vals

@@ -106,7 +106,7 @@ def static_equilibrium(p: FreeParams, pressure: float,
 
     RuntimeError if there is none: as the fibres unwind, r of Eq. (2.2) grows and the
     pressure moment outgrows k_t·φ, so above ``critical_pressure(p)`` the lumped model has
-    no equilibrium (rotation runs away) -- e.g. ≈ 7.4 psi for thesis_sec6_2_40deg.
+    no equilibrium (rotation runs away) -- ≈ 48 kPa (7.0 psi) for thesis_sec6_2_40deg.
     """
     _need_stiffness(p, 'et')
     P = float(pressure)
@@ -153,7 +153,7 @@ def critical_pressure(p: FreeParams, p_max: float = 1e6, rtol: float = 1e-6) -> 
 
 
 def linear_state_space(p: FreeParams, operating_pressure: Optional[float] = None):
-    """Open-loop linear plant (A, B, C, D): states [s, φ, ṡ, φ̇], input P (Pa), outputs [s, φ].
+    """Open-loop linear plant (A, B, C, D): states [s, φ, ṡ, φ̇], input P (Pa), outputs s, φ.
 
     ``operating_pressure=None`` -> the thesis linearisation about s = φ = 0, Eqs. (3.16),
     (3.17) without the controller (F_l, M_l are constant disturbances, not in B):

@@ -18,6 +18,7 @@ from typing import Any, Dict, List, Mapping, Optional
 PARAMS_FILE = 'free_params.yaml'
 _OPTIONAL = ('end_cap_inertia', 'external_force')
 _IGNORED_KEYS = ('description',)
+_BOTH_ANGLES = 'give either winding_angle (rad) or winding_angle_deg, not both'
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,8 @@ class FreeParams:
             v = getattr(self, f.name)
             if v is None and f.name in _OPTIONAL:
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) and not hasattr(v, '__float__'):
+            numeric = isinstance(v, (int, float)) or hasattr(v, '__float__')
+            if isinstance(v, bool) or not numeric:
                 raise ValueError(f'FreeParams.{f.name} must be a number, got {v!r}')
             object.__setattr__(self, f.name, float(v))
         self.validate()
@@ -122,7 +124,7 @@ class FreeParams:
                 continue
             if key == 'winding_angle_deg':
                 if 'winding_angle' in d:
-                    raise ValueError('give either winding_angle (rad) or winding_angle_deg, not both')
+                    raise ValueError(_BOTH_ANGLES)
                 kw['winding_angle'] = math.radians(_number(key, value))
             elif key in names:
                 kw[key] = value
@@ -142,7 +144,7 @@ class FreeParams:
         """Copy with some fields changed (validated); accepts ``winding_angle_deg`` too."""
         if 'winding_angle_deg' in changes:
             if 'winding_angle' in changes:
-                raise ValueError('give either winding_angle (rad) or winding_angle_deg, not both')
+                raise ValueError(_BOTH_ANGLES)
             changes['winding_angle'] = math.radians(_number('winding_angle_deg',
                                                             changes.pop('winding_angle_deg')))
         return dataclasses.replace(self, **changes)
@@ -161,7 +163,8 @@ def default_params_path() -> str:
     candidates = []
     try:  # lazily: the pure model must import without ROS
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory('free_sim'), 'config', PARAMS_FILE))
+        share = get_package_share_directory('free_sim')
+        candidates.append(os.path.join(share, 'config', PARAMS_FILE))
     except Exception:  # ImportError, PackageNotFoundError (a LookupError), ...
         pass
     candidates.append(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -179,7 +182,8 @@ def _load_sets(path: Optional[str]) -> Dict[str, Any]:
         doc = yaml.safe_load(fh) or {}
     sets = doc.get('parameter_sets') if isinstance(doc, dict) else None
     if not isinstance(sets, dict):
-        raise ValueError(f'{path}: expected a top-level mapping "parameter_sets: {{name: {{...}}}}"')
+        raise ValueError(f'{path}: expected a top-level mapping '
+                         '"parameter_sets: {name: {...}}"')
     return sets
 
 
@@ -195,7 +199,8 @@ def load_parameter_set(name: str, path: Optional[str] = None) -> FreeParams:
     """
     sets = _load_sets(path)
     if name not in sets:
-        raise KeyError(f'unknown FREE parameter set {name!r}; available: {", ".join(sets) or "(none)"}')
+        raise KeyError(f'unknown FREE parameter set {name!r}; '
+                       f'available: {", ".join(sets) or "(none)"}')
     try:
         return FreeParams.from_dict(sets[name])
     except ValueError as exc:

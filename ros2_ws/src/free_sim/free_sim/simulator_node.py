@@ -19,8 +19,6 @@ Clock modes
 import math
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -29,8 +27,10 @@ from std_msgs.msg import Bool
 
 from free_sim import contract
 from free_sim.imu_model import ImuModel, ImuNoise
-from free_sim.model import FreeModel, load_parameter_set
-from free_sim.msgs import fluid_pressure, joint_state, stamp_from_ns, stamp_to_ns
+from free_sim.model import FreeModel, ModelDomainError, load_parameter_set
+from free_sim.cdr import (CdrError, JointStateEncoder, decode_fluid_pressure, encode_clock,
+                          encode_fluid_pressure, encode_imu)
+from free_sim.node_main import run_node
 from free_sim.param_utils import declare
 from free_sim.regulator import RegulatorModel
 
@@ -63,6 +63,9 @@ class SimulatorNode(Node):
         self.start_paused = declare(self, 'start_paused', False, 'wait for sim/run before the first step')
         self.duration = declare(self, 'duration', 0.0, 'stop stepping after this much sim time (0: never), s',
                                 lo=0.0, hi=1e7)
+        self.clock_period = declare(self, 'clock_period', 0.01,
+                                    'lockstep: publish /clock at most every this much sim time, s '
+                                    '(messages carry exact stamps; /clock only drives timers)', lo=0.0, hi=1.0)
         self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
                                            'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0)
 
@@ -76,7 +79,12 @@ class SimulatorNode(Node):
         self.pub_imu = self.create_publisher(Imu, contract.IMU, q)
         self.pub_state = self.create_publisher(JointState, contract.SIM_STATE, q)
         self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
-        self.create_subscription(FluidPressure, contract.PRESSURE_CMD, self._on_command, q)
+        # hot path: raw CDR in and out (free_sim.cdr; rclpy message objects cost 40-90 µs each)
+        self.create_subscription(FluidPressure, contract.PRESSURE_CMD, self._on_command, q, raw=True)
+        self._frame = self.imu_frame_id.encode()
+        self._enc_state = JointStateEncoder(b'', [contract.JOINT_EXTENSION, contract.JOINT_ROTATION])
+        self._enc_ext = JointStateEncoder(b'', [contract.JOINT_EXTENSION])
+        self.model_faults = 0
 
         self.dt_ns = int(round(1e9 / self.step_rate))
         self.dt = self.dt_ns * 1e-9
@@ -93,6 +101,7 @@ class SimulatorNode(Node):
                 Clock, '/clock', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
             self.waiting_for = None
             self.wait_started = None
+            self.clock_every = max(1, int(round(self.clock_period / self.dt))) if self.clock_period > 0 else 1
             self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
         else:
             self.last_command_time = None
@@ -111,7 +120,7 @@ class SimulatorNode(Node):
             if self.running:
                 self._publish_sample()
             else:  # give sim-time nodes a defined time while paused
-                self.pub_clock.publish(Clock(clock=stamp_from_ns(0)))
+                self.pub_clock.publish(encode_clock(0, 0))
 
     # ---------------------------------------------------------------- common
     def _on_run(self, msg: Bool):
@@ -123,8 +132,7 @@ class SimulatorNode(Node):
         elif not msg.data:
             self.running = False
 
-    def _accept_command(self, msg: FluidPressure):
-        p = msg.fluid_pressure
+    def _accept_command(self, p: float):
         if not math.isfinite(p):
             self.rejected_commands += 1
             self.get_logger().warn(f'non-finite pressure_cmd rejected ({self.rejected_commands} so far)',
@@ -135,45 +143,43 @@ class SimulatorNode(Node):
 
     def _publish_sample(self):
         t_ns = self.k * self.dt_ns
-        stamp = stamp_from_ns(t_ns)
-        if self.clock_mode == 'lockstep':
-            self.pub_clock.publish(Clock(clock=stamp))
-        self._publish_sensors(stamp, imu=True)
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        if self.k % self.clock_every == 0:
+            self.pub_clock.publish(encode_clock(sec, nsec))
+        self._publish_sensors(sec, nsec, imu=True)
         if self.clock_mode == 'lockstep':
             self.waiting_for = t_ns
             self.wait_started = self.get_clock().now()
 
-    def _publish_sensors(self, stamp, imu: bool):
+    def _publish_sensors(self, sec: int, nsec: int, imu: bool):
         s, phi, s_dot, phi_dot = (float(x) for x in self.model.state)
-        self.pub_pressure.publish(fluid_pressure(stamp, self.regulator.pressure, 'regulator'))
+        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', self.regulator.pressure))
         if imu:
             s_dd, phi_dd = self.model.last_accelerations
-            sample = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
-                                      else self.dt * self.imu_every)
-            self.pub_imu.publish(self._imu_msg(stamp, sample))
-        self.pub_state.publish(joint_state(
-            stamp, [contract.JOINT_EXTENSION, contract.JOINT_ROTATION], [s, phi], [s_dot, phi_dot],
-            [self.model.current_radius, self.model.current_fiber_angle]))
-        self.pub_ext.publish(joint_state(stamp, [contract.JOINT_EXTENSION], [s], [s_dot]))
-
-    def _imu_msg(self, stamp, sample) -> Imu:
-        msg = Imu()
-        msg.header.stamp = stamp
-        msg.header.frame_id = self.imu_frame_id
-        w, x, y, z = sample.orientation
-        msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z = w, x, y, z
-        gx, gy, gz = sample.angular_velocity
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = gx, gy, gz
-        ax, ay, az = sample.linear_acceleration
-        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = ax, ay, az
-        msg.orientation_covariance = list(sample.orientation_covariance)
-        msg.angular_velocity_covariance = list(sample.angular_velocity_covariance)
-        msg.linear_acceleration_covariance = list(sample.linear_acceleration_covariance)
-        return msg
+            x = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
+                                 else self.dt * self.imu_every)
+            w, qx, qy, qz = x.orientation
+            self.pub_imu.publish(encode_imu(
+                sec, nsec, self._frame, (qx, qy, qz, w), x.orientation_covariance, x.angular_velocity,
+                x.angular_velocity_covariance, x.linear_acceleration, x.linear_acceleration_covariance))
+        # effort carries radius r (m) and fiber angle γ (rad) of Eqs. (2.1)/(2.2)
+        self.pub_state.publish(self._enc_state.encode(
+            sec, nsec, (s, phi), (s_dot, phi_dot), (self.model.current_radius, self.model.current_fiber_angle)))
+        self.pub_ext.publish(self._enc_ext.encode(sec, nsec, (s,), (s_dot,)))
 
     def _advance(self):
         p = self.regulator.step(self.command, self.dt)
-        self.model.step(p, self.dt)
+        try:
+            self.model.step(p, self.dt)
+        except ModelDomainError as exc:
+            # the lumped model has no equilibrium here (fibres unwinding, thesis Eq. 2.2
+            # singularity): behave like a burst FREE — vent, keep the node and the recording.
+            self.model_faults += 1
+            self.get_logger().error(f'FREE model left its domain at {p:.0f} Pa: {exc}; venting',
+                                    throttle_duration_sec=1.0)
+            self.regulator.reset(0.0)
+            self.command = 0.0
+            self.model.reset(state=[self.model.state[0], self.model.state[1], 0.0, 0.0], time=self.model.time)
         self.k += 1
 
     def _done(self) -> bool:
@@ -185,21 +191,27 @@ class SimulatorNode(Node):
         return False
 
     # ---------------------------------------------------------------- lockstep
-    def _on_command(self, msg: FluidPressure):
+    def _on_command(self, raw: bytes):
+        try:
+            sec, nsec, p = decode_fluid_pressure(raw)
+        except CdrError as exc:
+            self.rejected_commands += 1
+            self.get_logger().warn(f'malformed pressure_cmd dropped: {exc}', throttle_duration_sec=1.0)
+            return
         if self.clock_mode != 'lockstep':
-            if self._accept_command(msg):
+            if self._accept_command(p):
                 self.last_command_time = self.get_clock().now()
             return
         if self.waiting_for is None or not self.running:
             return
-        t_ns = stamp_to_ns(msg.header.stamp)
-        if t_ns != self.waiting_for:
+        if sec * 1_000_000_000 + nsec != self.waiting_for:
             self.stale_commands += 1
             return
-        self._accept_command(msg)  # a rejected (NaN) command keeps the previous one
+        self._accept_command(p)  # a rejected (NaN) command keeps the previous one
         self.waiting_for = None
         self._advance()
-        if self._done():
+        if self._done():  # final /clock = end time, so sim-time listeners see the end
+            self.pub_clock.publish(encode_clock(*divmod(self.k * self.dt_ns, 1_000_000_000)))
             return
         self._publish_sample()
 
@@ -223,26 +235,12 @@ class SimulatorNode(Node):
                 self.watchdog_trips += 1
                 self.get_logger().warn('command watchdog: no pressure_cmd, venting to 0 Pa')
         self._advance()
-        self._publish_sensors(now.to_msg(), imu=(self.k % self.imu_every == 0))
+        sec, nsec = divmod(now.nanoseconds, 1_000_000_000)
+        self._publish_sensors(sec, nsec, imu=(self.k % self.imu_every == 0))
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, KeyError) as exc:  # bad parameters: clear message, no traceback
-        print(f'simulator: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(SimulatorNode, 'simulator', args)
 
 
 if __name__ == '__main__':

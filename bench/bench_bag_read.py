@@ -1,0 +1,232 @@
+#!/usr/bin/env python3
+"""Benchmark: extracting the control topics of a long 500 Hz recording (issue 4, "Speed").
+
+Generates a synthetic bag (default 10 minutes of 500 Hz control: pressure_cmd, pressure,
+imu/data, rotation, reference -- 2500 messages/s, written with rosbags like the recorder)
+and times, in the same run and on the same (page-cached) file:
+
+  floor    raw read of the storage file (16 MiB blocks) -- nothing can be faster
+  iterate  rosbags Reader.messages() without deserialising (reference point)
+  plain    rosbags Reader + typestore.deserialize_cdr per message, fields into numpy
+           arrays -- "the plain approach" of the issue
+  bagio    free_bringup.bagio.read_bag(topics) -- the report path
+
+The one-hour figures are the measured ones scaled by 60/minutes (all four methods are
+linear in the number of messages).  ``run()`` returns a dict; the script prints a table
+and, with ``--markdown FILE``, writes the table into FILE between marker comments.
+
+    .venv/bin/python bench/bench_bag_read.py [--minutes 10] [--storage mcap|sqlite3|both]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ('free_bringup', 'free_sim', 'free_control'):
+    p = ROOT / 'ros2_ws' / 'src' / pkg
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+from free_bringup import bagio, synthbag  # noqa: E402
+
+RATE = 500.0
+TOPICS = ['/free0/pressure_cmd', '/free0/pressure', '/free0/imu/data', '/free0/rotation', '/free0/reference']
+MARK_BEGIN = '<!-- bench_bag_read:begin -->'
+MARK_END = '<!-- bench_bag_read:end -->'
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ''
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import rosbags
+    return {'nproc': os.cpu_count(), 'cpu': cpu, 'python': platform.python_version(),
+            'numpy': np.__version__, 'rosbags': getattr(rosbags, '__version__', '0.11.9'),
+            'platform': platform.platform()}
+
+
+def generate(path: Path, minutes: float, storage: str) -> dict:
+    n = int(round(minutes * 60 * RATE))
+    t = np.arange(n) / RATE
+    phi = 0.8 * np.sin(0.5 * t) + 0.01 * np.sin(37 * t)
+    phid = 0.4 * np.cos(0.5 * t)
+    p = 2e4 * (1.0 + np.sin(0.5 * t))
+    t0 = time.perf_counter()
+    synthbag.write_series_bag(path, storage=storage, metadata={'experiment': 'bench', 'channel': 0},
+                              pressure_cmd=(t, p), pressure=(t, p * 0.98), imu=(t, phi, phid),
+                              rotation=(t, phi, phid), reference=(t, phi, 0 * phid))
+    return {'messages': 5 * n, 'seconds': time.perf_counter() - t0, 'duration_s': n / RATE}
+
+
+def floor_read(path: Path) -> float:
+    files = [f for f in path.iterdir() if f.suffix in ('.mcap', '.db3')]
+    t0 = time.perf_counter()
+    total = 0
+    for f in files:
+        with open(f, 'rb', buffering=0) as fh:
+            while True:
+                b = fh.read(16 << 20)
+                if not b:
+                    break
+                total += len(b)
+    return time.perf_counter() - t0
+
+
+def rosbags_iterate(path: Path) -> float:
+    from rosbags.rosbag2 import Reader
+    t0 = time.perf_counter()
+    n = 0
+    with Reader(path) as r:
+        conns = [c for c in r.connections if c.topic in TOPICS]
+        for _ in r.messages(connections=conns):
+            n += 1
+    return time.perf_counter() - t0
+
+
+def plain(path: Path) -> tuple[float, dict]:
+    """rosbags Reader + typestore.deserialize_cdr per message, into numpy arrays."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t0 = time.perf_counter()
+    cols: dict = {t: {} for t in TOPICS}
+    with Reader(path) as r:
+        conns = [c for c in r.connections if c.topic in TOPICS]
+        for conn, _, raw in r.messages(connections=conns):
+            m = ts.deserialize_cdr(raw, conn.msgtype)
+            c = cols[conn.topic]
+            c.setdefault('stamp', []).append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+            if conn.msgtype.endswith('FluidPressure'):
+                c.setdefault('fluid_pressure', []).append(m.fluid_pressure)
+            elif conn.msgtype.endswith('Imu'):
+                o, w = m.orientation, m.angular_velocity
+                c.setdefault('orientation', []).append((o.x, o.y, o.z, o.w))
+                c.setdefault('angular_velocity', []).append((w.x, w.y, w.z))
+            else:
+                c.setdefault('position', []).append(m.position[0])
+                c.setdefault('velocity', []).append(m.velocity[0])
+    out = {t: {k: np.asarray(v) for k, v in c.items()} for t, c in cols.items()}
+    return time.perf_counter() - t0, out
+
+
+def fast(path: Path) -> tuple[float, object]:
+    t0 = time.perf_counter()
+    bag = bagio.read_bag(path, TOPICS)
+    return time.perf_counter() - t0, bag
+
+
+def check_equal(ref: dict, bag) -> None:
+    for t in TOPICS:
+        td = bag[t]
+        assert np.array_equal(ref[t]['stamp'], td.stamp), t
+        if 'fluid_pressure' in ref[t]:
+            assert np.array_equal(ref[t]['fluid_pressure'], td['fluid_pressure']), t
+        elif 'orientation' in ref[t]:
+            assert np.array_equal(ref[t]['orientation'][:, 2], td['orientation.z']), t
+        else:
+            assert np.array_equal(ref[t]['position'], td['rotation']), t
+
+
+def run(minutes: float = 10.0, storage: str = 'mcap', repeat: int = 1, workdir: str | None = None,
+        keep: bool = False) -> dict:
+    bagio.typestore()
+    tmp = Path(tempfile.mkdtemp(prefix='bench-bag-', dir=workdir))
+    path = tmp / 'bag'
+    try:
+        gen = generate(path, minutes, storage)
+        size = sum(f.stat().st_size for f in path.iterdir())
+        res = {'machine': machine(), 'storage': storage, 'minutes': minutes, 'rate_hz': RATE, 'topics': TOPICS,
+               'messages': gen['messages'], 'size_bytes': size, 'generate_s': gen['seconds']}
+        floor_read(path)  # warm the page cache for everybody
+        timings = {k: [] for k in ('floor', 'iterate', 'plain', 'bagio')}
+        ref = bag = None
+        for _ in range(max(1, repeat)):
+            timings['floor'].append(floor_read(path))
+            timings['iterate'].append(rosbags_iterate(path))
+            dt, ref = plain(path)
+            timings['plain'].append(dt)
+            dt, bag = fast(path)
+            timings['bagio'].append(dt)
+        check_equal(ref, bag)
+        scale = 60.0 / minutes
+        for k, v in timings.items():
+            best = min(v)
+            res[k] = {'seconds': best, 'us_per_msg': best / gen['messages'] * 1e6,
+                      'mb_per_s': size / best / 1e6, 'one_hour_s': best * scale}
+        res['ratio_plain_over_bagio'] = res['plain']['seconds'] / res['bagio']['seconds']
+        res['ratio_bagio_over_floor'] = res['bagio']['seconds'] / res['floor']['seconds']
+        res['equal'] = True
+        return res
+    finally:
+        if not keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def format_result(r: dict) -> str:
+    m = r['machine']
+    lines = [f'bag read benchmark: {r["minutes"]:g} min of 500 Hz control ({len(r["topics"])} topics, '
+             f'{r["messages"]} messages, {r["size_bytes"] / 1e6:.0f} MB, {r["storage"]}); '
+             f'one-hour figures scaled x{60 / r["minutes"]:g}',
+             f'machine: {m["nproc"]} cores, {m["cpu"]}, Python {m["python"]}, numpy {m["numpy"]}, '
+             f'rosbags {m["rosbags"]}',
+             '',
+             '| method | time (s) | µs/message | MB/s | one hour (s) |',
+             '|---|---:|---:|---:|---:|']
+    names = {'floor': 'raw file read (floor, page cache)', 'iterate': 'rosbags Reader, no deserialize',
+             'plain': 'rosbags Reader + deserialize_cdr (plain)', 'bagio': 'free_bringup.bagio.read_bag'}
+    for k in ('floor', 'iterate', 'plain', 'bagio'):
+        x = r[k]
+        lines.append(f'| {names[k]} | {x["seconds"]:.3f} | {x["us_per_msg"]:.3f} | {x["mb_per_s"]:.0f} | '
+                     f'{x["one_hour_s"]:.1f} |')
+    lines += ['', f'bagio is {r["ratio_plain_over_bagio"]:.1f}x faster than the plain approach and '
+                  f'{r["ratio_bagio_over_floor"]:.1f}x the raw-read floor; results identical: {r["equal"]}']
+    return '\n'.join(lines)
+
+
+def write_markdown(path: Path, text: str) -> None:
+    block = f'{MARK_BEGIN}\n## Bag extraction (bench/bench_bag_read.py)\n\n{text}\n{MARK_END}\n'
+    old = path.read_text() if path.exists() else '# Benchmarks\n\n'
+    if MARK_BEGIN in old and MARK_END in old:
+        a = old.index(MARK_BEGIN)
+        b = old.index(MARK_END) + len(MARK_END)
+        new = old[:a] + block.rstrip('\n') + old[b:]
+    else:
+        new = old.rstrip('\n') + '\n\n' + block
+    path.write_text(new)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--minutes', type=float, default=10.0)
+    ap.add_argument('--storage', choices=['mcap', 'sqlite3', 'both'], default='mcap')
+    ap.add_argument('--repeat', type=int, default=1, help='repetitions (best time is reported)')
+    ap.add_argument('--workdir', help='directory for the temporary bag (default: system temp)')
+    ap.add_argument('--markdown', help='write the tables into this Markdown file (between markers)')
+    a = ap.parse_args(argv)
+    texts = []
+    for st in (['mcap', 'sqlite3'] if a.storage == 'both' else [a.storage]):
+        r = run(a.minutes, st, a.repeat, a.workdir)
+        texts.append(format_result(r))
+        print(texts[-1], flush=True)
+        print()
+    if a.markdown:
+        write_markdown(Path(a.markdown), '\n\n'.join(texts))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

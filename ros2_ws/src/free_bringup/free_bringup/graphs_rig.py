@@ -1,0 +1,123 @@
+"""The ``rig`` and ``module`` node graphs (thesis ch. 5 apparatus), as :class:`NodeSpec` lists.
+
+``rig`` — one FREE on channel ``channel`` (default 0):
+    regulator_driver (managed node, ``autostart``) + one IMU driver in ``/free<ch>`` +
+    free_control's controller in ``/free<ch>`` + the recorder (unless ``record: false``).
+``module`` — four FREEs (thesis Sec. 4.8 / 5.3 module VI):
+    regulator_driver for channels 0–3 + the IMU driver in ``/module`` + module_commander in
+    ``/module`` + the recorder.
+
+Config keys (a YAML such as ``config/rig_bucknell.yaml`` / ``config/rig_simulated.yaml``):
+
+``rig_run``      true on real hardware: the regulator refuses the simulated DAQ backend
+                 and an emulated IMU is refused here (stand-ins never fake a rig run)
+``channel``      bench channel of the ``rig`` graph (0–3)
+``regulator``    ROS parameters of ``regulator_driver`` (``channels`` is set by the graph)
+``imu``          ``driver`` (razor | bno055 | vmu931 | arduino), ``parameters`` (ROS
+                 parameters of that driver), optional ``emulator`` (ROS parameters of
+                 ``imu_emulator``, a pty stand-in of the device; ``port: auto`` picks a
+                 unique pty symlink path per launch)
+``controller``   ROS parameters of the controller (``rig``)
+``module``       ROS parameters of module_commander (``module``)
+``recorder``     ROS parameters of the recorder; ``record`` (default true)
+``use_sim_time`` default false (the rig runs on wall time)
+
+No rclpy here.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import uuid
+
+from free_bringup.graphs import NodeSpec, _merged, _ns
+
+IMU_DRIVERS = {'razor': 'razor_imu', 'bno055': 'bno055_imu', 'vmu931': 'vmu931_imu',
+               'arduino': 'arduino_bridge'}
+MODULE_NAMESPACE = '/module'
+
+
+def _common(cfg: dict) -> dict:
+    return {'use_sim_time': bool(cfg.get('use_sim_time', False))}
+
+
+def _regulator(cfg: dict, channels) -> NodeSpec:
+    params = _merged({'rig_run': bool(cfg.get('rig_run', False))}, cfg.get('regulator'))
+    params['channels'] = [int(c) for c in channels]
+    params['autostart'] = True          # no lifecycle manager in the launcher
+    params['rig_run'] = bool(cfg.get('rig_run', False))
+    return NodeSpec('free_drivers', 'regulator_driver', 'regulator', '', params)
+
+
+def _auto_port() -> str:
+    d = os.path.join(tempfile.gettempdir(), f'free_bench-{os.getuid()}')
+    return os.path.join(d, f'ttyIMU-{os.getpid()}-{uuid.uuid4().hex[:8]}')
+
+
+def _imu(cfg: dict, namespace: str) -> list:
+    imu = dict(cfg.get('imu') or {})
+    kind = imu.get('driver', 'bno055')
+    if kind not in IMU_DRIVERS:
+        raise ValueError(f'imu.driver must be one of {sorted(IMU_DRIVERS)}, got {kind!r}')
+    params = _merged({}, imu.get('parameters'))
+    emu = imu.get('emulator')
+    specs = []
+    if emu:
+        if cfg.get('rig_run'):
+            raise ValueError('rig_run is true but imu.emulator is set: an emulated IMU is a '
+                             'stand-in and cannot be part of a rig run')
+        if params.get('port', 'auto') == 'auto':
+            params['port'] = _auto_port()
+        eparams = _merged({'device': kind}, emu if isinstance(emu, dict) else {})
+        eparams['link_path'] = params['port']
+        eparams['device'] = kind
+        specs.append(NodeSpec('free_drivers', 'imu_emulator', 'imu_emulator', namespace, eparams))
+    elif params.get('port') == 'auto':
+        raise ValueError("imu.parameters.port 'auto' only makes sense with imu.emulator")
+    params.setdefault('use_sim_time', _common(cfg)['use_sim_time'])
+    specs.append(NodeSpec('free_drivers', IMU_DRIVERS[kind], IMU_DRIVERS[kind], namespace, params))
+    return specs
+
+
+def _recorder(cfg: dict) -> list:
+    if not cfg.get('record', True):
+        return []
+    return [NodeSpec('free_bringup', 'recorder', 'recorder', '', _merged(_common(cfg), cfg.get('recorder')))]
+
+
+def rig_graph(cfg: dict) -> list[NodeSpec]:
+    """Regulator driver + IMU driver (+ emulator) + controller (+ recorder) for one FREE."""
+    ch = int(cfg.get('channel', 0))
+    if not 0 <= ch <= 3:
+        raise ValueError(f'channel must be 0..3, got {ch}')
+    ns = _ns(ch)
+    specs = [_regulator(cfg, [ch])]
+    specs += _imu(cfg, ns)
+    specs.append(NodeSpec('free_control', 'controller', 'controller', ns,
+                          _merged(_common(cfg), cfg.get('controller'))))
+    specs += _recorder(cfg)
+    return specs
+
+
+def module_graph(cfg: dict) -> list[NodeSpec]:
+    """Regulator driver (4 channels) + IMU driver + module commander (+ recorder)."""
+    mod = _merged({}, cfg.get('module'))
+    chans = [int(c) for c in mod.get('free_channels', [0, 1, 2, 3])]
+    if len(chans) != 4 or len(set(chans)) != 4 or not all(0 <= c <= 3 for c in chans):
+        raise ValueError(f'module.free_channels must be 4 distinct channels 0..3, got {chans}')
+    specs = [_regulator(cfg, sorted(chans))]
+    specs += _imu(cfg, MODULE_NAMESPACE)
+    mod.setdefault('use_sim_time', _common(cfg)['use_sim_time'])
+    mod['free_channels'] = chans
+    specs.append(NodeSpec('free_drivers', 'module_commander', 'module_commander', MODULE_NAMESPACE, mod))
+    specs += _recorder(cfg)
+    return specs
+
+
+RIG_GRAPHS = {'rig': rig_graph, 'module': module_graph}
+
+# graphs.py merges RIG_GRAPHS at its import; if this module was imported first that merge
+# saw a partially initialised module, so register here too (idempotent).
+from free_bringup import graphs as _graphs  # noqa: E402
+
+_graphs.GRAPHS.update(RIG_GRAPHS)

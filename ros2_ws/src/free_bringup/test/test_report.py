@@ -1,0 +1,120 @@
+"""report: metrics.json + plot.png from bags alone; damaged bags give partial reports or clear errors."""
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from free_bringup import bagio, report
+from free_bringup import synthbag as sb
+
+DEG = math.pi / 180
+PNG = b'\x89PNG\r\n\x1a\n'
+
+
+def test_step_run_report(step_run, tmp_path):
+    run_dir, run, meta = step_run
+    d = tmp_path / 'run'
+    shutil.copytree(run_dir, d)
+    m = report.report_run(d)
+    assert (d / 'metrics.json').is_file() and (d / 'plot.png').read_bytes()[:8] == PNG
+    js = json.loads((d / 'metrics.json').read_text())
+    assert js['experiment'] == 'fig6_16' and js['kind'] == 'steps' and js['partial'] is False
+    steps = js['steps']
+    assert [s['kind'] for s in steps] == ['step'] * 3
+    assert [s['target_rad'] for s in steps] == pytest.approx([50 * DEG, 20 * DEG, 80 * DEG])
+    assert [s['t_start_s'] for s in steps] == pytest.approx([0.0, 3.0, 6.0], abs=0.003)
+    for s in steps:   # the simulated PID reaches every set-point within 1°
+        assert s['reached'] and abs(s['steady_state_error_rad']) < 1 * DEG
+        assert 0 < s['rise_time_s'] < 2.0 and s['settling_time_1deg_s'] < 3.0
+        assert s['peak_pressure_cmd_pa'] <= meta['p_max'] + 1e-6
+    # the metrics agree with a direct computation on the simulated arrays
+    t, phi = run['t'], run['phi']
+    sel = (t >= 3.0) & (t <= 6.0)
+    n_tail = int(math.ceil(0.2 * sel.sum()))
+    assert steps[1]['steady_state_error_rad'] == pytest.approx(20 * DEG - phi[sel][-n_tail:].mean(), abs=1e-9)
+    assert steps[2]['peak_pressure_cmd_pa'] == pytest.approx(run['p_cmd'][t >= 6.0].max())
+    assert js['pressure']['cmd_within_p_max'] is True
+    assert js['pressure']['cmd_max_pa'] == pytest.approx(run['p_cmd'].max())
+    assert js['topics']['/free0/pressure']['rate_hz'] == pytest.approx(500.0, rel=1e-6)
+    table = report.format_table(m)
+    assert 'fig6_16 (steps)' in table and table.count(' step ') == 3 and 'within' in table
+
+
+def test_trajectory_run_with_wall_clock_stamps(traj_run, tmp_path):
+    run_dir, run, meta = traj_run
+    m = report.report_run(run_dir, out_dir=tmp_path / 'out')
+    assert (tmp_path / 'out' / 'metrics.json').exists()
+    assert m['time_zero_s'] == pytest.approx(1.7e9 + 0.25, abs=1e-3)
+    assert [s['kind'] for s in m['steps']] == ['move'] * 3
+    assert [s['t_start_s'] for s in m['steps']] == pytest.approx([0.0, 3.0, 6.0], abs=0.003)
+    assert [s['move_time_s'] for s in m['steps']] == pytest.approx([1.5] * 3, abs=0.005)
+    err = run['phi'] - run['ref']
+    assert m['tracking']['rms_error_rad'] == pytest.approx(np.sqrt(np.mean(err ** 2)), rel=1e-6)
+    assert m['tracking']['max_abs_error_rad'] == pytest.approx(np.max(np.abs(err)), rel=1e-6)
+    assert m['tracking']['max_abs_error_rad'] < 5 * DEG
+    assert all(s['tracking']['rms_error_rad'] < 2 * DEG for s in m['steps'])
+
+
+def test_report_on_a_bag_dir_writes_into_it(tmp_path):
+    t = np.arange(0, 2, 0.002)
+    ref = np.where(t < 0.5, 0.0, 0.4)
+    y = np.where(t < 0.5, 0.0, 0.4 * (1 - np.exp(-(t - 0.5) / 0.1)))
+    sb.write_series_bag(tmp_path / 'mybag', rotation=(t, y), reference=(t, ref), pressure_cmd=(t, 1e4 * y))
+    m = report.report_run(tmp_path / 'mybag')
+    assert (tmp_path / 'mybag' / 'metrics.json').exists()
+    (s,) = m['steps']
+    assert s['rise_time_s'] == pytest.approx(0.1 * math.log(9), abs=0.004)
+    assert s['overshoot_pct'] == 0.0
+    assert m['pressure'].get('p_max_pa') is None   # no run metadata: nothing claimed
+
+
+def test_truncated_bag_gives_partial_report(step_run, tmp_path):
+    run_dir, _, _ = step_run
+    d = tmp_path / 'run'
+    (d / 'bag').mkdir(parents=True)
+    f = next((run_dir / 'bag').glob('*.mcap'))
+    data = f.read_bytes()
+    (d / 'bag' / f.name).write_bytes(data[:int(len(data) * 0.55)])   # killed mid-run, no metadata.yaml
+    m = report.report_run(d)
+    assert m['partial'] is True and any('metadata.yaml missing' in w for w in m['warnings'])
+    assert m['experiment'] is None or m['experiment'] == 'fig6_16'
+    assert 2 <= len(m['steps']) <= 3       # the first steps are there
+    assert m['steps'][0]['reached']
+    assert '[PARTIAL' in report.format_table(m)
+    assert json.loads((d / 'metrics.json').read_text())['partial'] is True
+
+
+def test_partial_report_takes_run_metadata_from_run_yaml(step_run, tmp_path):
+    import yaml
+    run_dir, _, meta = step_run
+    d = tmp_path / 'run'
+    (d / 'bag').mkdir(parents=True)
+    f = next((run_dir / 'bag').glob('*.mcap'))
+    (d / 'bag' / f.name).write_bytes(f.read_bytes()[:len(f.read_bytes()) // 2])
+    (d / 'run.yaml').write_text(yaml.safe_dump({'experiment': 'fig6_16', 'metadata': meta}))
+    m = report.report_run(d)
+    assert m['experiment'] == 'fig6_16' and m['pressure']['p_max_pa'] == pytest.approx(meta['p_max'])
+
+
+def test_unreadable_bag_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / 'run' / 'bag').mkdir(parents=True)
+    (tmp_path / 'run' / 'bag' / 'bag.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x01' + b'\x00' * 3)
+    with pytest.raises(bagio.BagError):
+        report.report_run(tmp_path / 'run')
+    assert report.main([str(tmp_path / 'run')]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('report: ') and 'Traceback' not in err
+    assert report.main([str(tmp_path / 'nothing-here')]) == 1
+
+
+def test_main_prints_table_and_json(step_run, tmp_path, capsys):
+    run_dir, _, _ = step_run
+    assert report.main([str(run_dir), '--out', str(tmp_path), '--no-plot']) == 0
+    out = capsys.readouterr().out
+    assert 'fig6_16' in out and 'metrics:' in out
+    assert not (tmp_path / 'plot.png').exists()
+    assert report.main([str(run_dir), '--out', str(tmp_path), '--json', '--no-plot']) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert len(js['steps']) == 3

@@ -1,0 +1,131 @@
+"""Hand-rolled CDR (XCDR1, little endian) for the bench's hot-path messages.
+
+rclpy's message classes cost 40-90 µs per Imu to build, serialize or deserialize on the
+bench machine; packing the same bytes with ``struct`` costs a few µs.  The simulator
+and controller publish and subscribe *raw* on their kHz paths with these functions; the
+unit tests check them byte for byte against ``rclpy.serialization``.  Layouts follow the
+ROS 2 IDL of sensor_msgs/FluidPressure, Imu, JointState and rosgraph_msgs/Clock.
+
+Alignment in CDR is relative to the start of the payload (after the 4-byte
+encapsulation header ``00 01 00 00``).
+"""
+from __future__ import annotations
+
+import struct
+
+ENCAPSULATION = b'\x00\x01\x00\x00'
+_I = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+_D = struct.Struct('<d')
+
+
+class CdrError(ValueError):
+    """Malformed or truncated CDR payload."""
+
+
+def _pad(n: int, align: int) -> int:
+    return (-n) % align
+
+
+def _header(sec: int, nanosec: int, frame_id: bytes) -> bytes:
+    """std_msgs/Header: stamp then frame_id (uint32 length incl. NUL, bytes, NUL)."""
+    return _STAMP.pack(sec, nanosec) + _I.pack(len(frame_id) + 1) + frame_id + b'\x00'
+
+
+def _aligned(body: bytes, align: int) -> bytes:
+    return body + b'\x00' * _pad(len(body), align)
+
+
+def encode_clock(sec: int, nanosec: int) -> bytes:
+    return ENCAPSULATION + _STAMP.pack(sec, nanosec)
+
+
+def encode_fluid_pressure(sec: int, nanosec: int, frame_id: bytes, pressure: float, variance: float = 0.0) -> bytes:
+    head = _aligned(_header(sec, nanosec, frame_id), 8)
+    return ENCAPSULATION + head + struct.pack('<dd', pressure, variance)
+
+
+_IMU_BODY = struct.Struct('<4d9d3d9d3d9d')
+
+
+def encode_imu(sec: int, nanosec: int, frame_id: bytes, q_xyzw, orientation_cov, gyro, gyro_cov,
+               accel, accel_cov) -> bytes:
+    head = _aligned(_header(sec, nanosec, frame_id), 8)
+    return ENCAPSULATION + head + _IMU_BODY.pack(*q_xyzw, *orientation_cov, *gyro, *gyro_cov,
+                                                 *accel, *accel_cov)
+
+
+class JointStateEncoder:
+    """Encoder for JointState messages with a fixed list of joint names.
+
+    The names part is packed once; each ``encode`` only packs stamp and the arrays.
+    """
+
+    def __init__(self, frame_id: bytes, names):
+        self.frame_id = frame_id
+        self.names = list(names)
+        names_part = _I.pack(len(self.names))
+        for n in self.names:
+            b = n.encode()
+            names_part = _aligned(names_part, 4) + _I.pack(len(b) + 1) + b + b'\x00'
+        self._names_part = names_part
+        # everything after the stamp is fixed up to the first array
+        self._fixed = _I.pack(len(frame_id) + 1) + frame_id + b'\x00'
+
+    def encode(self, sec: int, nanosec: int, position=(), velocity=(), effort=()) -> bytes:
+        out = bytearray(_STAMP.pack(sec, nanosec))
+        out += self._fixed
+        out += b'\x00' * _pad(len(out), 4)
+        out += self._names_part
+        for arr in (position, velocity, effort):
+            out += b'\x00' * _pad(len(out), 4)
+            out += _I.pack(len(arr))
+            if arr:
+                out += b'\x00' * _pad(len(out), 8)
+                out += struct.pack(f'<{len(arr)}d', *arr)
+        return ENCAPSULATION + bytes(out)
+
+
+# --------------------------------------------------------------------- decoding
+def _after_header(buf: bytes) -> tuple[int, int, int]:
+    """(sec, nanosec, offset in payload just after frame_id)."""
+    if len(buf) < 16 or buf[1] != 1:
+        raise CdrError('not a little-endian CDR message with a header')
+    sec, nsec = _STAMP.unpack_from(buf, 4)
+    (n,) = _I.unpack_from(buf, 12)
+    end = 8 + 4 + n  # payload offset after the string
+    if 4 + end > len(buf):
+        raise CdrError('truncated frame_id')
+    return sec, nsec, end
+
+
+def decode_stamp(buf: bytes) -> tuple[int, int]:
+    """header.stamp of any message that starts with a std_msgs/Header."""
+    if len(buf) < 12:
+        raise CdrError('truncated header')
+    return _STAMP.unpack_from(buf, 4)
+
+
+def decode_fluid_pressure(buf: bytes) -> tuple[int, int, float]:
+    """(sec, nanosec, fluid_pressure)."""
+    sec, nsec, off = _after_header(buf)
+    off += _pad(off, 8)
+    if 4 + off + 8 > len(buf):
+        raise CdrError('truncated FluidPressure')
+    return sec, nsec, _D.unpack_from(buf, 4 + off)[0]
+
+
+_IMU_HEAD = struct.Struct('<4d')
+_V3 = struct.Struct('<3d')
+
+
+def decode_imu(buf: bytes):
+    """(sec, nanosec, (qw, qx, qy, qz), (gx, gy, gz)) — the fields the controller uses."""
+    sec, nsec, off = _after_header(buf)
+    off += _pad(off, 8)
+    base = 4 + off
+    if base + _IMU_BODY.size > len(buf):
+        raise CdrError('truncated Imu')
+    qx, qy, qz, qw = _IMU_HEAD.unpack_from(buf, base)
+    gyro = _V3.unpack_from(buf, base + 13 * 8)
+    return sec, nsec, (qw, qx, qy, qz), gyro
