@@ -197,8 +197,17 @@ def format_result(r: dict) -> str:
     return '\n'.join(lines)
 
 
+NOTE = ('Re-run: `.venv/bin/python bench/bench_bag_read.py --minutes 10 --storage both --repeat 2 '
+        '--markdown docs/benchmarks.md`.  "Control topics" = pressure_cmd, pressure, imu/data, rotation, '
+        'reference at 500 Hz each; the one-hour column is the 10-minute measurement x6 (all methods are linear '
+        'in the message count; a 10-minute report incl. plot measured 2.5 s end to end).  The floor is a raw '
+        'read of the page-cached file; MCAP is read through mmap with vectorised CDR decoding, so what remains '
+        'above the floor is numpy gather work.  The sqlite3 path is bound by SQLite\'s own row scan (rosbags\' '
+        'iteration without deserialising costs about the same); MCAP is the recorder default.')
+
+
 def write_markdown(path: Path, text: str) -> None:
-    block = f'{MARK_BEGIN}\n## Bag extraction (bench/bench_bag_read.py)\n\n{text}\n{MARK_END}\n'
+    block = f'{MARK_BEGIN}\n## Bag extraction (bench/bench_bag_read.py)\n\n{text}\n\n{NOTE}\n{MARK_END}\n'
     old = path.read_text() if path.exists() else '# Benchmarks\n\n'
     if MARK_BEGIN in old and MARK_END in old:
         a = old.index(MARK_BEGIN)

@@ -16,6 +16,9 @@ fig6_17:
   setpoints_deg: [40.0, 10.0, 70.0]
   hold: 3.0
   move_time: 1.5
+  # These gains are only stable for control periods below ~1.06 ms on the Sec. 6.2 plant
+  # (sampled-loop analysis in free_control.tuning; the thesis simulated in continuous time).
+  rate: 2000.0
   controller: {kp: 17237.0, ki: 603290.0, kd: 0.0}
 fig6_18:
   aliases: [step-sequence-kd, fig6.18]
@@ -24,4 +27,5 @@ fig6_18:
   params_set: thesis_sec6_2_40deg
   setpoints_deg: [50.0, 20.0, 80.0]
   hold: 3.0
+  rate: 2000.0   # with K_d the sampled loop needs a period below ~0.62 ms
   controller: {kp: 17237.0, ki: 603290.0, kd: 1723.7}

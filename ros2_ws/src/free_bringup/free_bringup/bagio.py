@@ -445,6 +445,8 @@ class McapScan:
                     self._metadata_rec(self.mm, rr[1], rr[2])
             if not self.channels:  # schemas/channels only inside chunks: walk instead
                 raise ValueError('no channels in summary')
+            if not chunk_idx:      # unchunked file: messages are top-level records, walk them
+                raise ValueError('no chunk index')
         except (struct.error, ValueError, UnicodeDecodeError, IndexError):
             self.schemas.clear()
             self.channels.clear()
@@ -527,9 +529,6 @@ class McapScan:
                 break
             off = end
             self.good_end = off
-        for c in self.chunks:
-            if not c.index and c.complete:
-                pass  # walked lazily in _chunk_offsets
 
     def _truncated_at(self, off: int, last_chunk):
         self.truncated = True
@@ -1271,7 +1270,21 @@ class SqliteScan:
                 self._salvage(exc)
         return [r for r in self.rows if r[1] in wanted]
 
+    SQL_BATCH_ROWS = 200_000
+
     def segments(self, wanted: set) -> Iterator[dict]:
+        if self.rows is None and _apsw is not None and isinstance(self.db, _apsw.Connection):
+            try:
+                batches = self._concat_batches(wanted)
+            except (*_DB_ERRORS, ValueError) as exc:
+                if isinstance(exc, ValueError):
+                    batches = None          # unexpected result: use the row path
+                else:
+                    self._salvage(exc)
+                    batches = None
+            if batches is not None:
+                yield from batches
+                return
         rows = self._rows(wanted)
         if not rows:
             return
@@ -1284,13 +1297,42 @@ class SqliteScan:
         lens = np.fromiter(map(len, datas), dtype=np.int64, count=n)
         buf = _as_u8(b''.join(datas))
         del datas
+        yield self._batch(buf, tids, lts, lens)
+
+    @staticmethod
+    def _batch(buf, tids, lts, lens) -> dict:
         st = np.zeros(len(lens), dtype=np.int64)
         np.cumsum(lens[:-1], out=st[1:])
         batch = {}
         for cid in np.unique(tids):
             m = tids == cid
             batch[int(cid)] = Segment(buf, st[m], lens[m], lts[m])
-        yield batch
+        return batch
+
+    def _concat_batches(self, wanted: set) -> list:
+        """Let SQLite join the blobs (group_concat ... ORDER BY id, SQLite >= 3.44): one bytes
+        object and one numeric query per batch of rows instead of a Python tuple per message."""
+        if tuple(int(x) for x in _apsw.sqlite_lib_version().split('.')[:2]) < (3, 44):
+            return None
+        ids = ','.join(str(int(i)) for i in wanted) or '-1'
+        lo, hi = self.db.execute('SELECT min(id), max(id) FROM messages').fetchone()
+        if lo is None:
+            return []
+        out = []
+        dt = np.dtype([('tid', '<i8'), ('ts', '<i8'), ('ln', '<i8')])
+        for a in range(int(lo), int(hi) + 1, self.SQL_BATCH_ROWS):
+            b = a + self.SQL_BATCH_ROWS
+            where = f'topic_id IN ({ids}) AND id >= {a} AND id < {b}'
+            meta = np.fromiter(self.db.execute(f'SELECT topic_id, timestamp, length(data) FROM messages '
+                                               f'WHERE {where} ORDER BY id'), dtype=dt)
+            if meta.size == 0:
+                continue
+            (blob,) = self.db.execute(f"SELECT CAST(group_concat(data, x'' ORDER BY id) AS BLOB) FROM messages "
+                                      f'WHERE {where}').fetchone()
+            if blob is None or len(blob) != int(meta['ln'].sum()):
+                raise ValueError('group_concat result does not match the row lengths')
+            out.append(self._batch(_as_u8(blob), meta['tid'].copy(), meta['ts'].copy(), meta['ln'].copy()))
+        return out
 
     def _close_db(self):
         if self.db is not None:

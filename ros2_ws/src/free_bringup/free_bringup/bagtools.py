@@ -32,8 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import (BagError, BagReader, Conn, McapScan, SqliteScan, find_bag, parse_run_meta, read_bag,
-                    resolve_bag, typestore)
+from .bagio import BagError, BagReader, Conn, McapScan, read_bag, resolve_bag, typestore
 from .metrics import experiment_time_zero, interp, zoh
 
 

@@ -60,14 +60,16 @@ def build_config(exp: Experiment, args) -> dict:
     if args.graph == 'sim':
         cfg['simulator']['params_set'] = exp.params_set
         cfg['simulator']['duration'] = exp.duration + (0.0 if args.clock == 'lockstep' else 2.0)
-        if args.rate:
-            cfg['simulator']['step_rate'] = args.rate
-            cfg['simulator']['imu_rate'] = args.rate
-            cfg['controller']['rate'] = args.rate
         if args.imu_profile:
             cfg['simulator']['imu_profile'] = args.imu_profile
         if args.regulator:
             cfg['simulator']['regulator_profile'] = args.regulator
+    rate = args.rate or exp.rate
+    if rate:
+        cfg['controller']['rate'] = rate
+        if args.graph == 'sim':
+            cfg['simulator']['step_rate'] = rate
+            cfg['simulator']['imu_rate'] = rate
     cfg = apply_overrides(cfg, args.set)
     return cfg
 
@@ -170,8 +172,8 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
     (out / 'run.yaml').write_text(yaml.safe_dump({'experiment': exp.name, 'metadata': meta}, sort_keys=False))
     expected = [(f'{ns}/pressure_cmd', 'simulator')] if graph == 'sim' else []
     expected += [(f'{ns}/imu/data', 'controller'), (f'{ns}/rotation_trajectory', 'controller')]
-    expected += [(t, 'recorder') for t in next(s for s in specs if s.name == 'recorder').parameters['topics']
-                 if not t.endswith('rotation_setpoint')]
+    for rec in (s for s in specs if s.name == 'recorder'):
+        expected += [(t, 'recorder') for t in rec.parameters['topics'] if not t.endswith('rotation_setpoint')]
     orch = Orchestrator(ns, lockstep)
     runner = GraphRunner(specs, out / 'logs', echo=echo)
     try:

@@ -398,6 +398,10 @@ def _g(x) -> str:
 
 def params_yaml(name: str, base, base_name: str, identified: dict, regulator: dict | None, sources: dict) -> str:
     """A free_params.yaml-schema document with one set; fit quality as comments."""
+    if base is None:   # only the regulator was identified
+        lines = [f'# Regulator identified by `./free identify` on {_dt.datetime.now():%Y-%m-%d %H:%M}.']
+        lines += [f'#   {k}: {v}' for k, v in sources.items()]
+        return '\n'.join(lines) + '\n' + _regulator_yaml(regulator)
     d = base.to_dict()
     comments = {k: f'from base set {base_name}' for k in d}
     for key in ('k_e', 'k_t', 'c_e', 'c_t'):
@@ -418,16 +422,19 @@ def params_yaml(name: str, base, base_name: str, identified: dict, regulator: di
         k = 'winding_angle_deg' if key == 'winding_angle' else key
         entry = f'    {k}: {val}'
         lines.append(f'{entry:<46}# {comments[key]}')
-    if regulator:
-        lines += ['', '# free_sim.regulator.RegulatorModel keyword arguments (pressure_cmd -> pressure fit)',
-                  'regulator:']
-        for key in ('time_constant', 'ramp_rate'):
-            r = regulator[key]
-            q = f'R² {regulator["r2"]:.5f}, RMSE {regulator["rmse_pa"]:.3g} Pa over {regulator["samples"]} samples'
-            if key == 'ramp_rate' and not r.get('identifiable', True):
-                q += ' -- NOT identifiable from this data (no rate-limited step)'
-            entry = f'  {key}: {_g(r["value"])}'
-            lines.append(f'{entry:<46}# {q}')
+    return '\n'.join(lines) + '\n' + (_regulator_yaml(regulator) if regulator else '')
+
+
+def _regulator_yaml(regulator: dict) -> str:
+    lines = ['', '# free_sim.regulator.RegulatorModel keyword arguments (pressure_cmd -> pressure fit)',
+             'regulator:']
+    for key in ('time_constant', 'ramp_rate'):
+        r = regulator[key]
+        q = f'R² {regulator["r2"]:.5f}, RMSE {regulator["rmse_pa"]:.3g} Pa over {regulator["samples"]} samples'
+        if key == 'ramp_rate' and not r.get('identifiable', True):
+            q += ' -- NOT identifiable from this data (no rate-limited step)'
+        entry = f'  {key}: {_g(r["value"])}'
+        lines.append(f'{entry:<46}# {q}')
     return '\n'.join(lines) + '\n'
 
 
@@ -485,6 +492,8 @@ def identify(base_params, base_name: str = 'base', loading=None, sweep=None, vib
         r['quality'] = _quality(k, r)
     if not ident and reg is None:
         raise IdentifyError('nothing identified: give --loading, --sweep, --vibration and/or --regulator')
+    if ident and base_params is None:
+        raise IdentifyError('FREE parameters need a base parameter set (geometry, mass): give --params')
     result['yaml'] = params_yaml(name, base_params, base_name, ident, reg, result['sources'])
     result['name'] = name
     return result

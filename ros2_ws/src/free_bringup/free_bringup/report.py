@@ -99,6 +99,13 @@ def new_figure(ncols: int, nrows: int = 1, size=(15.0, 4.6)):
     return fig, axes
 
 
+def decimate(t, *xs, max_points: int = 20000):
+    """Every k-th sample so that at most ``max_points`` are plotted (long rig sessions)."""
+    t = np.asarray(t)
+    k = max(1, int(np.ceil(t.size / max_points)))
+    return (t[::k],) + tuple(np.asarray(x)[::k] for x in xs)
+
+
 def _psi_axis(ax):
     ax.secondary_yaxis('right', functions=(lambda p: p * PSI / 1000.0, lambda k: k * 1000.0 / PSI)) \
         .set_ylabel('kPa')
@@ -112,15 +119,16 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
     rot = rotation_signal(bag)
     ref = bag.topic('reference')
     if ref is not None and len(ref) and 'rotation' in ref:
-        ax_r.plot(ref.t - t0, np.degrees(ref['rotation']), color='red', lw=1.2, label='reference')
+        tr, xr = decimate(ref.t - t0, np.degrees(ref['rotation']))
+        ax_r.plot(tr, xr, color='red', lw=1.2, label='reference')
     if rot is not None:
-        ax_r.plot(rot[0] - t0, np.degrees(rot[1]), color='C0', lw=1.5, label=f'rotation ({rot[2].split("/")[-1]})')
+        ax_r.plot(*decimate(rot[0] - t0, np.degrees(rot[1])), color='C0', lw=1.5, label=f'measured ({rot[2]})')
     ax_r.set_xlabel('Time (s)')
     ax_r.set_ylabel('Rotation (°)')
     ax_r.legend(loc='best', fontsize=8)
     ext = extension_signal(bag)
     if ext is not None:
-        ax_s.plot(ext[0] - t0, ext[1] * 1000.0, color='C0', lw=1.5)
+        ax_s.plot(*decimate(ext[0] - t0, ext[1] * 1000.0), color='C0', lw=1.5)
     else:
         ax_s.text(0.5, 0.5, 'no elongation data', ha='center', va='center', transform=ax_s.transAxes)
     ax_s.set_xlabel('Time (s)')
@@ -129,7 +137,7 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
                          ('pressure', dict(color='C0', lw=1.5, label='pressure (measured)'))):
         sig = pressure_signal(bag, which)
         if sig is not None:
-            ax_p.plot(sig[0] - t0, sig[1] / PSI, **style)
+            ax_p.plot(*decimate(sig[0] - t0, sig[1] / PSI), **style)
     p_max = metrics.get('pressure', {}).get('p_max_pa')
     if p_max:
         ax_p.axhline(p_max / PSI, color='k', ls='--', lw=0.8, label='p_max')

@@ -30,11 +30,12 @@ class Experiment:
     duration: float = 0.0
     controller: dict = field(default_factory=dict)
     setpoints: list = field(default_factory=list)  # rad, for reports
+    rate: float | None = None          # control/sample rate the experiment needs, Hz
 
     def metadata(self) -> dict:
         return {'experiment': self.name, 'kind': self.kind, 'description': self.description,
                 'params_set': self.params_set, 'duration': self.duration,
-                'setpoints': self.setpoints,
+                'setpoints': self.setpoints, 'rate': self.rate,
                 'commands': [{'start': c.start, 'waypoints': [list(w) for w in c.waypoints]}
                              for c in self.commands]}
 
@@ -76,4 +77,5 @@ def from_config(name: str, entry: dict) -> Experiment:
     return Experiment(name=name, description=str(entry.get('description', '')), kind=kind,
                       params_set=str(entry.get('params_set', 'thesis_sec6_2_40deg')),
                       commands=cmds, duration=float(entry.get('duration', hold * len(sp))),
-                      controller=dict(entry.get('controller', {})), setpoints=sp)
+                      controller=dict(entry.get('controller', {})), setpoints=sp,
+                      rate=float(entry['rate']) if entry.get('rate') else None)

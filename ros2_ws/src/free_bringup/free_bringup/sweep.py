@@ -65,7 +65,7 @@ def pressure_at(schedule, t: float) -> float:
 
 
 def find_holds(t, p_cmd, rel_tol: float = 1e-3) -> list[dict]:
-    """Constant-command intervals of a pressure_cmd signal with their direction (up/down)."""
+    """Constant-command intervals [t_start, t_end) of a pressure_cmd signal with their direction."""
     t = np.asarray(t, float)
     p = np.asarray(p_cmd, float)
     if t.size == 0:
@@ -82,7 +82,7 @@ def find_holds(t, p_cmd, rel_tol: float = 1e-3) -> list[dict]:
             direction = 'up'
         else:
             direction = 'up' if level > prev + tol else 'down' if level < prev - tol else 'same'
-        t_end = float(t[b]) if b < t.size else float(t[-1])
+        t_end = float(t[b]) if b < t.size else float(t[-1]) + 1e-9   # half-open [start, end)
         holds.append({'t_start_s': float(t[a]), 't_end_s': t_end, 'pressure_cmd_pa': level,
                       'direction': direction})
         prev = level
@@ -92,7 +92,7 @@ def find_holds(t, p_cmd, rel_tol: float = 1e-3) -> list[dict]:
 def _stats(t, x, a, b):
     if x is None:
         return None, None, 0
-    m = (x[0] >= a) & (x[0] <= b)
+    m = (x[0] >= a) & (x[0] < b)
     v = x[1][m]
     if v.size == 0:
         return None, None, 0

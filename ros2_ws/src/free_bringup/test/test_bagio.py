@@ -289,3 +289,51 @@ def test_bench_script_runs_small(tmp_path):
         assert res[k]['seconds'] > 0
     assert 'ratio_plain_over_bagio' in res and res['machine']['nproc'] >= 1
     assert '| free_bringup.bagio.read_bag |' in mod.format_result(res)
+
+
+def test_sqlite_row_path_equals_concat_path(tmp_path, monkeypatch):
+    rng = np.random.default_rng(9)
+    msgs = _varied_messages(rng, 300)
+    sb.write_messages(tmp_path / 'bag', msgs, storage='sqlite3')
+    fast = bagio.read_bag(tmp_path / 'bag')
+    monkeypatch.setattr(bagio.SqliteScan, '_concat_batches', lambda self, wanted: None)
+    monkeypatch.setattr(bagio.SqliteScan, 'SQL_BATCH_ROWS', 7)
+    slow = bagio.read_bag(tmp_path / 'bag')
+    _assert_same(slow, msgs)
+    _assert_same(fast, msgs)
+
+
+def test_sqlite_concat_in_small_batches(tmp_path, monkeypatch):
+    rng = np.random.default_rng(10)
+    msgs = _varied_messages(rng, 300)
+    sb.write_messages(tmp_path / 'bag', msgs, storage='sqlite3')
+    monkeypatch.setattr(bagio.SqliteScan, 'SQL_BATCH_ROWS', 17)
+    _assert_same(bagio.read_bag(tmp_path / 'bag'), msgs)
+
+
+def test_unchunked_mcap_with_toplevel_messages(tmp_path):
+    """MCAP files may hold messages as top-level records (no chunks); read them too."""
+    import struct
+    from io import BytesIO
+    from rosbags.rosbag2.storage_mcap import write_record, write_string, write_uint16, write_uint32, write_uint64
+    msgdef, _ = TS.generate_msgdef(sb.FLUID_PRESSURE, ros_version=2)
+    f = BytesIO()
+    f.write(b'\x89MCAP0\r\n')
+    r = BytesIO(); write_string(r, 'ros2'); write_string(r, 'test'); write_record(f, 0x01, r)
+    r = BytesIO(); write_uint16(r, 1); write_string(r, sb.FLUID_PRESSURE); write_string(r, 'ros2msg')
+    write_string(r, msgdef); write_record(f, 0x03, r)
+    r = BytesIO(); write_uint16(r, 7); write_uint16(r, 1); write_string(r, '/free0/pressure'); write_string(r, 'cdr')
+    write_uint32(r, 0); write_record(f, 0x04, r)
+    for k in range(50):
+        r = BytesIO(); write_uint16(r, 7); write_uint32(r, k); write_uint64(r, 1000 + k); write_uint64(r, 1000 + k)
+        r.write(sb.encode_fluid_pressure(5_000_000 * k, float(k))); write_record(f, 0x05, r)
+    r = BytesIO(); write_uint32(r, 0); write_record(f, 0x0F, r)
+    r = BytesIO(); r.write(struct.pack('<QQI', 0, 0, 0)); write_record(f, 0x02, r)
+    f.write(b'\x89MCAP0\r\n')
+    (tmp_path / 'b').mkdir()
+    (tmp_path / 'b' / 'b.mcap').write_bytes(f.getvalue())
+    bag = bagio.read_bag(tmp_path / 'b' / 'b.mcap')
+    td = bag['/free0/pressure']
+    assert np.array_equal(td['fluid_pressure'], np.arange(50.0))
+    assert np.array_equal(td.log_time, 1000 + np.arange(50))
+    assert np.allclose(td.t, 0.005 * np.arange(50))

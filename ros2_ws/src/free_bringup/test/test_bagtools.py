@@ -107,8 +107,8 @@ def test_recover_complete_bag_is_a_no_op_and_regenerates_metadata(tmp_path):
     with Reader(tmp_path / 'b') as r:
         assert r.message_count == 2000
         assert set(r.topics) == {'/free0/pressure_cmd', '/free0/pressure', '/free0/rotation', '/free0/imu/data'}
-    # custom_data is lost with metadata.yaml; with run.yaml next to the bag it comes back
-    assert bagio.read_bag(tmp_path / 'b').meta == {}
+    # the run metadata survives in the MCAP's own metadata record (written at close)
+    assert bagio.read_bag(tmp_path / 'b').meta == {'experiment': 'e', 'channel': 0, 'p_max': 1.0}
 
 
 def test_recover_restores_run_metadata_from_run_yaml(tmp_path):
@@ -120,8 +120,10 @@ def test_recover_restores_run_metadata_from_run_yaml(tmp_path):
     (tmp_path / 'run' / 'run.yaml').write_text(yaml.safe_dump({'experiment': 'fig6_16',
                                                                'metadata': {'experiment': 'fig6_16', 'channel': 0}}))
     assert bagtools.recover_main([str(tmp_path / 'run')]) == 0
-    with Reader(tmp_path / 'run' / 'bag') as r:
-        assert json.loads(r.custom_data['free_bench'])['experiment'] == 'fig6_16'  # noqa
+    import yaml as _y
+    info = _y.safe_load((tmp_path / 'run' / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert json.loads(info['custom_data']['free_bench'])['experiment'] == 'fig6_16'
+    assert _rosbags_count(tmp_path / 'run' / 'bag') == 250
     assert bagio.read_bag(tmp_path / 'run').meta['experiment'] == 'fig6_16'
 
 

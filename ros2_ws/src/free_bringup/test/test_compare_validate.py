@@ -1,6 +1,5 @@
 """compare (Eq. 6.3 between two runs) and validate (open-loop model vs a bag's measured pressure)."""
 import json
-import math
 
 import numpy as np
 import pytest

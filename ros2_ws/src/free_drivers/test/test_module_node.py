@@ -1,5 +1,4 @@
 """module_commander as a process: named motions → four pressure_cmd streams, orientation."""
-import math
 
 import pytest
 from geometry_msgs.msg import Vector3Stamped
