@@ -56,7 +56,8 @@ def machine() -> dict:
     import rosbags
     return {'nproc': os.cpu_count(), 'cpu': cpu, 'python': platform.python_version(),
             'numpy': np.__version__, 'rosbags': getattr(rosbags, '__version__', '0.11.9'),
-            'platform': platform.platform()}
+            'platform': platform.platform(),
+            'load_avg_1min': os.getloadavg()[0] if hasattr(os, 'getloadavg') else None}
 
 
 def generate(path: Path, minutes: float, storage: str) -> dict:
@@ -182,7 +183,7 @@ def format_result(r: dict) -> str:
              f'{r["messages"]} messages, {r["size_bytes"] / 1e6:.0f} MB, {r["storage"]}); '
              f'one-hour figures scaled x{60 / r["minutes"]:g}',
              f'machine: {m["nproc"]} cores, {m["cpu"]}, Python {m["python"]}, numpy {m["numpy"]}, '
-             f'rosbags {m["rosbags"]}',
+             f'rosbags {m["rosbags"]}, load avg {m["load_avg_1min"] or 0:.2f} (shared machine)',
              '',
              '| method | time (s) | µs/message | MB/s | one hour (s) |',
              '|---|---:|---:|---:|---:|']
