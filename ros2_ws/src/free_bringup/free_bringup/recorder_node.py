@@ -140,6 +140,10 @@ class RecorderNode(Node):
         min_free_mb = declare(self, 'min_free_mb', 50.0, 'refuse to start below this free space, MB',
                               lo=0.0, hi=1e7)
         fsync = declare(self, 'fsync', False, 'fsync at every flush (power-cut safety; may stall)')
+        self.drain_quiet = declare(self, 'drain_quiet', 0.5, 'on stop: close after this long without messages, s',
+                                   lo=0.0, hi=60.0)
+        self.drain_max = declare(self, 'drain_max', 4.0, 'on stop: close after at most this long, s '
+                                 '(keep below the launcher grace period, 5 s)', lo=0.0, hi=600.0)
         discovery_period = declare(self, 'discovery_period', 0.2, 'graph scan period for new topics, s',
                                    lo=0.01, hi=60.0)
         if not bag_path:
@@ -219,10 +223,14 @@ def main(args=None):
         executor.add_node(node)
         while not stop['flag'] and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
-        # drain what is already queued before closing
-        t_end = time.monotonic() + 0.2
-        while time.monotonic() < t_end:
-            executor.spin_once(timeout_sec=0.01)
+        # drain: a recorder that lags behind its publishers (loaded machine) keeps taking
+        # samples until the graph has been quiet for drain_quiet s (at most drain_max s)
+        deadline = time.monotonic() + node.drain_max
+        last_count, quiet_since = node.received, time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < node.drain_quiet:
+            executor.spin_once(timeout_sec=0.02)
+            if node.received != last_count:
+                last_count, quiet_since = node.received, time.monotonic()
     except RecorderError as exc:
         print(f'recorder: {exc}', file=sys.stderr)
         rc = 3
