@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from free_bringup.bagwriter import BagWriter
 from free_sim.param_utils import declare
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
@@ -82,48 +83,6 @@ def _msg_class(type_name: str):
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
-class BagSink:
-    """rosbags Writer with periodic flushing (the crash-safety part of the recorder)."""
-
-    def __init__(self, path: Path, storage: str, custom_data: dict, fsync: bool = False):
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-        self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
-        self.storage = storage
-        self.writer = Writer(path, version=9, storage_plugin=plugin)
-        for k, v in custom_data.items():
-            self.writer.set_custom_data(k, v)
-        self.writer.open()
-        self.connections = {}
-        self.count = 0
-        self.fsync = fsync
-
-    def add_topic(self, topic: str, msgtype: str):
-        self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
-
-    def write(self, topic: str, t_ns: int, data: bytes):
-        self.writer.write(self.connections[topic], t_ns, data)
-        self.count += 1
-
-    def flush(self):
-        st = self.writer.storage
-        if st is None:
-            return
-        if self.storage == 'mcap':
-            if st.chunk.bio.tell():
-                st.close_chunk()
-            st.bio.flush()  # in the OS page cache: survives a SIGKILL of this process
-            if self.fsync:   # survives a power cut too, but can stall the node for ~0.5 s
-                os.fsync(st.bio.fileno())
-        else:
-            st.conn.commit()
-
-    def close(self):
-        if self.writer.storage is not None:
-            self.writer.close()
-
-
 class RecorderNode(Node):
 
     def __init__(self, **kwargs):
@@ -151,7 +110,7 @@ class RecorderNode(Node):
         path = Path(bag_path).expanduser().resolve()
         check_output_dir(path, int(min_free_mb * 1e6))
         self.regex = re.compile(regex) if regex else None
-        self.sink = BagSink(path, storage, {'free_bench': metadata_json}, fsync=fsync)
+        self.sink = BagWriter(path, storage, custom_data={'free_bench': metadata_json}, fsync=fsync).open()
         self.subs = {}
         self.types = {}
         self.received = 0

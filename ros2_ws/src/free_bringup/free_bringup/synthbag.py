@@ -1,7 +1,7 @@
 """Write bench-topic bags from arrays (synthetic data for tests, benchmarks and tools).
 
-No rclpy.  Messages are serialised with small hand-written CDR encoders (a few µs per
-message, checked field by field against ``rosbags``' typestore in the tests) and written
+No rclpy.  Messages are serialised with free_sim.cdr's encoders (a few µs per message,
+checked against ``rosbags``' typestore and rclpy in the tests) and written
 with ``rosbags.rosbag2.Writer`` (MCAP by default, sqlite3 on request), exactly like the
 recorder: log time = ``header.stamp`` for stamped types, run metadata as JSON under
 ``custom_data['free_bench']``.
@@ -16,7 +16,6 @@ recorder: log time = ``header.stamp`` for stamped types, run metadata as JSON un
 from __future__ import annotations
 
 import heapq
-import json
 import math
 import struct
 from pathlib import Path
@@ -24,75 +23,32 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from free_bringup.bagwriter import BagWriter
+from free_sim import cdr
+
 FLUID_PRESSURE = 'sensor_msgs/msg/FluidPressure'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 IMU = 'sensor_msgs/msg/Imu'
 FLOAT64 = 'std_msgs/msg/Float64'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 
-_CDR_LE = b'\x00\x01\x00\x00'
-_PAD = b'\x00' * 8
+# The encoders are free_sim.cdr's (the simulator's and controller's hot-path CDR),
+# wrapped with the nanosecond-stamp signatures the tools use.
 
 
-class _Cdr:
-    """Minimal little-endian CDR (XCDR1) writer; positions relative to after the 4-byte header."""
-
-    __slots__ = ('buf',)
-
-    def __init__(self):
-        self.buf = bytearray(_CDR_LE)
-
-    def align(self, n: int):
-        pos = len(self.buf) - 4
-        pad = (-pos) % n
-        if pad:
-            self.buf += _PAD[:pad]
-
-    def u32(self, v: int):
-        self.align(4)
-        self.buf += struct.pack('<I', v)
-
-    def stamp(self, ns: int):
-        sec, nsec = divmod(int(ns), 1_000_000_000)
-        self.align(4)
-        self.buf += struct.pack('<iI', sec, nsec)
-
-    def string(self, s: str):
-        b = s.encode()
-        self.u32(len(b) + 1)
-        self.buf += b + b'\x00'
-
-    def f64(self, *vals):
-        self.align(8)
-        self.buf += struct.pack(f'<{len(vals)}d', *vals)
-
-    def f64_seq(self, vals):
-        vals = [float(x) for x in vals]
-        self.u32(len(vals))
-        if vals:
-            self.f64(*vals)
+def _sec_nsec(stamp_ns: int):
+    return divmod(int(stamp_ns), 1_000_000_000)
 
 
 def encode_fluid_pressure(stamp_ns: int, pressure: float, variance: float = 0.0, frame_id: str = '') -> bytes:
-    w = _Cdr()
-    w.stamp(stamp_ns)
-    w.string(frame_id)
-    w.f64(float(pressure), float(variance))
-    return bytes(w.buf)
+    return cdr.encode_fluid_pressure(*_sec_nsec(stamp_ns), frame_id.encode(), float(pressure), float(variance))
 
 
 def encode_joint_state(stamp_ns: int, names: Sequence[str], position=(), velocity=(), effort=(),
                        frame_id: str = '') -> bytes:
-    w = _Cdr()
-    w.stamp(stamp_ns)
-    w.string(frame_id)
-    w.u32(len(names))
-    for n in names:
-        w.string(n)
-    w.f64_seq(position)
-    w.f64_seq(velocity)
-    w.f64_seq(effort)
-    return bytes(w.buf)
+    return cdr.JointStateEncoder(frame_id.encode(), names).encode(
+        *_sec_nsec(stamp_ns), [float(x) for x in position], [float(x) for x in velocity],
+        [float(x) for x in effort])
 
 
 def _cov(v) -> list:
@@ -112,26 +68,18 @@ def encode_imu(stamp_ns: int, orientation=(1.0, 0.0, 0.0, 0.0), angular_velocity
                frame_id: str = '') -> bytes:
     """sensor_msgs/Imu; ``orientation`` is (w, x, y, z) (the bench convention), stored x, y, z, w."""
     qw, qx, qy, qz = (float(x) for x in orientation)
-    w = _Cdr()
-    w.stamp(stamp_ns)
-    w.string(frame_id)
-    w.f64(qx, qy, qz, qw)
-    w.f64(*_cov(orientation_covariance))
-    w.f64(*(float(x) for x in angular_velocity))
-    w.f64(*_cov(angular_velocity_covariance))
-    w.f64(*(float(x) for x in linear_acceleration))
-    w.f64(*_cov(linear_acceleration_covariance))
-    return bytes(w.buf)
+    return cdr.encode_imu(*_sec_nsec(stamp_ns), frame_id.encode(), (qx, qy, qz, qw),
+                          _cov(orientation_covariance), [float(x) for x in angular_velocity],
+                          _cov(angular_velocity_covariance), [float(x) for x in linear_acceleration],
+                          _cov(linear_acceleration_covariance))
 
 
 def encode_float64(value: float) -> bytes:
-    return _CDR_LE + struct.pack('<d', float(value))
+    return cdr.ENCAPSULATION + struct.pack('<d', float(value))
 
 
 def encode_clock(stamp_ns: int) -> bytes:
-    w = _Cdr()
-    w.stamp(stamp_ns)
-    return bytes(w.buf)
+    return cdr.encode_clock(*_sec_nsec(stamp_ns))
 
 
 def imu_about_z(stamp_ns: int, phi: float, phi_dot: float = 0.0, frame_id: str = 'free_cap_imu',
@@ -141,64 +89,8 @@ def imu_about_z(stamp_ns: int, phi: float, phi_dot: float = 0.0, frame_id: str =
                       accel, (1e-6, 1e-6, 1e-6), (1e-6, 1e-6, 1e-6), (1e-3, 1e-3, 1e-3), frame_id)
 
 
-class BagBuilder:
-    """Incremental bag writer (context manager).  ``add`` in non-decreasing time order."""
-
-    def __init__(self, path, storage: str = 'mcap', metadata: Mapping | None = None,
-                 custom_data: Mapping[str, str] | None = None, compress: bool = False,
-                 flush_every: int = 0):
-        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
-        plugins = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
-        if storage not in plugins:
-            raise ValueError(f'storage must be mcap or sqlite3, got {storage!r}')
-        self.path = Path(path)
-        self.storage = storage
-        self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(self.path, version=9, storage_plugin=plugins[storage])
-        if compress:
-            self.writer.set_compression(CompressionMode.STORAGE if storage == 'mcap' else CompressionMode.MESSAGE,
-                                        CompressionFormat.ZSTD)
-        if metadata is not None:
-            self.writer.set_custom_data('free_bench', json.dumps(dict(metadata), default=float))
-        for k, v in (custom_data or {}).items():
-            self.writer.set_custom_data(k, v)
-        self.connections = {}
-        self.flush_every = int(flush_every)
-        self.count = 0
-
-    def __enter__(self):
-        self.writer.open()
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.writer.close()
-        else:
-            self.writer.abort()
-        return False
-
-    def add(self, topic: str, msgtype: str, t_ns: int, data: bytes):
-        conn = self.connections.get(topic)
-        if conn is None:
-            conn = self.writer.add_connection(topic, msgtype, typestore=self.typestore)
-            self.connections[topic] = conn
-        self.writer.write(conn, int(t_ns), data)
-        self.count += 1
-        if self.flush_every and self.count % self.flush_every == 0:
-            self.flush()
-
-    def flush(self):
-        """Close the pending MCAP chunk / commit sqlite3 (what the recorder does periodically)."""
-        st = self.writer.storage
-        if st is None:
-            return
-        if self.storage == 'mcap':
-            if st.chunk.bio.tell():
-                st.close_chunk()
-            st.bio.flush()
-        else:
-            st.conn.commit()
+class BagBuilder(BagWriter):
+    """Incremental bag writer (context manager); ``add`` in non-decreasing time order."""
 
 
 def merge_streams(streams: Iterable[Iterable[tuple]]):

@@ -45,6 +45,8 @@ from dataclasses import dataclass, fields, replace
 from enum import Enum
 from typing import Optional
 
+from free_control.checks import finite as _finite
+
 PSI = 6894.757293168361  # Pa per psi
 DEFAULT_OUTPUT_MAX = 68947.57  # 10 psi in Pa (thesis: maximum allowable controller pressure)
 
@@ -82,14 +84,6 @@ class DerivativeMode(str, Enum):
     ERROR = 'error'
 
 
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {v!r}')
-    return v
 
 
 @dataclass

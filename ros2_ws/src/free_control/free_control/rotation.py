@@ -42,18 +42,12 @@ from __future__ import annotations
 import math
 from typing import Optional, Sequence, Tuple
 
+from free_control.checks import finite as _finite
+
 HANDEDNESS = ('left', 'right')
 _TWIST_EPS = 1e-9
 
 
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {v!r}')
-    return v
 
 
 def wrap_angle(a: float) -> float:

@@ -22,8 +22,9 @@ clock, so ``use_sim_time`` works), angles in rad.
 from __future__ import annotations
 
 import bisect
-import math
 from typing import NamedTuple, Optional, Sequence, Tuple
+
+from free_control.checks import finite as _finite
 
 
 class Reference(NamedTuple):
@@ -34,14 +35,6 @@ class Reference(NamedTuple):
     phi_ddot: float
 
 
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {v!r}')
-    return v
 
 
 def cubic_segment(phi0: float, phif: float, tf: float, t: float) -> Reference:
