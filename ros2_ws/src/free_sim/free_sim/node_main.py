@@ -1,45 +1,55 @@
 """One ``main()`` for every bench node: init, spin, clean shutdown, clear errors.
 
-Nodes spin on the SingleThreadedExecutor.  ``FREE_EXECUTOR=events`` selects
-``rclpy.experimental.EventsExecutor`` (cheaper per callback), but with rclpy 7.1.6 it was
-seen here to leave TRANSIENT_LOCAL commands unacknowledged and to ignore SIGTERM, so it
-is opt-in for experiments only.  After start-up the heap is frozen
-(``gc.freeze()``) so Python's full collections do not stall a kHz loop for 10-20 ms.
+Nodes spin on the SingleThreadedExecutor.  ``FREE_EXECUTOR=events`` used to select
+``rclpy.experimental.EventsExecutor``; with the rclpy 7.1.6 wheels that executor never
+fires timers (a timer-triggered controller publishes nothing), busy-spins a core and
+ignores SIGINT/SIGTERM, so it is refused with a clear error instead (exit code 2).
+After start-up the heap is frozen (``gc.freeze()``) so Python's full collections do not
+stall a kHz loop for 10-20 ms.
 """
 import gc
 import os
 import sys
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 
+class ExecutorChoiceError(ValueError):
+    """``FREE_EXECUTOR`` names an executor the bench cannot use."""
+
+
 def make_executor(context=None):
-    kind = os.environ.get('FREE_EXECUTOR', 'single')
+    """The bench executor (SingleThreadedExecutor); ``FREE_EXECUTOR`` other than
+    ``single`` raises :class:`ExecutorChoiceError` — never a silent substitute."""
+    kind = os.environ.get('FREE_EXECUTOR', '').strip() or 'single'
     if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor(context=context)
-        except ImportError:  # older rclpy: fall back silently to the classic executor
-            pass
+        raise ExecutorChoiceError(
+            'FREE_EXECUTOR=events: rclpy.experimental.EventsExecutor (rclpy 7.1.6) does not fire '
+            'timers, busy-spins and ignores SIGINT/SIGTERM; unset FREE_EXECUTOR')
+    if kind != 'single':
+        raise ExecutorChoiceError(f"FREE_EXECUTOR={kind!r}: unknown executor (only 'single')")
     return SingleThreadedExecutor(context=context)
 
 
-def run_node(factory, name: str, args=None, user_errors=(ValueError, KeyError)) -> int:
+def run_node(factory, name: str, args=None,
+             user_errors=(ValueError, KeyError, ParameterException)) -> int:
     """Create the node with ``factory()`` and spin it until shutdown (SIGINT/SIGTERM).
 
     Exceptions in ``user_errors`` raised while constructing the node (bad parameters,
-    unknown parameter set, ...) print one clear line and return exit code 2.
+    parameters outside their declared ranges, unknown parameter set, ...) print one
+    clear line and return exit code 2.
     """
     rclpy.init(args=args)
     node = None
     try:
         try:
+            executor = make_executor()
             node = factory()
         except user_errors as exc:
-            print(f'{name}: {exc}', file=sys.stderr)
+            print(f'{name}: configuration error: {exc}', file=sys.stderr, flush=True)
             return 2
-        executor = make_executor()
         executor.add_node(node)
         gc.collect()
         gc.freeze()

@@ -16,6 +16,7 @@ Clock modes
     slows the run down.  With ``start_paused`` the first sample is published when
     ``sim/run`` (std_msgs/Bool, latched) becomes true; ``duration`` stops the run.
 """
+import dataclasses
 import math
 import sys
 
@@ -69,10 +70,26 @@ class SimulatorNode(Node):
         self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
                                            'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0)
 
+        # Overrides of the stand-ins' profiles (negative: keep the profile's value).
+        reg_over = {k: v for k, v in (
+            ('time_constant', declare(self, 'regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0)),
+            ('ramp_rate', declare(self, 'regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9)),
+            ('quantum', declare(self, 'regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5)),
+        ) if v >= 0.0}
+        imu_over = {k: v for k, v in (
+            ('gyro_noise', declare(self, 'imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0)),
+            ('orientation_noise', declare(self, 'imu_orientation_noise', -1.0, 'heading noise, rad', lo=-1.0, hi=1.0)),
+            ('accel_noise', declare(self, 'imu_accel_noise', -1.0, 'accelerometer noise, m/s²', lo=-1.0, hi=100.0)),
+            ('gyro_bias_initial', declare(self, 'imu_gyro_bias', -1.0,
+                                          'initial z-gyro bias, rad/s (the heading drifts by it)', lo=-1.0, hi=10.0)),
+            ('gyro_bias_random_walk', declare(self, 'imu_gyro_bias_random_walk', -1.0,
+                                              'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
+        ) if v >= 0.0}
+
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         self.model = FreeModel(self.free_params)
-        self.regulator = RegulatorModel.from_profile(self.regulator_profile)
-        self.imu = ImuModel(ImuNoise.profile(self.imu_profile), seed=self.imu_seed)
+        self.regulator = RegulatorModel.from_profile(self.regulator_profile, **reg_over)
+        self.imu = ImuModel(dataclasses.replace(ImuNoise.profile(self.imu_profile), **imu_over), seed=self.imu_seed)
 
         q = contract.BENCH_QOS
         self.pub_pressure = self.create_publisher(FluidPressure, contract.PRESSURE, q)
