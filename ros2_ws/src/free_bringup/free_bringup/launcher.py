@@ -3,8 +3,13 @@
 Starts every :class:`~free_bringup.graphs.NodeSpec` as its own process, finding the
 executable through the ament index the way ``ros2 run`` does, with its parameters in a
 generated ``--params-file``.  Ctrl-C / SIGTERM stop the graph (SIGINT to every node,
-then SIGTERM, then SIGKILL after a grace period).  If a required node dies the launcher
-names it, stops the rest and exits non-zero.
+then SIGTERM, then SIGKILL after a grace period); the recorder is stopped last, so the
+bag holds the other nodes' final messages.  If a required node dies the launcher names
+it (with the last lines of its log), lets the rest run for ``--failure-grace`` seconds
+(default 1 s — longer than the drivers' command watchdogs, so the bag shows the graph
+going safe: e.g. the regulator venting after a controller crash), then stops the rest
+and exits non-zero.  The run directory is checked (writable, disk space) before any
+node starts.
 
     ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR]
 """
@@ -21,7 +26,11 @@ from pathlib import Path
 
 import yaml
 
+from free_bringup.diskcheck import RunDirError, preflight
 from free_bringup.graphs import GRAPHS, NodeSpec
+
+# Nodes stopped only after all others have exited (package, executable).
+STOP_LAST = {('free_bringup', 'recorder')}
 
 
 class LaunchError(RuntimeError):
@@ -119,8 +128,20 @@ class GraphRunner:
         return None
 
     def stop(self, grace: float = 5.0) -> dict:
-        """SIGINT all, then SIGTERM, then SIGKILL; returns {fq_name: returncode}."""
-        alive = [p for p in self.procs if p.popen.poll() is None]
+        """Stop the graph; returns {fq_name: returncode}.
+
+        SIGINT, then SIGTERM, then SIGKILL; first every node except the recorders
+        (:data:`STOP_LAST`), then the recorders, which record until the others are gone.
+        """
+        first = [p for p in self.procs if (p.spec.package, p.spec.executable) not in STOP_LAST]
+        last = [p for p in self.procs if (p.spec.package, p.spec.executable) in STOP_LAST]
+        for group in (first, last):
+            self._stop_group(group, grace)
+        return {p.spec.fq_name: p.popen.returncode for p in self.procs}
+
+    @staticmethod
+    def _stop_group(procs, grace: float):
+        alive = [p for p in procs if p.popen.poll() is None]
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
             for p in alive:
                 try:
@@ -133,7 +154,6 @@ class GraphRunner:
             alive = [p for p in alive if p.popen.poll() is None]
             if not alive:
                 break
-        return {p.spec.fq_name: p.popen.returncode for p in self.procs}
 
 
 def describe_death(p: NodeProcess) -> str:
@@ -145,11 +165,37 @@ def describe_death(p: NodeProcess) -> str:
 
 
 # ---------------------------------------------------------------------- config
-def load_config(path: str | None, graph: str) -> dict:
-    """Graph config: package default ``config/<graph>.yaml`` unless ``path`` is given."""
+# Default config per graph.  ``rig`` and ``module`` default to the real Bucknell hardware:
+# the stand-ins (simulated DAQ, emulated IMU) are only ever used when asked for by name
+# (``--config rig_simulated``), never as a silent default.
+DEFAULT_CONFIGS = {'sim': 'sim.yaml', 'rig': 'rig_bucknell.yaml', 'module': 'rig_bucknell.yaml'}
+
+
+def config_dir() -> str:
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('free_bringup'), 'config')
+
+
+def resolve_config(path: str | None, graph: str) -> str:
+    """Path of a graph config: ``path`` if it is a file, else the shipped config of that
+    name (``rig_simulated`` or ``rig_simulated.yaml``), else the graph's default."""
     if path is None:
-        from ament_index_python.packages import get_package_share_directory
-        path = os.path.join(get_package_share_directory('free_bringup'), 'config', f'{graph}.yaml')
+        return os.path.join(config_dir(), DEFAULT_CONFIGS.get(graph, f'{graph}.yaml'))
+    if os.path.exists(path) or os.sep in path:
+        return path
+    name = path if path.endswith(('.yaml', '.yml')) else f'{path}.yaml'
+    shipped = os.path.join(config_dir(), name)
+    if os.path.exists(shipped):
+        return shipped
+    avail = sorted(f[:-5] for f in os.listdir(config_dir()) if f.endswith('.yaml'))
+    raise LaunchError(f'config {path!r}: no such file, and no shipped config of that name '
+                      f'(shipped: {", ".join(avail)})')
+
+
+def load_config(path: str | None, graph: str) -> dict:
+    """Graph config: ``path`` (a file or a shipped config name), else the graph's default
+    (:data:`DEFAULT_CONFIGS`)."""
+    path = resolve_config(path, graph)
     with open(path) as fh:
         cfg = yaml.safe_load(fh) or {}
     if not isinstance(cfg, dict):
@@ -158,11 +204,17 @@ def load_config(path: str | None, graph: str) -> dict:
 
 
 def apply_overrides(cfg: dict, sets: list[str]) -> dict:
-    """``node.param=value`` overrides (value parsed as YAML: 1e4, true, [0,0,1], text)."""
+    """``node.param=value`` (a node's parameter) or ``key=value`` (a graph setting such as
+    ``clock_mode``) overrides; values are parsed as YAML (1e4, true, [0,0,1], text)."""
     for item in sets or []:
         key, sep, value = item.partition('=')
-        if not sep or '.' not in key:
-            raise LaunchError(f'--set expects node.param=value, got {item!r}')
+        if not sep or not key:
+            raise LaunchError(f'--set expects node.param=value or key=value, got {item!r}')
+        if '.' not in key:
+            if isinstance(cfg.get(key), dict):
+                raise LaunchError(f'--set {item!r}: {key} is a node section; use {key}.param=value')
+            cfg[key] = yaml.safe_load(value)
+            continue
         node, param = key.split('.', 1)
         cfg.setdefault(node, {})
         if not isinstance(cfg[node], dict):
@@ -171,7 +223,12 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
     return cfg
 
 
-def run_until_stopped(runner: GraphRunner) -> int:
+def run_until_stopped(runner: GraphRunner, failure_grace: float = 1.0) -> int:
+    """Watch the graph until SIGINT/SIGTERM (exit 0) or a required node dies (exit 1).
+
+    After a death the other nodes keep running for ``failure_grace`` s (a signal ends
+    that early), so their watchdogs act and the recorder records it; then all stop.
+    """
     stop = {'sig': None}
 
     def _handler(signum, frame):
@@ -181,7 +238,12 @@ def run_until_stopped(runner: GraphRunner) -> int:
         while stop['sig'] is None:
             dead = runner.dead_required()
             if dead is not None:
-                print(describe_death(dead), file=sys.stderr)
+                print(describe_death(dead), file=sys.stderr, flush=True)
+                end = time.monotonic() + max(0.0, failure_grace)
+                if failure_grace > 0:
+                    print(f'stopping the graph in {failure_grace:g} s', file=sys.stderr, flush=True)
+                while stop['sig'] is None and time.monotonic() < end:
+                    time.sleep(0.05)
                 runner.stop()
                 return 1
             time.sleep(0.1)
@@ -195,11 +257,15 @@ def run_until_stopped(runner: GraphRunner) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='free launch', description=__doc__.split('\n\n')[0])
     ap.add_argument('graph', choices=sorted(GRAPHS))
-    ap.add_argument('--config', help='graph YAML (default: free_bringup/config/<graph>.yaml)')
+    ap.add_argument('--config', help='graph YAML file or shipped config name, e.g. rig_simulated '
+                    '(default: sim.yaml for sim, rig_bucknell.yaml = real hardware for rig/module)')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE')
     ap.add_argument('--out', help='run directory (default runs/<graph>-<time>)')
     ap.add_argument('--no-record', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal instead of log files')
+    ap.add_argument('--failure-grace', type=float, default=1.0, metavar='S',
+                    help='after a required node dies, keep the rest running this long (s) before '
+                         'stopping them (default 1: watchdogs act, the recorder records it)')
     a = ap.parse_args(argv)
     try:
         cfg = apply_overrides(load_config(a.config, a.graph), a.set)
@@ -209,13 +275,14 @@ def main(argv=None) -> int:
         else:
             cfg.setdefault('recorder', {}).setdefault('bag_path', str(out / 'bag'))
         specs = GRAPHS[a.graph](cfg)
+        preflight(out, cfg)
         runner = GraphRunner(specs, out / 'logs', echo=a.echo)
         runner.start()
-    except (LaunchError, OSError, yaml.YAMLError, ValueError) as exc:
+    except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
         print(f'launch: {exc}', file=sys.stderr)
         return 2
-    print(f'{a.graph} graph running ({len(specs)} nodes), logs in {out / "logs"}; Ctrl-C to stop')
-    return run_until_stopped(runner)
+    print(f'{a.graph} graph running ({len(specs)} nodes), logs in {out / "logs"}; Ctrl-C to stop', flush=True)
+    return run_until_stopped(runner, a.failure_grace)
 
 
 if __name__ == '__main__':

@@ -170,8 +170,7 @@ class SimulatorNode(Node):
 
     def _publish_sensors(self, sec: int, nsec: int, imu: bool):
         s, phi, s_dot, phi_dot = (float(x) for x in self.model.state)
-        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', self.regulator.pressure))
-        if imu:
+        if imu:  # first: in lockstep the controller's reply (the critical path) starts from it
             s_dd, phi_dd = self.model.last_accelerations
             x = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
                                  else self.dt * self.imu_every)
@@ -179,6 +178,7 @@ class SimulatorNode(Node):
             self.pub_imu.publish(encode_imu(
                 sec, nsec, self._frame, (qx, qy, qz, w), x.orientation_covariance, x.angular_velocity,
                 x.angular_velocity_covariance, x.linear_acceleration, x.linear_acceleration_covariance))
+        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', self.regulator.pressure))
         # effort carries radius r (m) and fiber angle γ (rad) of Eqs. (2.1)/(2.2)
         self.pub_state.publish(self._enc_state.encode(
             sec, nsec, (s, phi), (s_dot, phi_dot), (self.model.current_radius, self.model.current_fiber_angle)))
