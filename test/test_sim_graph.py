@@ -99,7 +99,8 @@ def test_lockstep_is_reproducible(ros_domain, tmp_path):
 def test_realtime_smoke(ros_domain, tmp_path):
     """Wall-clock mode: the graph closes the loop and the FREE reaches the set-point."""
     exp = _short_experiment(setpoints_deg=(40.0,), hold=2.5)
-    cfg = build_config(exp, _Args(clock='realtime', rate=200.0))
+    # 0.5 s sensor timeout: the 2-core test machine can stall a process for >0.1 s (the rig default)
+    cfg = build_config(exp, _Args(clock='realtime', rate=200.0, set=['controller.sensor_timeout=0.5']))
     out = run_experiment(exp, cfg, tmp_path / 'rt')
     bag = out / 'bag'
     t, phi = read_series(bag, f'{NS}/rotation', _rotation)

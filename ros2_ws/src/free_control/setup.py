@@ -30,6 +30,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller = free_control.controller_node:main',
+            'pressure_schedule = free_control.pressure_schedule_node:main',
         ],
     },
 )

@@ -29,3 +29,20 @@ fig6_18:
   hold: 3.0
   rate: 2000.0   # with K_d the sampled loop needs a period below ~0.62 ms
   controller: {kp: 17237.0, ki: 603290.0, kd: 1723.7}
+sweep:
+  aliases: [static-sweep, pressure-sweep]
+  description: "Static pressure sweep (Sec. 6.1, Figs. 6.1-6.5), open loop: 0 → 5 psi → 0 in 1 psi steps, 2 s holds, twice; mean ± std per level, up/down"
+  kind: sweep
+  params_set: thesis_sec6_2_40deg
+  # The Sec. 6.2 parameter set has no static equilibrium above ~7.0 psi (free_sim.model.
+  # critical_pressure: the fibres unwind, Eq. 2.2, and the rotation runs away; the simulator
+  # then vents like a burst FREE).  The rotation gain grows ~4x towards it (12°/psi at 0,
+  # ~48°/psi at 6 psi), so keep the simulated sweep at or below ~6 psi; the runner refuses
+  # a p_max without an equilibrium.  The thesis swept its rig FREEs to 10 psi
+  # (--set sweep.p_max_psi=10 with another parameter set / on the rig).
+  p_max_psi: 5.0
+  n_steps: 5
+  hold: 2.0            # s per level; the 40° FREE settles in ~0.5 s (τ = 2I/c_t ≈ 70 ms rotation, 165 ms axial)
+  repeats: 2           # up-down cycles: std across repetitions, as the thesis's error bars
+  settle_fraction: 0.5 # statistics over the second half of each hold
+  rate: 100.0          # Hz: a static experiment needs no kHz loop (100 Hz = the BNO055/Razor output rate)

@@ -69,7 +69,37 @@ def sim_graph(cfg: dict) -> list[NodeSpec]:
     return specs
 
 
+SIM_SWEEP_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'sim/state', 'extension', 'pressure_schedule']
+
+
+def sim_sweep_graph(cfg: dict) -> list[NodeSpec]:
+    """Open-loop variant of :func:`sim_graph`: simulator + ``pressure_schedule`` (+ recorder).
+
+    No controller: free_control's ``pressure_schedule`` node commands the levels of a
+    timed pressure program (static sweep, thesis Sec. 6.1) — in lockstep once per sample
+    with the sample's stamp, in realtime at its ``rate``.  ``cfg['pressure_schedule']``
+    holds its parameters; a ``controller`` section is ignored.
+    """
+    ch = int(cfg.get('channel', 0))
+    ns = _ns(ch)
+    lockstep = cfg.get('clock_mode', 'lockstep') == 'lockstep'
+    sim = _merged({'clock_mode': 'lockstep' if lockstep else 'realtime',
+                   'start_paused': lockstep}, cfg.get('simulator'))
+    cmd = _merged({'use_sim_time': lockstep, 'trigger': 'sample' if lockstep else 'timer'},
+                  cfg.get('pressure_schedule'))
+    specs = [NodeSpec('free_sim', 'simulator', 'simulator', ns, sim),
+             NodeSpec('free_control', 'pressure_schedule', 'pressure_schedule', ns, cmd)]
+    if cfg.get('record', True):
+        rec = _merged({'use_sim_time': lockstep, 'topics': [f'{ns}/{t}' for t in SIM_SWEEP_TOPICS]},
+                      cfg.get('recorder'))
+        specs.append(NodeSpec('free_bringup', 'recorder', 'recorder', '', rec))
+    return specs
+
+
 GRAPHS: dict[str, Callable[[dict], list[NodeSpec]]] = {'sim': sim_graph}
+# Open-loop variants (no controller) of the graphs above, used by open-loop experiments
+# (kind 'sweep'); keyed like GRAPHS.  A rig variant needs graphs_rig support (not yet).
+OPEN_LOOP_GRAPHS: dict[str, Callable[[dict], list[NodeSpec]]] = {'sim': sim_sweep_graph}
 
 try:  # rig / module graphs are contributed by free_bringup.graphs_rig
     from free_bringup.graphs_rig import RIG_GRAPHS as _RIG_GRAPHS

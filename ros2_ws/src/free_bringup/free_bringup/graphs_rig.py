@@ -7,7 +7,11 @@
     regulator_driver for channels 0–3 + the IMU driver in ``/module`` + module_commander in
     ``/module`` + the recorder.
 
-Config keys (a YAML such as ``config/rig_bucknell.yaml`` / ``config/rig_simulated.yaml``):
+Configs: ``config/rig_bucknell.yaml`` (the real rig) is the default of both graphs; the
+stand-ins (simulated DAQ backend, emulated IMU) are only used when asked for by name,
+``--config rig_simulated`` — a default never silently fakes the hardware.
+
+Config keys:
 
 ``rig_run``      true on real hardware: the regulator refuses the simulated DAQ backend
                  and an emulated IMU is refused here (stand-ins never fake a rig run)
@@ -19,7 +23,11 @@ Config keys (a YAML such as ``config/rig_bucknell.yaml`` / ``config/rig_simulate
                  unique pty symlink path per launch)
 ``controller``   ROS parameters of the controller (``rig``)
 ``module``       ROS parameters of module_commander (``module``)
-``recorder``     ROS parameters of the recorder; ``record`` (default true)
+``recorder``     ROS parameters of the recorder; ``record`` (default true).  Unless the
+                 config gives ``topics``/``regex``, the graph records its own topics:
+                 ``topics`` = what its nodes always publish (the experiment runner waits
+                 for the recorder on each), ``regex`` = optional ones (operator commands,
+                 an elongation tracker) recorded when they appear
 ``use_sim_time`` default false (the rig runs on wall time)
 
 No rclpy here.
@@ -27,6 +35,7 @@ No rclpy here.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import uuid
 
@@ -79,10 +88,27 @@ def _imu(cfg: dict, namespace: str) -> list:
     return specs
 
 
-def _recorder(cfg: dict) -> list:
+# Recorded by default.  RIG_TOPICS: published by the rig graph's own nodes; RIG_OPTIONAL: by
+# an operator / experiment script or extra hardware (an elongation tracker), when present.
+RIG_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'controller/state']
+RIG_OPTIONAL = ['rotation_setpoint', 'rotation_trajectory', 'extension']
+MODULE_TOPICS = ['imu/data', 'orientation', 'state']
+MODULE_OPTIONAL = ['motion', 'pressures']
+DIAGNOSTICS = '/diagnostics'
+
+
+def _optional_regex(names) -> str:
+    return '^(' + '|'.join(re.escape(n) for n in names) + ')$'
+
+
+def _recorder(cfg: dict, topics: list, optional: list) -> list:
     if not cfg.get('record', True):
         return []
-    return [NodeSpec('free_bringup', 'recorder', 'recorder', '', _merged(_common(cfg), cfg.get('recorder')))]
+    params = _merged(_common(cfg), cfg.get('recorder'))
+    if 'topics' not in params and 'regex' not in params:
+        params['topics'] = list(topics)
+        params['regex'] = _optional_regex(optional)
+    return [NodeSpec('free_bringup', 'recorder', 'recorder', '', params)]
 
 
 def rig_graph(cfg: dict) -> list[NodeSpec]:
@@ -93,9 +119,11 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
     ns = _ns(ch)
     specs = [_regulator(cfg, [ch])]
     specs += _imu(cfg, ns)
-    specs.append(NodeSpec('free_control', 'controller', 'controller', ns,
-                          _merged(_common(cfg), cfg.get('controller'))))
-    specs += _recorder(cfg)
+    # the rig runs on wall time: the controller computes on its own timer at ``rate``
+    ctl = _merged({'trigger': 'timer'}, _merged(_common(cfg), cfg.get('controller')))
+    specs.append(NodeSpec('free_control', 'controller', 'controller', ns, ctl))
+    specs += _recorder(cfg, [f'{ns}/{t}' for t in RIG_TOPICS] + [DIAGNOSTICS],
+                       [f'{ns}/{t}' for t in RIG_OPTIONAL])
     return specs
 
 
@@ -110,7 +138,9 @@ def module_graph(cfg: dict) -> list[NodeSpec]:
     mod.setdefault('use_sim_time', _common(cfg)['use_sim_time'])
     mod['free_channels'] = chans
     specs.append(NodeSpec('free_drivers', 'module_commander', 'module_commander', MODULE_NAMESPACE, mod))
-    specs += _recorder(cfg)
+    per_channel = [f'{_ns(c)}/{t}' for c in sorted(chans) for t in ('pressure_cmd', 'pressure')]
+    specs += _recorder(cfg, per_channel + [f'{MODULE_NAMESPACE}/{t}' for t in MODULE_TOPICS] + [DIAGNOSTICS],
+                       [f'{MODULE_NAMESPACE}/{t}' for t in MODULE_OPTIONAL])
     return specs
 
 

@@ -226,10 +226,12 @@ def experiment_time_zero(bag) -> float:
     """Time (on the bag's time base) of the experiment's zero.
 
     The experiment runner stamps each rotation_trajectory command with t0 + start; the
-    first command therefore gives t0.  Otherwise: 0 for sim-time bags (lockstep), else the
-    earliest sample."""
+    first command therefore gives t0 (an open-loop run: its pressure_schedule program,
+    stamped t0).  Otherwise: 0 for sim-time bags (lockstep), else the earliest sample."""
     td = bag.topic('rotation_trajectory')
     cmds = (bag.meta or {}).get('commands') if isinstance(bag.meta, dict) else None
+    if td is None or not len(td):
+        td, cmds = bag.topic('pressure_schedule'), None
     if td is not None and len(td) and td.time_source == 'header':
         start0 = 0.0
         if cmds:

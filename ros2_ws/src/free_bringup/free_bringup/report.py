@@ -3,6 +3,12 @@
 Rig bags and simulated bags get the same report.  The plot follows the thesis figures
 (Figs. 6.16-6.18 and App. C): rotation vs reference, elongation and pressure vs time.
 
+A static pressure sweep (run metadata ``kind: sweep``, or ``sweep=True``) is reported as
+per-level statistics instead of step metrics (``metrics['sweep']``, see
+:func:`free_bringup.sweep.sweep_statistics`): ``plot.png`` is then rotation and elongation
+vs pressure with std error bars, up and down (thesis Figs. 6.1-6.5), and the time series
+goes to ``timeseries.png``.
+
 Output directory: ``out_dir`` if given; else the run directory (the directory holding
 ``bag/``); for a stand-alone bag directory, the bag directory itself.
 No rclpy; matplotlib is used through the Agg canvas (no GUI, no global backend change).
@@ -36,12 +42,13 @@ def output_dir(path, out_dir=None) -> Path:
     return bag_dir.parent if bag_dir.name == 'bag' else bag_dir
 
 
-def report_run(path, out_dir=None, plot: bool = True) -> dict:
+def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None) -> dict:
     """Compute the run's metrics from its bag, write metrics.json (+ plot.png); return the metrics.
 
     ``path``: a run directory (containing ``bag/``) or a bag (directory or file).  A damaged
     bag gives a partial report (``partial: true`` and ``warnings``); an unreadable one
-    raises :class:`free_bringup.bagio.BagError`.
+    raises :class:`free_bringup.bagio.BagError`.  ``sweep``: report as a static sweep
+    (None: when the run metadata says ``kind: sweep``).
     """
     bag_path = find_bag(path)
     out = output_dir(path, out_dir)
@@ -53,17 +60,55 @@ def report_run(path, out_dir=None, plot: bool = True) -> dict:
     metrics['p_max_pa'] = metrics['pressure'].get('p_max_pa')
     metrics['partial'] = bool(bag.truncated)
     metrics['warnings'] = list(bag.warnings)
+    if sweep is None:
+        sweep = metrics.get('kind') == 'sweep'
+    if sweep:
+        _add_sweep(bag, metrics)
     out.mkdir(parents=True, exist_ok=True)
     files = {'metrics': str(out / 'metrics.json')}
     if plot:
-        try:
-            plot_run(bag, metrics, out / 'plot.png')
-            files['plot'] = str(out / 'plot.png')
-        except Exception as exc:  # noqa: BLE001 - a plotting problem must not lose the metrics
-            metrics['warnings'].append(f'plot failed: {exc}')
+        plots = [('plot', plot_run)]
+        if metrics.get('sweep'):
+            plots = [('plot', _plot_sweep), ('timeseries', plot_run)]
+        for key, fn in plots:
+            png = out / f'{key}.png'
+            try:
+                fn(bag, metrics, png)
+                files[key] = str(png)
+            except Exception as exc:  # noqa: BLE001 - a plotting problem must not lose the metrics
+                metrics['warnings'].append(f'{key} plot failed: {exc}')
     metrics['files'] = files
     write_json(out / 'metrics.json', metrics)
     return metrics
+
+
+def _add_sweep(bag, metrics: dict) -> None:
+    """Per-level sweep statistics (``metrics['sweep']``) in place of step metrics."""
+    from .sweep import sweep_statistics
+    meta = bag.meta if isinstance(bag.meta, dict) else {}
+    settings = meta.get('sweep') if isinstance(meta.get('sweep'), dict) else {}
+    try:
+        sf = float(settings.get('settle_fraction', 0.5))
+    except (TypeError, ValueError):
+        sf = 0.5
+    try:
+        metrics['sweep'] = sweep_statistics(bag, settle_fraction=sf)
+    except ValueError as exc:       # e.g. no pressure_cmd: keep the rest of the report
+        metrics['sweep'] = None
+        metrics['warnings'].append(f'sweep statistics failed: {exc}')
+        return
+    metrics['sweep']['settings'] = settings
+    if str(metrics.get('note', '')).startswith('no reference topic'):
+        metrics.pop('note')         # expected: an open-loop sweep has no controller reference
+
+
+def _plot_sweep(bag, metrics: dict, png: Path) -> None:
+    from .sweep import plot_sweep
+    title = metrics.get('experiment') or Path(str(metrics.get('bag', ''))).name
+    st = metrics['sweep']
+    if st.get('rotation_source'):
+        title += f'   (rotation: {st["rotation_source"]})'
+    plot_sweep(st, png, title)
 
 
 def clean_json(x):
@@ -184,6 +229,8 @@ def format_table(metrics: dict) -> str:
                 f'{_f(s.get("settling_time_s")):>10} {_f(s.get("settling_time_1deg_s")):>10} '
                 f'{_f(s.get("steady_state_error_rad"), 1 / DEG, "{:.2f}"):>8} '
                 f'{_f(s.get("peak_pressure_cmd_pa"), 1e-3, "{:.1f}"):>12} {"yes" if s.get("reached") else "no":>3}')
+    if metrics.get('sweep'):
+        lines += format_sweep(metrics['sweep'])
     tr = metrics.get('tracking') or {}
     if tr.get('rms_error_rad') is not None:
         lines.append(f'tracking |φ−φ_d|: RMS {_f(tr["rms_error_rad"], 1 / DEG, "{:.2f}")}°, '
@@ -202,15 +249,41 @@ def format_table(metrics: dict) -> str:
     return '\n'.join(lines)
 
 
+def format_sweep(st: dict) -> list[str]:
+    """Rows of a sweep report: mean ± std per level and direction, then the hysteresis."""
+    lines = [f'static sweep: rotation from {st.get("rotation_source") or "-"}, elongation from '
+             f'{st.get("extension_source") or "-"}, statistics over the last '
+             f'{100 * (1 - float(st.get("settle_fraction") or 0.0)):.0f} % of each hold',
+             f'{"dir":<4} {"P cmd psi":>9} {"P meas psi":>10} {"rotation °":>17} {"elongation mm":>19} {"holds":>5}']
+    for branch in ('up', 'down'):
+        for r in st.get(branch) or []:
+            def pm(key, scale, fmt):
+                mu, sd = r.get(f'{key}_mean'), r.get(f'{key}_std')
+                return '-' if mu is None else f'{fmt.format(mu * scale)} ± {fmt.format((sd or 0.0) * scale)}'
+            lines.append(f'{branch:<4} {r["pressure_cmd_pa"] / PSI:9.2f} '
+                         f'{_f(r.get("pressure_mean"), 1 / PSI, "{:.2f}"):>10} '
+                         f'{pm("rotation", 1 / DEG, "{:.2f}"):>17} {pm("extension", 1e3, "{:.4f}"):>19} '
+                         f'{r.get("n_holds", 0):>5}')
+    hy = st.get('hysteresis') or {}
+    for key, scale, unit in (('rotation', 1 / DEG, '°'), ('extension', 1e3, ' mm')):
+        h = hy.get(key)
+        if h:
+            lines.append(f'hysteresis {key} (down − up): max {h["max_abs_down_minus_up"] * scale:.3g}{unit} '
+                         f'at {h["at_pressure_pa"] / PSI:.2f} psi')
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='free report', description=__doc__.split('\n')[0])
     ap.add_argument('path', help='run directory (with bag/) or bag directory / .mcap / .db3')
     ap.add_argument('--out', help='output directory (default: the run directory)')
     ap.add_argument('--json', action='store_true', help='print metrics.json instead of the table')
     ap.add_argument('--no-plot', action='store_true')
+    ap.add_argument('--sweep', action='store_true', default=None,
+                    help='report as a static pressure sweep (default: when the run metadata says so)')
     a = ap.parse_args(argv)
     try:
-        m = report_run(a.path, a.out, plot=not a.no_plot)
+        m = report_run(a.path, a.out, plot=not a.no_plot, sweep=a.sweep)
     except BagError as exc:
         print(f'report: {exc}', file=sys.stderr)
         return 1

@@ -7,6 +7,10 @@ position_rad)`` waypoints.  A single waypoint at 0 s is a step (thesis Fig. 6.16
 wire each command is a ``trajectory_msgs/JointTrajectory`` whose ``header.stamp`` is the
 start time, so the controller applies it at exactly that sample — in lockstep the result
 does not depend on message arrival order.
+
+An open-loop experiment (kind ``sweep``, :func:`sweep_experiment`) has no controller and no
+commands; its ``pressure_schedule`` goes out the same way on the ``pressure_schedule``
+topic, to free_control's ``pressure_schedule`` node.
 """
 from __future__ import annotations
 
@@ -24,20 +28,32 @@ class Command:
 class Experiment:
     name: str
     description: str
-    kind: str                          # 'steps' | 'trajectory'
+    kind: str                          # 'steps' | 'trajectory' | 'sweep' (open loop, no controller)
     params_set: str
     commands: list = field(default_factory=list)
     duration: float = 0.0
     controller: dict = field(default_factory=dict)
     setpoints: list = field(default_factory=list)  # rad, for reports
     rate: float | None = None          # control/sample rate the experiment needs, Hz
+    # open loop ('sweep'): [(t s, gauge pressure Pa), ...] held from t on (pressure_schedule
+    # topic), and the sweep's settings (p_max_pa, n_steps, hold, repeats, settle_fraction)
+    pressure_schedule: list = field(default_factory=list)
+    sweep: dict = field(default_factory=dict)
+
+    @property
+    def open_loop(self) -> bool:
+        return self.kind == 'sweep'
 
     def metadata(self) -> dict:
-        return {'experiment': self.name, 'kind': self.kind, 'description': self.description,
+        meta = {'experiment': self.name, 'kind': self.kind, 'description': self.description,
                 'params_set': self.params_set, 'duration': self.duration,
                 'setpoints': self.setpoints, 'rate': self.rate,
                 'commands': [{'start': c.start, 'waypoints': [list(w) for w in c.waypoints]}
                              for c in self.commands]}
+        if self.open_loop:
+            meta['pressure_schedule'] = [[float(t), float(p)] for t, p in self.pressure_schedule]
+            meta['sweep'] = dict(self.sweep)
+        return meta
 
 
 def step_sequence(setpoints_rad, hold: float) -> list[Command]:
@@ -63,9 +79,36 @@ def _check(setpoints, hold):
         raise ValueError(f'hold must be > 0 s, got {hold}')
 
 
+SWEEP_KEYS = {'p_max_psi': 5.0, 'n_steps': 5, 'hold': 2.0, 'repeats': 2, 'settle_fraction': 0.5}
+
+
+def sweep_experiment(name: str, entry: dict) -> Experiment:
+    """Static pressure sweep (thesis Sec. 6.1, Figs. 6.1-6.5), open loop: 0 → p_max → 0 in
+    ``n_steps`` equal steps each way, each level held ``hold`` s, ``repeats`` cycles
+    (:func:`free_bringup.sweep.sweep_schedule`).  ``settle_fraction``: the first part of each
+    hold left out of the statistics (:func:`free_bringup.sweep.sweep_statistics`)."""
+    from .sweep import PSI, sweep_duration, sweep_schedule
+    cfg = {k: entry.get(k, v) for k, v in SWEEP_KEYS.items()}
+    p_max = float(cfg['p_max_psi']) * PSI
+    hold = float(cfg['hold'])
+    sf = float(cfg['settle_fraction'])
+    if not 0.0 <= sf < 1.0:
+        raise ValueError(f'experiment {name}: settle_fraction must be in [0, 1), got {sf}')
+    sched = sweep_schedule(p_max, int(cfg['n_steps']), hold, int(cfg['repeats']))
+    return Experiment(name=name, description=str(entry.get('description', '')), kind='sweep',
+                      params_set=str(entry.get('params_set', 'thesis_sec6_2_40deg')),
+                      duration=float(entry.get('duration', sweep_duration(sched, hold))),
+                      rate=float(entry['rate']) if entry.get('rate') else None,
+                      pressure_schedule=sched,
+                      sweep={'p_max_pa': p_max, 'n_steps': int(cfg['n_steps']), 'hold': hold,
+                             'repeats': int(cfg['repeats']), 'settle_fraction': sf})
+
+
 def from_config(name: str, entry: dict) -> Experiment:
     """Build an :class:`Experiment` from one ``config/experiments.yaml`` entry."""
     kind = entry.get('kind', 'steps')
+    if kind == 'sweep':
+        return sweep_experiment(name, entry)
     sp = [math.radians(float(x)) for x in entry.get('setpoints_deg', [])]
     hold = float(entry.get('hold', 3.0))
     if kind == 'steps':
@@ -73,7 +116,7 @@ def from_config(name: str, entry: dict) -> Experiment:
     elif kind == 'trajectory':
         cmds = cubic_moves(sp, hold, float(entry.get('move_time', 1.5)))
     else:
-        raise ValueError(f'experiment {name}: unknown kind {kind!r} (steps | trajectory)')
+        raise ValueError(f'experiment {name}: unknown kind {kind!r} (steps | trajectory | sweep)')
     return Experiment(name=name, description=str(entry.get('description', '')), kind=kind,
                       params_set=str(entry.get('params_set', 'thesis_sec6_2_40deg')),
                       commands=cmds, duration=float(entry.get('duration', hold * len(sp))),

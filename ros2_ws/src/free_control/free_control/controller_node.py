@@ -40,7 +40,7 @@ from free_control.trajectory import ReferenceGenerator
 from free_sim import contract
 from free_sim.model import load_parameter_set, pressure_for_rotation
 from free_sim.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
-from free_sim.msgs import fluid_pressure, stamp_to_ns
+from free_sim.msgs import stamp_to_ns
 from free_sim.node_main import run_node
 from free_sim.param_utils import declare
 
@@ -100,6 +100,7 @@ class ControllerNode(Node):
         self.last_update_ns = None
         self.faults = 0
         self.bad_samples = 0
+        self._silence_seen = False  # the previous sensor check already saw a silence
 
         q = contract.BENCH_QOS
         self.pub_cmd = self.create_publisher(FluidPressure, contract.PRESSURE_CMD, q)
@@ -241,9 +242,19 @@ class ControllerNode(Node):
             self._control(t_ns)
 
     def _sensor_silent(self) -> bool:
+        """IMU silent for more than ``sensor_timeout``, seen on two consecutive checks.
+
+        When this process itself was not scheduled for a while (a loaded machine), the
+        executor runs the overdue timer *before* the IMU samples that queued up meanwhile,
+        so the first check sees a silence that is really our own stall.  Those samples are
+        taken right after that callback: silence at the next check too is the sensor's.
+        Call once per check (timer tick)."""
         if self.last_sample_rx is None:
             return False
-        return (self.get_clock().now().nanoseconds - self.last_sample_rx) * 1e-9 > self.sensor_timeout
+        silent = (self.get_clock().now().nanoseconds - self.last_sample_rx) * 1e-9 > self.sensor_timeout
+        confirmed = silent and self._silence_seen
+        self._silence_seen = silent
+        return confirmed
 
     def _fault(self, why: str):
         if self.mode != MODE_FAULT:
@@ -251,7 +262,14 @@ class ControllerNode(Node):
             self.get_logger().error(f'{why}: commanding 0 Pa until ~/enable')
         self.mode = MODE_FAULT
         self.pid.reset()
-        self.pub_cmd.publish(fluid_pressure(self.get_clock().now().to_msg(), 0.0))
+        self.last_update_ns = None   # no PID step over the fault's length after ~/enable
+        self._publish_safe()
+
+    def _publish_safe(self):
+        """0 Pa and a controller/state with mode FAULT, so the fault is visible every cycle."""
+        sec, nsec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+        self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', 0.0))
+        self.pub_state.publish(self._enc_state.encode(sec, nsec, (0.0,) * 9 + (self.mode,)))
 
     def _check_sensor(self):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
@@ -262,7 +280,7 @@ class ControllerNode(Node):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
             self._fault(f'IMU silent for more than {self.sensor_timeout:g} s')
         if self.mode == MODE_FAULT:
-            self.pub_cmd.publish(fluid_pressure(self.get_clock().now().to_msg(), 0.0))
+            self._publish_safe()
             return
         if self.mode != MODE_ACTIVE:
             return

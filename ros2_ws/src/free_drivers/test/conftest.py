@@ -108,7 +108,7 @@ class Probe:
             return
         raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
 
-    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
         cli = self.node.create_client(srv_type, name)
         self.spin_until(lambda: cli.service_is_ready(), timeout, f'service {name}')
         fut = cli.call_async(request)

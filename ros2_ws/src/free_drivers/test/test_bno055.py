@@ -166,12 +166,19 @@ def emu(tmp_path):
     e.stop()
 
 
-def raw_exchange(emu, data: bytes, wait=0.15) -> bytes:
-    """Send raw bytes to the emulator through its pty slave, collect the answer."""
+def raw_exchange(emu, data: bytes, expect: int = 0, wait=0.15, timeout=30.0) -> bytes:
+    """Send raw bytes to the emulator through its pty slave, collect the answer: until
+    ``expect`` bytes came (or ``timeout``; the emulator thread may be slow on a loaded
+    machine), then ``wait`` s more for anything surplus."""
     fd = os.open(emu.path, os.O_RDWR | os.O_NOCTTY)
     try:
         os.write(fd, data)
         out = b''
+        end = time.monotonic() + timeout
+        while len(out) < expect and time.monotonic() < end:
+            r, _, _ = select.select([fd], [], [], 0.02)
+            if r:
+                out += os.read(fd, 256)
         end = time.monotonic() + wait
         while time.monotonic() < end:
             r, _, _ = select.select([fd], [], [], 0.02)
@@ -195,20 +202,21 @@ def raw_exchange(emu, data: bytes, wait=0.15) -> bytes:
     ('AA 01', 'EE 0A'),                          # request cut short
 ])
 def test_emulator_answers_with_real_status_codes(emu, request_hex, answer_hex):
-    assert raw_exchange(emu, bytes.fromhex(request_hex)).hex(' ').upper() == answer_hex
+    answer = bytes.fromhex(answer_hex)
+    assert raw_exchange(emu, bytes.fromhex(request_hex), expect=len(answer)).hex(' ').upper() == answer_hex
 
 
 def test_emulator_config_registers_only_in_config_mode_and_reset(emu):
-    assert raw_exchange(emu, bytes.fromhex('AA 00 3D 01 0C')) == b'\xee\x01'
-    assert raw_exchange(emu, bytes.fromhex('AA 00 3B 01 00')) == b'\xee\x01'   # acked …
-    assert raw_exchange(emu, bytes.fromhex('AA 01 3B 01')) == b'\xbb\x01\x80'  # … but ignored
-    assert raw_exchange(emu, bytes.fromhex('AA 00 3F 01 20')) == b''            # reset: no answer
+    assert raw_exchange(emu, bytes.fromhex('AA 00 3D 01 0C'), 2) == b'\xee\x01'
+    assert raw_exchange(emu, bytes.fromhex('AA 00 3B 01 00'), 2) == b'\xee\x01'   # acked …
+    assert raw_exchange(emu, bytes.fromhex('AA 01 3B 01'), 3) == b'\xbb\x01\x80'  # … but ignored
+    assert raw_exchange(emu, bytes.fromhex('AA 00 3F 01 20'), wait=0.3) == b''    # reset: no answer
 
 
 def test_session_against_emulator_with_injected_faults(emu):
     link = SerialLink(emu.path, 115200)
     assert link.try_open()
-    s = B.Bno055Session(rate=100.0, timeout=0.05, retries=4)
+    s = B.Bno055Session(rate=100.0, timeout=0.5, retries=4)   # generous: a shared, loaded machine
     emu.inject('overrun', 2)
     s.on_connect(link)
     assert emu.mode == B.MODE_NDOF and emu.regs[B.UNIT_SEL] == 0x00
@@ -219,8 +227,8 @@ def test_session_against_emulator_with_injected_faults(emu):
     emu.inject('oversize', 1)
     emu.inject('silent', 1)
     emu.inject_garbage(b'\x00\x11\x22\x33')
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
+    end = time.monotonic() + 30.0
+    while len(got) <= 20 and time.monotonic() < end:
         got += s.poll(link)
     link.close()
     assert len(got) > 20
@@ -234,12 +242,12 @@ def test_session_against_emulator_with_injected_faults(emu):
 def test_session_read_fail_is_counted_and_streaming_continues(emu):
     link = SerialLink(emu.path, 115200)
     link.try_open()
-    s = B.Bno055Session(rate=100.0, timeout=0.05)
+    s = B.Bno055Session(rate=100.0, timeout=0.5)
     s.on_connect(link)
     emu.inject('read_fail', 1)
     got = []
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:
+    end = time.monotonic() + 30.0
+    while len(got) <= 10 and time.monotonic() < end:
         got += s.poll(link)
     link.close()
     assert s.failed_polls == 1 and s.drops['status_READ_FAIL'] == 1 and len(got) > 10
@@ -250,5 +258,5 @@ def test_wrong_chip_id_fails_initialisation(tmp_path):
         link = SerialLink(e.path, 115200)
         link.try_open()
         with pytest.raises(B.Bno055Error, match='CHIP_ID is 0x42'):
-            B.Bno055Session(timeout=0.05).on_connect(link)
+            B.Bno055Session(timeout=0.5).on_connect(link)
         link.close()

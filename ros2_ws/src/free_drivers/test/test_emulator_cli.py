@@ -26,6 +26,15 @@ def poll_samples(sess, link, seconds):
     return out
 
 
+def poll_until(sess, link, n, timeout=30.0):
+    """Samples until there are more than ``n`` (shared machine: no fixed windows)."""
+    out = []
+    end = time.monotonic() + timeout
+    while len(out) <= n and time.monotonic() < end:
+        out += sess.poll(link)
+    return out
+
+
 def test_cli_razor_unplug_replug(tmp_path, exe_path):
     link_path = str(tmp_path / 'ttyRazor')
     proc = subprocess.Popen([exe_path('device_emulator'), 'razor', '--link', link_path, '--angle', '10',
@@ -37,28 +46,30 @@ def test_cli_razor_unplug_replug(tmp_path, exe_path):
         assert link.try_open()
         sess = RazorSession()
         sess.on_connect(link)
-        got = poll_samples(sess, link, 0.5)
+        got = poll_until(sess, link, 20)
         assert len(got) > 20 and got[-1].orientation[3] == pytest.approx(0.0872, abs=2e-4)
         for cmd in ('garbage 50', 'unplug'):
             proc.stdin.write(cmd + '\n')
             proc.stdin.flush()
             assert readline(proc) == f'ok {cmd}'
-        poll_samples(sess, link, 0.3)
+        end = time.monotonic() + 30.0
+        while link.connected and time.monotonic() < end:
+            poll_samples(sess, link, 0.05)
         assert not link.connected
         proc.stdin.write('replug\n')
         proc.stdin.flush()
         assert readline(proc) == 'ok replug'
-        end = time.monotonic() + 5
+        end = time.monotonic() + 30.0
         while not link.try_open() and time.monotonic() < end:
             time.sleep(0.02)
         sess.on_connect(link)
-        assert len(poll_samples(sess, link, 0.5)) > 20
+        assert len(poll_until(sess, link, 20)) > 20
         proc.stdin.write('bogus\n')
         proc.stdin.flush()
         assert readline(proc).startswith('error')
         proc.stdin.write('quit\n')
         proc.stdin.flush()
-        assert proc.wait(5) == 0
+        assert proc.wait(30) == 0
         link.close()
     finally:
         if proc.poll() is None:

@@ -1,5 +1,6 @@
 """rig / module graph specs from the shipped YAML configs; configs load into the real nodes."""
 import copy
+import re
 from pathlib import Path
 
 import pytest
@@ -35,8 +36,14 @@ def test_rig_graph_bucknell():
     assert (imu.package, imu.namespace) == ('free_drivers', '/free0')
     assert imu.parameters['port'] == '/dev/ttyUSB0'
     assert (ctl.package, ctl.executable, ctl.namespace) == ('free_control', 'controller', '/free0')
-    assert ctl.parameters == {'use_sim_time': False, **(c.get('controller') or {})}
+    assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', **(c.get('controller') or {})}
     assert (rec.package, rec.executable) == ('free_bringup', 'recorder')
+    # the recorder gets the graph's topics (always published) + a regex for the optional ones
+    assert set(rec.parameters['topics']) == {f'/free0/{t}' for t in (
+        'pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'controller/state')} | {'/diagnostics'}
+    rx = re.compile(rec.parameters['regex'])
+    assert rx.search('/free0/rotation_trajectory') and rx.search('/free0/extension')
+    assert not rx.search('/free1/rotation_trajectory') and not rx.search('/free0/extension_x')
     assert all(s.required for s in specs)
     c2 = copy.deepcopy(c)
     c2.update(channel=2, record=False)
@@ -81,6 +88,14 @@ def test_module_graph():
     specs = module_graph(cfg('rig_bucknell.yaml'))
     s = by_exe(specs)
     assert list(s) == ['regulator_driver', 'bno055_imu', 'module_commander', 'recorder']
+    topics = set(s['recorder'].parameters['topics'])
+    assert {f'/free{c}/{t}' for c in range(4) for t in ('pressure_cmd', 'pressure')} <= topics
+    assert {'/module/imu/data', '/module/orientation', '/module/state', '/diagnostics'} <= topics
+    assert re.search(s['recorder'].parameters['regex'], '/module/motion')
+    own = cfg('rig_bucknell.yaml')
+    own['recorder'] = {'topics': ['/free0/pressure']}              # an explicit list wins
+    rec = by_exe(module_graph(own))['recorder'].parameters
+    assert rec['topics'] == ['/free0/pressure'] and 'regex' not in rec
     assert s['regulator_driver'].parameters['channels'] == [0, 1, 2, 3]
     assert s['bno055_imu'].namespace == '/module' and s['module_commander'].namespace == '/module'
     assert s['module_commander'].parameters['free_channels'] == [0, 1, 2, 3]
@@ -117,3 +132,19 @@ def test_config_parameters_load_into_the_real_nodes(rclpy_context, config):
             if hasattr(node, 'stop'):
                 node.stop()
             node.destroy_node()
+
+
+def test_default_rig_config_is_the_hardware_and_stand_ins_are_asked_for_by_name():
+    """No --config: the rig/module graphs load the Bucknell hardware config, never stand-ins."""
+    from free_bringup.launcher import LaunchError, load_config, resolve_config
+    for graph in ('rig', 'module'):
+        c = load_config(None, graph)
+        assert c['rig_run'] is True and c['regulator']['backend'] == 'nidaqmx'
+        assert 'emulator' not in c['imu']
+    assert load_config(None, 'sim')['clock_mode'] == 'lockstep'
+    for name in ('rig_simulated', 'rig_simulated.yaml'):
+        c = load_config(name, 'rig')
+        assert c['rig_run'] is False and c['regulator']['backend'] == 'simulated'
+    assert resolve_config(str(CONFIG / 'rig_simulated.yaml'), 'rig') == str(CONFIG / 'rig_simulated.yaml')
+    with pytest.raises(LaunchError, match='shipped: .*rig_simulated'):
+        resolve_config('rig_simulatd', 'rig')

@@ -4,6 +4,10 @@ Each driver executable is started from the install space; the emulator runs in t
 process on a pty whose symlink the driver opens.  Checked: streaming with the device's
 orientation, REP 145 fields, garbage dropped + counted, unplug → nothing published →
 replug → resumes with fresh data only, one "lost" log line, clean SIGTERM exit.
+
+The machine is shared (2 cores, other test runs at the same time): every wait is on a
+condition with a generous timeout, and "nothing published" checks use the driver's own
+header stamps (taken at reception), not the arrival time at this process.
 """
 import math
 import signal
@@ -18,6 +22,7 @@ from free_drivers.emulators import (ArduinoEmulator, Bno055Emulator, RazorEmulat
 from free_drivers.imu_types import twist_angle
 
 pytestmark = pytest.mark.system
+WAIT = 30.0      # s: generous, a condition ends the wait as soon as it holds
 
 DEVICES = {
     # exe, emulator factory, faults to inject, orientation reported, rate reported
@@ -57,7 +62,7 @@ def test_stream_garbage_unplug_replug(device, spawn, probe, diag, tmp_path):
         imu = probe.collect(Imu, '/imu/data')
         diags = probe.collect(DiagnosticArray, '/diagnostics')
         node = spawn(exe, _common_params(link))
-        probe.spin_until(lambda: len(imu) >= 15, 30.0, f'{device} imu/data')
+        probe.spin_until(lambda: len(imu) >= 15, WAIT, f'{device} imu/data')
         m = imu[-1][1]
         assert m.header.frame_id == 'cap_imu'
         assert _angle(m) == pytest.approx(0.3, abs=2e-3)
@@ -72,27 +77,28 @@ def test_stream_garbage_unplug_replug(device, spawn, probe, diag, tmp_path):
         for f in faults:
             emu.inject(f)
         n0 = len(imu)
-        probe.spin_until(lambda: diag(diags, device).get('drops_total', '0') not in ('0', ''), 10.0,
+        probe.spin_until(lambda: diag(diags, device).get('drops_total', '0') not in ('0', ''), WAIT,
                          'drops in diagnostics')
-        probe.spin_until(lambda: len(imu) > n0 + 10, 10.0, 'stream after garbage')
+        probe.spin_until(lambda: len(imu) > n0 + 10, WAIT, 'stream after garbage')
         assert all(_angle(x) == pytest.approx(0.3, abs=2e-3) for _, x in imu[n0:])
         # unplug: nothing is published while the device is gone
         emu.unplug()
         t_unplug = time.time()
-        probe.spin_for(1.5)
-        late = [x for t, x in imu if t > t_unplug + 0.3]
+        probe.spin_until(lambda: diag(diags, device).get('connected') == 'False'
+                         and int(diag(diags, device).get('open_failures', '0')) >= 1, WAIT,
+                         'disconnected + a failed reopen in diagnostics')
+        probe.spin_for(1.0)
+        late = [x for _, x in imu if _stamp(x) > t_unplug + 0.3]
         assert late == [], f'{len(late)} messages published while unplugged'
-        d = diag(diags, device)
-        assert d['connected'] == 'False' and int(d['open_failures']) >= 1
         # replug with a new orientation: only fresh data comes out
         motion.fixed = 0.6          # (positive: the Arduino sketch reports |angle|)
         emu.replug()
         t_replug = time.time()
-        probe.spin_until(lambda: sum(1 for t, _ in imu if t > t_replug) >= 10, 30.0, 'stream after replug')
+        probe.spin_until(lambda: sum(1 for t, _ in imu if t > t_replug) >= 10, WAIT, 'stream after replug')
         fresh = [x for t, x in imu if t > t_replug]
         assert all(_angle(x) == pytest.approx(0.6, abs=2e-3) for x in fresh)
         assert all(_stamp(x) > t_replug - 0.05 for x in fresh)
-        probe.spin_until(lambda: diag(diags, device).get('reconnects') == '1', 5.0, 'reconnects=1')
+        probe.spin_until(lambda: diag(diags, device).get('reconnects') == '1', WAIT, 'reconnects=1')
         log = node.log()
         assert log.count('lost ') == 1, log                # logged once despite several retries
         assert 'Traceback' not in log
@@ -110,15 +116,16 @@ def test_bno055_calibration_status_and_wrong_chip_recovery(spawn, probe, diag, t
         imu = probe.collect(Imu, '/imu/data')
         diags = probe.collect(DiagnosticArray, '/diagnostics')
         node = spawn('bno055_imu', _common_params(link))
-        probe.spin_until(lambda: 'CHIP_ID is 0x42' in node.log(), 20.0, 'wrong chip id error')
-        probe.spin_for(0.5)
+        probe.spin_until(lambda: 'CHIP_ID is 0x42' in node.log(), WAIT, 'wrong chip id error')
+        # diagnostics come once per period and may lag the log under load: wait for them
+        probe.spin_until(lambda: int(diag(diags, 'bno055').get('init_failures', '0')) >= 1, WAIT,
+                         'init_failures in diagnostics')
         assert imu == [] and node.alive()
-        assert int(diag(diags, 'bno055').get('init_failures', '0')) >= 1
         emu.chip_id = 0xA0                        # the right device is plugged in
         emu.unplug()
         emu.replug()
-        probe.spin_until(lambda: len(imu) >= 20, 30.0, 'stream after the right chip')
-        probe.spin_until(lambda: diag(diags, 'bno055').get('calibration_sys') == '3', 10.0,
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'stream after the right chip')
+        probe.spin_until(lambda: diag(diags, 'bno055').get('calibration_sys') == '3', WAIT,
                          'calibration status in diagnostics')
         d = diag(diags, 'bno055')
         assert d['calibration_gyr'] == '3' and d['sys_status'] == 'sensor fusion running'
@@ -134,7 +141,7 @@ def test_razor_enables_quaternion_once(spawn, probe, tmp_path):
     try:
         imu = probe.collect(Imu, '/imu/data')
         spawn('razor_imu', _common_params(link))
-        probe.spin_until(lambda: any(m.orientation_covariance[0] != -1.0 for _, m in imu), 30.0,
+        probe.spin_until(lambda: any(m.orientation_covariance[0] != -1.0 for _, m in imu), WAIT,
                          'orientation after the q toggle')
         assert emu.toggles.count('q') == 1 and emu.layout[-1] == 'quat'
         assert _angle(imu[-1][1]) == pytest.approx(0.2, abs=2e-3)
@@ -152,10 +159,10 @@ def test_gyro_bias_removed_after_rest_window(spawn, probe, diag, tmp_path):
         diags = probe.collect(DiagnosticArray, '/diagnostics')
         params = _common_params(link) | {'gyro_bias_duration': 1.0}
         spawn('vmu931_imu', params)
-        probe.spin_until(lambda: len(imu) >= 20, 30.0, 'imu/data after the rest window')
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'imu/data after the rest window')
         w = imu[-1][1].angular_velocity
         assert (w.x, w.y, w.z) == pytest.approx((0, 0, 0), abs=1e-4)
-        probe.spin_until(lambda: diag(diags, 'vmu931').get('rest_calibration') == 'ok', 5.0, 'calibration ok')
+        probe.spin_until(lambda: diag(diags, 'vmu931').get('rest_calibration') == 'ok', WAIT, 'calibration ok')
         b = [float(x) for x in diag(diags, 'vmu931')['gyro_bias_rad_s'].split()]
         assert b == pytest.approx(list(bias), abs=1e-4)
     finally:

@@ -23,6 +23,7 @@ from free_drivers.units import PSI
 from free_sim import contract
 
 pytestmark = pytest.mark.system
+WAIT = 30.0      # s: generous (shared 2-core machine); a condition ends each wait early
 FS = 145 * PSI
 AO_LSB_PA = 20.0 / 4096 / 10.0 * FS
 
@@ -63,6 +64,10 @@ class Commander:
             self.pub.publish(m)
 
 
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
 def pressure_now(msgs):
     return msgs[-1][1].fluid_pressure if msgs else None
 
@@ -78,15 +83,15 @@ def test_clamps_nan_negative_and_parameter_ranges(spawn, probe, diag, tmp_path):
     diags = probe.collect(DiagnosticArray, '/diagnostics')
     node = spawn('regulator_driver', base_params(tmp_path))
     cmd = Commander(probe, 20 * PSI)                                 # above p_max = 10 psi
-    probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 10 * PSI) < AO_LSB_PA, 20.0,
+    probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 10 * PSI) < AO_LSB_PA, WAIT,
                      'pressure clamped at p_max')
-    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('pa_clamps', '0')) > 0, 5.0, 'pa_clamps')
+    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('pa_clamps', '0')) > 0, WAIT, 'pa_clamps')
     assert max(v for c, v, _ in volts_log(tmp_path / 'volts.log')) <= 10 * PSI / FS * 10 + AO_LSB_PA / FS * 10
     cmd.value = math.nan
-    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('nan_rejects', '0')) > 5, 5.0, 'nan_rejects')
+    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('nan_rejects', '0')) > 5, WAIT, 'nan_rejects')
     cmd.value = -3000.0
-    probe.spin_until(lambda: pressure_now(pressure) < 100.0, 5.0, 'negative command → 0 Pa')
-    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('negative_clamps', '0')) > 0, 5.0,
+    probe.spin_until(lambda: pressure_now(pressure) < 100.0, WAIT, 'negative command → 0 Pa')
+    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('negative_clamps', '0')) > 0, WAIT,
                      'negative_clamps')
     # volt clamp tighter than the Pa clamp, changed at run time; out-of-range sets refused
     assert set_param(probe, 'v_max', 0.3).successful
@@ -94,9 +99,9 @@ def test_clamps_nan_negative_and_parameter_ranges(spawn, probe, diag, tmp_path):
     assert not set_param(probe, 'p_max', 200 * PSI).successful
     assert not set_param(probe, 'v_max', 12.0).successful
     cmd.value = 8 * PSI
-    probe.spin_until(lambda: abs(pressure_now(pressure) - 0.3 / 10 * FS) < AO_LSB_PA, 10.0,
+    probe.spin_until(lambda: abs(pressure_now(pressure) - 0.3 / 10 * FS) < AO_LSB_PA, WAIT,
                      'pressure clamped by v_max')
-    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('volt_clamps', '0')) > 0, 5.0, 'volt_clamps')
+    probe.spin_until(lambda: int(diag(diags, 'channel 0').get('volt_clamps', '0')) > 0, WAIT, 'volt_clamps')
     assert 'Traceback' not in node.log()
 
 
@@ -121,16 +126,17 @@ def test_watchdog_vents_after_commander_sigkill(spawn, probe, diag, tmp_path):
     spawn('regulator_driver', base_params(tmp_path, sim_profile='enfield_tr'))
     commander = subprocess.Popen([sys.executable, '-c', COMMANDER])
     try:
-        probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 5 * PSI) < AO_LSB_PA, 30.0,
+        probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 5 * PSI) < AO_LSB_PA, WAIT,
                          'pressure from the commander')
         commander.send_signal(signal.SIGKILL)
-        commander.wait(5)
+        commander.wait(WAIT)
         t_kill = time.time()
-        probe.spin_until(lambda: pressure_now(pressure) < 50.0, 5.0, 'watchdog venting')
-        vented_at = next(t for t, m in pressure if t > t_kill and m.fluid_pressure < 50.0)
+        probe.spin_until(lambda: pressure_now(pressure) < 50.0, WAIT, 'watchdog venting')
+        # the driver's stamp (its publish time), not the arrival here: measures the driver
+        vented_at = next(stamp(m) for _, m in pressure if stamp(m) > t_kill and m.fluid_pressure < 50.0)
         assert vented_at - t_kill < 2.0
         assert last_volts(tmp_path / 'volts.log')[1] == 0.0
-        probe.spin_until(lambda: diag(diags, 'channel 0').get('watchdog_trips') == '1', 5.0, 'trip count')
+        probe.spin_until(lambda: diag(diags, 'channel 0').get('watchdog_trips') == '1', WAIT, 'trip count')
         assert diag(diags, 'channel 0')['watchdog_venting'] == 'True'
     finally:
         if commander.poll() is None:
@@ -150,7 +156,7 @@ def test_zero_volts_on_deactivate_and_reactivate(spawn, probe, tmp_path):
     pressure = probe.collect(FluidPressure, '/free0/pressure')
     spawn('regulator_driver', base_params(tmp_path))
     cmd = Commander(probe, 4 * PSI)
-    probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 4 * PSI) < AO_LSB_PA, 20.0, 'pressure')
+    probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 4 * PSI) < AO_LSB_PA, WAIT, 'pressure')
     assert _state(probe) == State.PRIMARY_STATE_ACTIVE
     assert last_volts(tmp_path / 'volts.log')[1] > 0.2
     assert _change(probe, Transition.TRANSITION_DEACTIVATE)
@@ -159,9 +165,9 @@ def test_zero_volts_on_deactivate_and_reactivate(spawn, probe, tmp_path):
     t_off = time.time()
     probe.spin_for(0.6)                        # commands keep coming, but nothing is written
     assert last_volts(tmp_path / 'volts.log')[1] == 0.0
-    assert not [m for t, m in pressure if t > t_off + 0.2]   # lifecycle publisher is inactive
+    assert not [m for _, m in pressure if stamp(m) > t_off]  # lifecycle publisher is inactive
     assert _change(probe, Transition.TRANSITION_ACTIVATE)
-    probe.spin_until(lambda: last_volts(tmp_path / 'volts.log')[1] > 0.2, 10.0, 'output after activate')
+    probe.spin_until(lambda: last_volts(tmp_path / 'volts.log')[1] > 0.2, WAIT, 'output after activate')
     assert _change(probe, Transition.TRANSITION_DEACTIVATE)
     assert _change(probe, Transition.TRANSITION_CLEANUP)
     assert _state(probe) == State.PRIMARY_STATE_UNCONFIGURED
@@ -175,7 +181,7 @@ def test_zero_volts_on_sigterm_and_sigint(spawn, probe, tmp_path):
         pressure = probe.collect(FluidPressure, '/free0/pressure', key=sig.name)
         node = spawn('regulator_driver', base_params(tmp_path, sim_volts_log=str(log)), name=sig.name)
         cmd = Commander(probe, 6 * PSI)
-        probe.spin_until(lambda: (last_volts(log) or (0, 0.0, ''))[1] > 0.3, 20.0, 'output volts > 0')
+        probe.spin_until(lambda: (last_volts(log) or (0, 0.0, ''))[1] > 0.3, WAIT, 'output volts > 0')
         cmd.value = 6 * PSI                        # still commanding when the signal arrives
         node.signal(sig)
         assert node.wait(10.0) == 0
@@ -191,13 +197,13 @@ def test_missing_nidaqmx_driver_clear_error_and_node_stays_up(spawn, probe, diag
     diags = probe.collect(DiagnosticArray, '/diagnostics')
     node = spawn('regulator_driver', {'backend': 'nidaqmx', 'autostart': True, 'channels': [0, 1, 2, 3],
                                       'diagnostics_period': 0.25})
-    probe.spin_until(lambda: 'NI-DAQmx' in node.log(), 20.0, 'the NI-DAQmx error')
+    probe.spin_until(lambda: 'NI-DAQmx' in node.log(), WAIT, 'the NI-DAQmx error')
     assert _state(probe) == State.PRIMARY_STATE_UNCONFIGURED
     assert not _change(probe, Transition.TRANSITION_CONFIGURE)      # still refuses, still alive
     assert node.alive() and _state(probe) == State.PRIMARY_STATE_UNCONFIGURED
     log = node.log()
     assert 'backend:=simulated' in log and 'driver' in log and 'Traceback' not in log
-    probe.spin_until(lambda: 'NI-DAQmx' in diag(diags, 'driver').get('_message', ''), 5.0, 'diag message')
+    probe.spin_until(lambda: 'NI-DAQmx' in diag(diags, 'driver').get('_message', ''), WAIT, 'diag message')
     assert diag(diags, 'driver')['_level'] == DiagnosticStatus.ERROR
     node.signal(signal.SIGTERM)
     assert node.wait(10.0) == 0

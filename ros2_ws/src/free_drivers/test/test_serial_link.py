@@ -27,17 +27,16 @@ def test_unplug_detected_logged_once_and_replug_resumes(tmp_path):
     link = SerialLink(path, 115200, backoff_min=0.02, backoff_max=0.1, logger=log, read_timeout=0.02)
     assert link.try_open()
     pty.write(b'hello')
-    end = time.monotonic() + 1.0
+    end = time.monotonic() + 30.0
     data = b''
     while len(data) < 5 and time.monotonic() < end:
         data += link.read()
     assert data == b'hello'
     pty.close()                                    # unplug
     assert link.read() == b'' and not link.connected
-    attempts = 0
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:                  # several failed reopen attempts
-        attempts += link.try_open() is False
+    end = time.monotonic() + 30.0
+    while link.open_failures < 2 and time.monotonic() < end:   # several failed reopen attempts
+        link.try_open()
         time.sleep(0.01)
     warnings = [m for lvl, m in log.lines if lvl == 'warning']
     assert len(warnings) == 1 and 'lost' in warnings[0]
@@ -45,14 +44,14 @@ def test_unplug_detected_logged_once_and_replug_resumes(tmp_path):
     pty.write(b'stale')                            # closed: nothing can leak through
     pty.open()                                     # replug (new pty, same symlink)
     pty.write(b'old-bytes-before-open')
-    end = time.monotonic() + 2.0
+    end = time.monotonic() + 30.0
     while not link.try_open() and time.monotonic() < end:
         time.sleep(0.01)
     assert link.connected and link.reconnects == 1 and link.disconnects == 1
     assert link.read() == b''                      # input flushed on open: nothing stale
     pty.write(b'fresh')
     data = b''
-    end = time.monotonic() + 1.0
+    end = time.monotonic() + 30.0
     while len(data) < 5 and time.monotonic() < end:
         data += link.read()
     assert data == b'fresh'

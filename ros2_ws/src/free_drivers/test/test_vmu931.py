@@ -85,21 +85,30 @@ def test_session_reads_status_then_toggles_differing_streams(tmp_path):
     with Vmu931Emulator(str(tmp_path / 'tty'), motion=StaticMotion(-0.25)) as emu:
         link = SerialLink(emu.path, 115200)
         assert link.try_open()
+        # command pacing measured where it is made, at the writes (the emulator's reads can
+        # bunch characters together when its thread is descheduled on a loaded machine)
+        writes, real_write = [], link._port.write
+        link._port.write = lambda b: (writes.append((time.monotonic(), bytes(b))), real_write(b))[1]
         s = V.Vmu931Session(['accel', 'gyro', 'quat'], max_rate=100.0)
         s.on_connect(link)
         assert s.config_ok and emu.streams == V.streams_mask(['accel', 'gyro', 'quat'])
         assert emu.commands == ['s', 'q', 'e', 's']
-        assert min(emu.command_gaps) >= 0.001          # ≥ 1 ms between command characters
+        assert all(len(b) == 1 for _, b in writes) and b''.join(b for _, b in writes) == b'varsvarqvarevars'
+        gaps = [t1 - t0 for (t0, _), (t1, _) in zip(writes, writes[1:])]
+        assert min(gaps) >= 0.001                      # ≥ 1 ms between command characters
         got = []
         emu.inject('truncate')
         emu.inject('corrupt')
         emu.inject('nan')
         emu.inject('text')
         emu.inject_garbage(20)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
+        end = time.monotonic() + 30.0
+        while len(got) < 60 and time.monotonic() < end:
             got += s.poll(link)
-        assert 70 <= len(got) <= 130                   # 200 Hz device, decimated to 100 Hz
+        # 200 Hz device decimated to 100 Hz, judged on the device's own clock (20 % slack)
+        assert len(got) >= 60 and s.decimated > 0
+        dev = [x.device_time for x in got]
+        assert min(b - a for a, b in zip(dev, dev[1:])) >= 0.8 * 0.01 - 1e-9
         assert twist_angle(got[-1].orientation) == pytest.approx(-0.25, abs=1e-5)
         assert got[-1].linear_acceleration == pytest.approx((0, 0, 9.80665), abs=1e-4)
         assert s.drops['nan'] == 1 and s.drops.total >= 3 and s.texts == 1

@@ -25,9 +25,12 @@ ROTATION_TRAJECTORY = 'rotation_trajectory'    # trajectory_msgs/JointTrajectory
 SIM_STATE = 'sim/state'                # sensor_msgs/JointState ['extension', 'rotation']
 EXTENSION = 'extension'                # sensor_msgs/JointState ['extension']
 CONTROLLER_STATE = 'controller/state'  # sensor_msgs/JointState, PID terms (see free_control)
+PRESSURE_SCHEDULE = 'pressure_schedule'  # trajectory_msgs/JointTrajectory ['pressure'], open-loop
+                                         # program: stamped start, levels held (free_control.pressure_program)
 
 JOINT_ROTATION = 'rotation'
 JOINT_EXTENSION = 'extension'
+JOINT_PRESSURE = 'pressure'            # joint of pressure_schedule, Pa
 
 BENCH_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

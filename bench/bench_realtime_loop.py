@@ -1,0 +1,273 @@
+#!/usr/bin/env python3
+"""Realtime closed loop at 500 Hz: simulator and controller as separate processes.
+
+Issue 5 targets: >= 99.5 % of control periods on time; sensor-to-command latency median
+<= 0.5 ms, p99 <= 2 ms; controller CPU <= 15 % of one core.
+
+The sim graph runs in realtime mode (``free_sim simulator`` + ``free_control controller``,
+each its own process, Fast DDS between them, no recorder) while the set-point steps
+50°, 20°, 80° every 3 s.  This process is the probe: raw subscriptions to ``imu/data`` and
+``pressure_cmd`` record each message's header stamp and its arrival time here (a third
+process on the same host; its own callback delay is included in the latencies).
+
+Figures, per controller trigger mode:
+
+``timer`` (the sim graph's realtime default, like the rig): the controller computes on its
+    own 500 Hz timer from the newest IMU sample.
+    * periods on time: a command stamped (= computed) within half a period of its nominal
+      tick; missed ticks count as late.  Lateness = stamp - nominal tick.
+    * sensor-to-command latency: command arrival - stamp of the newest IMU sample that had
+      arrived before the command was computed.  Includes the sample's wait for the next
+      tick (on average half a period: the two timers are not synchronised).
+``sample`` (event-driven: one command per IMU sample, stamped with the sample's stamp):
+    * periods on time: the command for sample k arrived before the simulator's sample k+1;
+    * sensor-to-command latency: command arrival - IMU sample stamp (exact pairing).
+
+Also: the simulator's own tick timing (IMU stamps), DDS one-way latency of imu/data, and
+the CPU of each node process (% of one core, /proc/<pid>/stat over the measured window).
+
+    ./free bench realtime                      (all figures: ./free bench)
+    python bench/bench_realtime_loop.py [--seconds 30] [--rate 500] [--trigger timer sample]
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
+from machine import machine_line  # noqa: E402
+
+TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 15.0}
+
+
+def _slots(stamps_ns: np.ndarray, period_ns: int):
+    """(on-time fraction, lateness ns within the period) of a periodic stream of stamps.
+
+    The nominal ticks are the grid whose phase is the 1st percentile of the stamps' phases
+    (callbacks run at or after their tick).  A tick is on time when a message is stamped
+    within T/2 after it; a tick with no such message (late or skipped) is not.
+    """
+    s = np.sort(np.asarray(stamps_ns, dtype=np.int64))
+    if s.size < 3:
+        return float('nan'), np.zeros(0)
+    rel = (s - s[0]) % period_ns
+    ang = np.angle(np.mean(np.exp(2j * np.pi * rel / period_ns)))
+    mean_phase = (ang / (2 * np.pi) * period_ns) % period_ns
+    off = ((rel - mean_phase + period_ns / 2) % period_ns) - period_ns / 2
+    phase = mean_phase + np.percentile(off, 1)
+    t0 = s[0] + phase - period_ns
+    k = np.floor((s - t0) / period_ns).astype(np.int64)
+    late = (s - t0) - k * period_ns
+    on_time = late <= period_ns / 2
+    span = int(k.max() - k.min()) + 1
+    return np.unique(k[on_time]).size / span, late
+
+
+def _dist(x_ns) -> dict:
+    x = np.asarray(x_ns, dtype=float) * 1e-6
+    if x.size == 0:
+        return {'median': math.nan, 'p99': math.nan, 'max': math.nan, 'n': 0}
+    return {'median': float(np.median(x)), 'p99': float(np.percentile(x, 99)), 'max': float(x.max()),
+            'n': int(x.size)}
+
+
+class Probe:
+    def __init__(self, ns: str):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from sensor_msgs.msg import FluidPressure, Imu
+        from std_msgs.msg import Float64
+        from free_sim import contract
+        self.rclpy = rclpy
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node('loop_probe', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.imu, self.cmd = [], []
+        self.recording = False
+        imu_append, cmd_append, now = self.imu.append, self.cmd.append, time.time_ns
+        import struct
+        st = struct.Struct('<iI')
+
+        def on_imu(raw):
+            if self.recording:
+                sec, nsec = st.unpack_from(raw, 4)
+                imu_append((now(), sec * 1_000_000_000 + nsec))
+
+        def on_cmd(raw):
+            if self.recording:
+                sec, nsec = st.unpack_from(raw, 4)
+                cmd_append((now(), sec * 1_000_000_000 + nsec))
+        self.node.create_subscription(Imu, f'{ns}/{contract.IMU}', on_imu, contract.BENCH_QOS, raw=True)
+        self.node.create_subscription(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', on_cmd,
+                                      contract.BENCH_QOS, raw=True)
+        self.sp = self.node.create_publisher(Float64, f'{ns}/{contract.ROTATION_SETPOINT}', contract.BENCH_QOS)
+        self.Float64 = Float64
+
+    def subscribed(self, topic, name):
+        return name in {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
+
+    def spin(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.ctx)
+
+
+def run_once(trigger: str, rate: float, seconds: float, tmp: Path) -> dict:
+    from free_bringup import graphs
+    from free_bringup.launcher import GraphRunner, load_config
+    cfg = load_config(None, 'sim')
+    cfg.update(clock_mode='realtime', record=False)
+    cfg['simulator'].update(step_rate=rate, imu_rate=rate)
+    cfg['controller'].update(rate=rate, trigger=trigger)
+    ns = '/free0'
+    period_ns = int(round(1e9 / rate))
+    probe = Probe(ns)
+    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}')
+    try:
+        runner.start()
+        deadline = time.monotonic() + 90
+        while not (probe.subscribed(f'{ns}/rotation_setpoint', 'controller')
+                   and probe.subscribed(f'{ns}/pressure_cmd', 'simulator')):
+            if time.monotonic() > deadline or runner.dead_required():
+                raise RuntimeError('sim graph did not come up')
+            probe.spin(0.1)
+        probe.spin(2.0)   # warm-up
+        gc.collect()
+        gc.freeze()
+        pids = {p.spec.name: p.popen.pid for p in runner.procs}
+        c0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
+        w0 = time.monotonic()
+        probe.recording = True
+        steps = [50.0, 20.0, 80.0]
+        k = 0
+        while time.monotonic() - w0 < seconds:
+            probe.sp.publish(probe.Float64(data=math.radians(steps[k % 3])))
+            k += 1
+            probe.spin(min(3.0, seconds - (time.monotonic() - w0)))
+        probe.recording = False
+        w1 = time.monotonic()
+        c1 = {n: cpu_seconds(pid) for n, pid in pids.items()}
+        gc.unfreeze()
+        if runner.dead_required():
+            raise RuntimeError(f'{runner.dead_required().spec.name} died during the run')
+        ctl_log = runner.process('controller').tail(400)
+    finally:
+        runner.stop()
+        probe.close()
+    cpu = {n: 100.0 * (c1[n] - c0[n]) / (w1 - w0) for n in pids}
+    imu = np.array(probe.imu, dtype=np.int64).reshape(-1, 2)
+    cmd = np.array(probe.cmd, dtype=np.int64).reshape(-1, 2)
+    imu_arr, imu_st = imu[:, 0], imu[:, 1]
+    cmd_arr, cmd_st = cmd[:, 0], cmd[:, 1]
+    res = {'trigger': trigger, 'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
+           'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
+           'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
+           'faults_logged': ctl_log.count('IMU silent')}
+    sim_ok, sim_late = _slots(imu_st, period_ns)
+    res['simulator_ticks_on_time_percent'] = 100.0 * sim_ok
+    res['simulator_tick_lateness_ms'] = _dist(sim_late)
+    res['imu_one_way_ms'] = _dist(imu_arr - imu_st)
+    if trigger == 'timer':
+        ok, late = _slots(cmd_st, period_ns)
+        res['on_time_percent'] = 100.0 * ok
+        res['controller_tick_lateness_ms'] = _dist(late)
+        order = np.argsort(imu_arr)
+        ia, ist = imu_arr[order], imu_st[order]
+        j = np.searchsorted(ia, cmd_st, side='right') - 1     # newest sample that had arrived
+        valid = j >= 0
+        res['latency_ms'] = _dist(cmd_arr[valid] - ist[j[valid]])
+        res['command_transport_ms'] = _dist(cmd_arr - cmd_st)
+        res['latency_definition'] = ('command arrival - stamp of the newest IMU sample arrived before the '
+                                     'command was computed (includes the wait for the controller tick)')
+    else:
+        by_stamp = dict(zip(cmd_st.tolist(), cmd_arr.tolist()))
+        ist = np.sort(imu_st)
+        lat, on = [], 0
+        for a, b in zip(ist[:-1], ist[1:]):
+            arr = by_stamp.get(int(a))
+            if arr is not None:
+                lat.append(arr - a)
+                on += arr < b
+        res['on_time_percent'] = 100.0 * on / max(1, ist.size - 1)
+        res['commands_missing'] = int(ist.size - 1 - len(lat))
+        res['latency_ms'] = _dist(lat)
+        res['latency_definition'] = 'command arrival - IMU sample stamp (the command carries the sample stamp)'
+    res['meets'] = {
+        'on_time_percent': res['on_time_percent'] >= TARGETS['on_time_percent'],
+        'latency_median_ms': res['latency_ms']['median'] <= TARGETS['latency_median_ms'],
+        'latency_p99_ms': res['latency_ms']['p99'] <= TARGETS['latency_p99_ms'],
+        'controller_cpu_percent': res['controller_cpu_percent'] <= TARGETS['controller_cpu_percent']}
+    return res
+
+
+def fmt(r: dict) -> str:
+    lat = r['latency_ms']
+    m = r['meets']
+
+    def ok(k):
+        return 'ok' if m[k] else 'MISS'
+    lines = [
+        f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, {r["seconds"]:.0f} s [load {r["load"]}]',
+        f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
+        f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
+        f'p99 {lat["p99"]:.3f} ms ({ok("latency_p99_ms")}), max {lat["max"]:.2f} ms  (n={lat["n"]})',
+        f'  controller CPU            {r["controller_cpu_percent"]:7.1f} %   (target <= 15)  '
+        f'{ok("controller_cpu_percent")};  simulator CPU {r["cpu_percent"]["simulator"]:.1f} %',
+        f'  simulator ticks on time   {r["simulator_ticks_on_time_percent"]:7.2f} %;  imu/data one-way '
+        f'median {r["imu_one_way_ms"]["median"]:.3f} / p99 {r["imu_one_way_ms"]["p99"]:.3f} / max '
+        f'{r["imu_one_way_ms"]["max"]:.2f} ms']
+    if 'controller_tick_lateness_ms' in r:
+        d = r['controller_tick_lateness_ms']
+        t = r['command_transport_ms']
+        lines.append(f'  controller tick lateness  median {d["median"]:.3f} / p99 {d["p99"]:.3f} / max '
+                     f'{d["max"]:.2f} ms;  command transport median {t["median"]:.3f} / p99 {t["p99"]:.3f} ms')
+    if 'commands_missing' in r:
+        lines.append(f'  samples without a command: {r["commands_missing"]}')
+    if r['faults_logged']:
+        lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s)')
+    return '\n'.join(lines)
+
+
+def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample')) -> list:
+    out = []
+    with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
+        for trig in triggers:
+            r = run_once(trig, rate, seconds, Path(d))
+            print(fmt(r), flush=True)
+            out.append(r)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--seconds', type=float, default=30.0)
+    ap.add_argument('--rate', type=float, default=500.0)
+    ap.add_argument('--trigger', nargs='+', default=['timer', 'sample'], choices=['timer', 'sample'])
+    ap.add_argument('--json', help='write results here')
+    a = ap.parse_args(argv)
+    print(machine_line(), flush=True)
+    res = run(a.seconds, a.rate, a.trigger)
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
