@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
 from machine import machine_line  # noqa: E402
 
+PROBE_PRIORITY = 60   # SCHED_FIFO of the measuring process (nodes use 50 when asked to)
 TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 15.0}
 
 
@@ -81,65 +82,96 @@ def _dist(x_ns) -> dict:
 
 
 class Probe:
+    """Measures from outside: a thread blocked on a private wait set with the two
+    subscriptions takes each message as it arrives and notes the arrival time (the
+    executor is never involved: its ~300 µs per wake-up would be measured as latency).
+    Best-effort readers, like an rviz: the nodes' reliable writers send to them but get no
+    acknowledgements back, so the probe adds as little work to the loop as possible."""
+
     def __init__(self, ns: str):
+        import struct
+        import threading
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import FluidPressure, Imu
         from std_msgs.msg import Float64
         from free_sim import contract
+        from free_sim.hot_loop import PolledGroup
         self.rclpy = rclpy
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         self.node = Node('loop_probe', context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
         self.imu, self.cmd = [], []
         self.recording = False
-        imu_append, cmd_append, now = self.imu.append, self.cmd.append, time.time_ns
-        import struct
-        st = struct.Struct('<iI')
-
-        def on_imu(raw):
-            if self.recording:
-                sec, nsec = st.unpack_from(raw, 4)
-                imu_append((now(), sec * 1_000_000_000 + nsec))
-
-        def on_cmd(raw):
-            if self.recording:
-                sec, nsec = st.unpack_from(raw, 4)
-                cmd_append((now(), sec * 1_000_000_000 + nsec))
-        self.node.create_subscription(Imu, f'{ns}/{contract.IMU}', on_imu, contract.BENCH_QOS, raw=True)
-        self.node.create_subscription(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', on_cmd,
-                                      contract.BENCH_QOS, raw=True)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        group = PolledGroup()
+        subs = [self.node.create_subscription(Imu, f'{ns}/{contract.IMU}', lambda m: None, qos, raw=True,
+                                              callback_group=group),
+                self.node.create_subscription(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', lambda m: None, qos,
+                                              raw=True, callback_group=group)]
         self.sp = self.node.create_publisher(Float64, f'{ns}/{contract.ROTATION_SETPOINT}', contract.BENCH_QOS)
         self.Float64 = Float64
+        self._stop = threading.Event()
+        st = struct.Struct('<iI')
+
+        def loop():
+            ws = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.ctx.handle)
+            now = time.time_ns
+            outs = (self.imu.append, self.cmd.append)
+            while not self._stop.is_set():
+                ws.clear_entities()
+                for sub in subs:
+                    ws.add_subscription(sub.handle)
+                ws.wait(50_000_000)
+                for sub, out in zip(subs, outs):
+                    while True:
+                        got = sub.handle.take_message(sub.msg_type, True)
+                        if got is None:
+                            break
+                        if self.recording:
+                            sec, nsec = st.unpack_from(got[0], 4)
+                            out((now(), sec * 1_000_000_000 + nsec))
+        self._thread = threading.Thread(target=loop, daemon=True)
+        self._thread.start()
+        try:   # the instrument must not be the one that is late: above the nodes' priority
+            from free_sim.hot_loop import set_process_fifo
+            set_process_fifo(PROBE_PRIORITY)
+            self.priority = PROBE_PRIORITY
+        except OSError:
+            self.priority = 0
 
     def subscribed(self, topic, name):
         return name in {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
 
     def spin(self, seconds: float):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+        time.sleep(seconds)
 
     def close(self):
+        self._stop.set()
+        self._thread.join(2.0)
+        if self.priority:
+            from free_sim.hot_loop import set_process_fifo
+            set_process_fifo(0)
         self.node.destroy_node()
         self.rclpy.shutdown(context=self.ctx)
 
 
-def run_once(trigger: str, rate: float, seconds: float, tmp: Path) -> dict:
+def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0) -> dict:
     from free_bringup import graphs
     from free_bringup.launcher import GraphRunner, load_config
     cfg = load_config(None, 'sim')
     cfg.update(clock_mode='realtime', record=False)
     cfg['simulator'].update(step_rate=rate, imu_rate=rate)
     cfg['controller'].update(rate=rate, trigger=trigger)
+    if priority:
+        cfg['simulator']['loop_priority'] = cfg['controller']['loop_priority'] = int(priority)
     ns = '/free0'
     period_ns = int(round(1e9 / rate))
     probe = Probe(ns)
-    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}')
+    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}-{priority}')
     try:
         runner.start()
         deadline = time.monotonic() + 90
@@ -176,7 +208,8 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path) -> dict:
     cmd = np.array(probe.cmd, dtype=np.int64).reshape(-1, 2)
     imu_arr, imu_st = imu[:, 0], imu[:, 1]
     cmd_arr, cmd_st = cmd[:, 0], cmd[:, 1]
-    res = {'trigger': trigger, 'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
+    res = {'trigger': trigger, 'loop_priority': int(priority), 'probe_priority': probe.priority,
+           'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
            'faults_logged': ctl_log.count('IMU silent')}
@@ -224,7 +257,9 @@ def fmt(r: dict) -> str:
     def ok(k):
         return 'ok' if m[k] else 'MISS'
     lines = [
-        f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, {r["seconds"]:.0f} s [load {r["load"]}]',
+        f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, '
+        + (f'loop_priority={r["loop_priority"]} (SCHED_FIFO)' if r['loop_priority'] else 'normal scheduling')
+        + f', {r["seconds"]:.0f} s [load {r["load"]}]',
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
         f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
         f'p99 {lat["p99"]:.3f} ms ({ok("latency_p99_ms")}), max {lat["max"]:.2f} ms  (n={lat["n"]})',
@@ -245,13 +280,14 @@ def fmt(r: dict) -> str:
     return '\n'.join(lines)
 
 
-def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample')) -> list:
+def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50)) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
-        for trig in triggers:
-            r = run_once(trig, rate, seconds, Path(d))
-            print(fmt(r), flush=True)
-            out.append(r)
+        for prio in priorities:
+            for trig in triggers:
+                r = run_once(trig, rate, seconds, Path(d), prio)
+                print(fmt(r), flush=True)
+                out.append(r)
     return out
 
 
@@ -260,10 +296,12 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=30.0)
     ap.add_argument('--rate', type=float, default=500.0)
     ap.add_argument('--trigger', nargs='+', default=['timer', 'sample'], choices=['timer', 'sample'])
+    ap.add_argument('--priority', nargs='+', type=int, default=[0, 50],
+                    help='loop_priority of simulator and controller (0: normal scheduling; N: SCHED_FIFO N)')
     ap.add_argument('--json', help='write results here')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.rate, a.trigger)
+    res = run(a.seconds, a.rate, a.trigger, a.priority)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

@@ -18,7 +18,7 @@ COMMANDS = {
     'recover': ('free_bringup.bagtools:recover_main', 'make a bag from a killed recorder readable again'),
     'play': ('free_bringup.player:main', 'play a bag into a live graph'),
     'identify': ('free_bringup.identify:main', 'identify stiffness / damping / regulator parameters from bags'),
-    'tune': ('free_control.tuning:main', 'root loci and gain search (thesis Sec. 3.2)'),
+    'tune': ('free_bringup.tune:main', 'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }
 
 

@@ -86,7 +86,10 @@ def build_config(exp: Experiment, args) -> dict:
     if sim:
         cfg.setdefault('simulator', {})
         cfg['simulator']['params_set'] = exp.params_set
-        cfg['simulator']['duration'] = exp.duration + (0.0 if args.clock == 'lockstep' else 2.0)
+        # lockstep: stop at the end; realtime: the simulator runs from its own start, before the
+        # wiring wait and the commands' start (now + 1 s), so a duration counted from there cut
+        # runs short on a loaded machine — it runs until the graph is stopped instead
+        cfg['simulator']['duration'] = exp.duration if args.clock == 'lockstep' else 0.0
         if args.imu_profile:
             cfg['simulator']['imu_profile'] = args.imu_profile
         if args.regulator:
@@ -113,11 +116,10 @@ def build_config(exp: Experiment, args) -> dict:
 def _open_loop_config(exp: Experiment, cfg: dict, rate: float | None) -> None:
     """An open-loop experiment's graph config: ``pressure_schedule`` instead of ``controller``.
 
-    In realtime the simulator keeps running until the graph is stopped (its ``duration``
-    would count from its own start, before the wiring wait).  On the simulated FREE a
-    sweep above the parameter set's critical pressure is refused: the lumped model has no
-    static equilibrium there (fibres unwind, Eq. 2.2; ~7.0 psi for thesis_sec6_2_40deg),
-    the simulator would vent like a burst FREE and the statistics would be meaningless.
+    On the simulated FREE a sweep above the parameter set's critical pressure is refused:
+    the lumped model has no static equilibrium there (fibres unwind, Eq. 2.2; ~7.0 psi for
+    thesis_sec6_2_40deg), the simulator would vent like a burst FREE and the statistics
+    would be meaningless.
     """
     cfg.pop('controller', None)
     cmd = cfg.setdefault('pressure_schedule', {})
@@ -129,8 +131,6 @@ def _open_loop_config(exp: Experiment, cfg: dict, rate: float | None) -> None:
         raise ExperimentError(f'sweep p_max {sweep_top:.0f} Pa is above the command clamp '
                               f'pressure_schedule.p_max = {float(cmd["p_max"]):.0f} Pa')
     if 'simulator' in cfg:
-        if cfg.get('clock_mode') != 'lockstep':
-            cfg['simulator']['duration'] = 0.0
         from free_sim.model import PSI, critical_pressure, load_parameter_set, static_equilibrium
         fp = load_parameter_set(exp.params_set, cfg['simulator'].get('params_file') or None)
         try:

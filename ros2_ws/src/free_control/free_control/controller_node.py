@@ -8,7 +8,9 @@ pid_controller).
 
 Triggers: ``timer`` runs at ``rate`` on the node clock using the latest IMU sample (the
 rig); ``sample`` computes once per IMU sample and stamps the command with the sample's
-stamp (lockstep simulation, where the simulator waits for exactly that command).
+stamp (lockstep simulation, where the simulator waits for exactly that command).  Either
+way the loop runs in its own thread (``free_sim.hot_loop``): one wake-up per period instead
+of two trips through the executor, ~5x less CPU (a sim-time ``timer`` uses an rclpy timer).
 
 Winding handedness is explicit: ``winding_handedness`` ('left': Γ < 0, the FREE turns
 positive when pressurised; 'right'; 'auto' derives it from the parameter set's signed Γ;
@@ -40,6 +42,7 @@ from free_control.trajectory import ReferenceGenerator
 from free_sim import contract
 from free_sim.model import load_parameter_set, pressure_for_rotation
 from free_sim.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
+from free_sim.hot_loop import HotLoop
 from free_sim.msgs import stamp_to_ns
 from free_sim.node_main import run_node
 from free_sim.param_utils import declare
@@ -107,8 +110,13 @@ class ControllerNode(Node):
         self.pub_rot = self.create_publisher(JointState, contract.ROTATION, q)
         self.pub_ref = self.create_publisher(JointState, contract.REFERENCE, q)
         self.pub_state = self.create_publisher(JointState, contract.CONTROLLER_STATE, q)
-        # hot path: raw CDR (free_sim.cdr) — rclpy's Imu deserialisation alone costs ~90 µs
-        self.create_subscription(Imu, contract.IMU, self._on_imu, q, raw=True)
+        # hot path: raw CDR (free_sim.cdr) — rclpy's Imu deserialisation alone costs ~90 µs —
+        # taken by the control loop's own thread (free_sim.hot_loop), not by the executor
+        prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
+                       '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
+        self.loop = HotLoop(self, 'control_loop', priority=prio)
+        self._stamp_is_clock = self.trigger == 'sample' and bool(self.get_parameter('use_sim_time').value)
+        self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
         self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
@@ -119,8 +127,12 @@ class ControllerNode(Node):
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if self.trigger == 'timer':
-            self.create_timer(1.0 / self.rate, self._on_timer)
+            if self.get_parameter('use_sim_time').value:   # sim-time ticks: an rclpy timer
+                self.create_timer(1.0 / self.rate, self._tick)
+            else:                                          # wall clock: one thread wake-up per tick
+                self.loop.start_periodic(1.0 / self.rate, self._tick)
         else:
+            self.loop.start_on_messages(self._imu_sub, self._on_imu)
             self.create_timer(max(self.sensor_timeout / 2.0, 0.01), self._check_sensor)
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '
@@ -146,10 +158,15 @@ class ControllerNode(Node):
         return gains
 
     def _on_set_parameters(self, params):
+        with self.loop.lock:
+            return self._set_parameters(params)
+
+    def _set_parameters(self, params):
         changed = {p.name: p.value for p in params if p.name in _GAIN_PARAMS}
         if not changed:
             names = {p.name for p in params}
-            if names & {'params_set', 'params_file', 'winding_handedness', 'trigger', 'rate', 'rotation_axis'}:
+            if names & {'params_set', 'params_file', 'winding_handedness', 'trigger', 'rate', 'rotation_axis',
+                         'loop_priority'}:
                 return SetParametersResult(successful=False, reason='read-only after start; restart the node')
             return SetParametersResult(successful=True)
         try:
@@ -170,9 +187,14 @@ class ControllerNode(Node):
         if not math.isfinite(msg.data):
             self.get_logger().warn('non-finite rotation_setpoint ignored')
             return
-        self.reference.set_setpoint(self._now_ns() * 1e-9, float(msg.data))
+        with self.loop.lock:
+            self.reference.set_setpoint(self._now_ns() * 1e-9, float(msg.data))
 
     def _on_trajectory(self, msg: JointTrajectory):
+        with self.loop.lock:
+            self._add_trajectory(msg)
+
+    def _add_trajectory(self, msg: JointTrajectory):
         if msg.joint_names and contract.JOINT_ROTATION not in msg.joint_names:
             self.get_logger().warn(f'rotation_trajectory for joints {list(msg.joint_names)} ignored')
             return
@@ -199,6 +221,10 @@ class ControllerNode(Node):
                 self.get_logger().error(f'rotation_trajectory rejected: {exc}')
 
     def _on_enable(self, request, response):
+        with self.loop.lock:
+            return self._enable(request, response)
+
+    def _enable(self, request, response):
         if request.data:
             if self.mode == MODE_FAULT:
                 self.pid.reset()
@@ -234,7 +260,10 @@ class ControllerNode(Node):
             return
         self.phi, self.phi_dot = phi, phi_dot
         self.last_sample_ns = t_ns
-        self.last_sample_rx = self.get_clock().now().nanoseconds
+        now_ns = self.get_clock().now().nanoseconds
+        # lockstep: the sample stamp *is* sim time, and this (loop) thread may see the /clock
+        # the executor thread processes a little behind the samples
+        self.last_sample_rx = max(now_ns, t_ns) if self._stamp_is_clock else now_ns
         if self.mode == MODE_WAITING:
             self.mode = MODE_ACTIVE
             self.get_logger().info('first IMU sample: rotation zero captured, control active')
@@ -272,10 +301,21 @@ class ControllerNode(Node):
         self.pub_state.publish(self._enc_state.encode(sec, nsec, (0.0,) * 9 + (self.mode,)))
 
     def _check_sensor(self):
+        with self.loop.lock:
+            self._check_sensor_locked()
+
+    def _check_sensor_locked(self):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
             self._fault(f'IMU silent for more than {self.sensor_timeout:g} s')
 
     # ------------------------------------------------------------ control
+    def _tick(self):
+        """One control period (timer trigger): the samples received since the last tick, then
+        control with the newest.  Taking them here, not via the executor, also means that a
+        stall of this process cannot look like a silent sensor."""
+        HotLoop.take_all(self._imu_sub, self._on_imu)
+        self._on_timer()
+
     def _on_timer(self):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
             self._fault(f'IMU silent for more than {self.sensor_timeout:g} s')
@@ -312,6 +352,11 @@ class ControllerNode(Node):
         self.pub_state.publish(self._enc_state.encode(sec, nsec, (
             st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
             st.output_unclamped, st.output, float(st.saturated), self.mode)))
+
+
+    def destroy_node(self):
+        self.loop.stop()
+        super().destroy_node()
 
 
 def main(args=None):

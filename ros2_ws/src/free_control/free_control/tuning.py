@@ -54,7 +54,9 @@ broken by the rise time - wins.  Optionally (``control_period``; the CLI uses ``
 the *sampled* loop as the controller node runs it (:func:`sampled_closed_loop_poles`) must
 be stable at that period, with the plant gain at phi = 0 and at the step target.  The
 linear model has no regulator lag, so check the result with :func:`verify_nonlinear`
-(``--check``) and on the rig.
+(``--check``), through the real lockstep node graph (``./free tune --check-lockstep``,
+added by ``free_bringup.tune``: simulator with regulator and IMU stand-ins + controller
+processes) and on the rig.
 
 Sampling matters: the Sec. 6.2 FREE has a lightly damped torsional mode
 (``sqrt(k_t/I_l)`` ~ 250 rad/s, zeta ~ 0.06); with the thesis's gains the sampled loop is
@@ -906,21 +908,36 @@ def _build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+build_parser = _build_parser
+
+
 def main(argv=None) -> int:
     ap = _build_parser()
     try:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:
         return int(exc.code or 0)
+    return run(args)
+
+
+def run(args, extra_check=None) -> int:
+    """Run the CLI on parsed ``args`` (from :func:`build_parser`, possibly extended).
+
+    ``extra_check``: see :func:`_run`.  free_bringup's ``./free tune`` front end passes its
+    ``--check-lockstep`` (the real lockstep graph) this way, so this package never imports
+    free_bringup, which depends on it."""
     try:
-        return _run(args)
+        return _run(args, extra_check)
     except (KeyError, ValueError, FileNotFoundError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f'free tune: error: {msg}', file=sys.stderr)
         return 2
 
 
-def _run(args) -> int:
+def _run(args, extra_check=None) -> int:
+    """The CLI.  ``extra_check(params, gains, setpoints, nonlinear, args) -> rc``, if given,
+    runs after the in-process nonlinear check (which it implies) with the same gains and
+    set-points, e.g. the same check through the real lockstep graph."""
     from free_sim.params import load_parameter_set
     p = load_parameter_set(args.params, args.params_file)
     pl = rotation_plant(p)
@@ -1019,7 +1036,7 @@ def _run(args) -> int:
             print('  plot: ' + plot_linear_steps(pl, sets, step, os.path.join(out, 'linear_steps.png')))
 
     rc = 0
-    if args.check:
+    if args.check or extra_check is not None:
         gk = (best.kp, best.ki, best.kd) if best is not None else (kp, ki, kd)
         gains = PidGains(kp=gk[0], ki=gk[1], kd=gk[2], output_max=p_max,
                          anti_windup=AntiWindup(args.anti_windup))
@@ -1042,6 +1059,8 @@ def _run(args) -> int:
             print('  plot: ' + plot_nonlinear(res_nl, os.path.join(out, 'nonlinear_check.png'),
                                               f'{args.params}: Kp={gk[0]:.4g} Ki={gk[1]:.4g} Kd={gk[2]:.4g}'))
         rc = 0 if ok else 1
+        if extra_check is not None:
+            rc = max(rc, int(extra_check(p, gains, sps, res_nl, args) or 0))
     return rc
 
 

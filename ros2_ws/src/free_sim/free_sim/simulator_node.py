@@ -31,6 +31,7 @@ from free_sim.imu_model import ImuModel, ImuNoise
 from free_sim.model import FreeModel, ModelDomainError, load_parameter_set
 from free_sim.cdr import (CdrError, JointStateEncoder, decode_fluid_pressure, encode_clock,
                           encode_fluid_pressure, encode_imu)
+from free_sim.hot_loop import HotLoop
 from free_sim.node_main import run_node
 from free_sim.param_utils import declare
 from free_sim.regulator import RegulatorModel
@@ -96,8 +97,12 @@ class SimulatorNode(Node):
         self.pub_imu = self.create_publisher(Imu, contract.IMU, q)
         self.pub_state = self.create_publisher(JointState, contract.SIM_STATE, q)
         self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
-        # hot path: raw CDR in and out (free_sim.cdr; rclpy message objects cost 40-90 µs each)
-        self.create_subscription(FluidPressure, contract.PRESSURE_CMD, self._on_command, q, raw=True)
+        # hot path: raw CDR in and out (free_sim.cdr; rclpy message objects cost 40-90 µs each),
+        # run by the loop's own thread (free_sim.hot_loop), not by the executor
+        prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
+                       '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
+        self.loop = HotLoop(self, 'sim_loop', priority=prio)
+        self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q)
         self._frame = self.imu_frame_id.encode()
         self._enc_state = JointStateEncoder(b'', [contract.JOINT_EXTENSION, contract.JOINT_ROTATION])
         self._enc_ext = JointStateEncoder(b'', [contract.JOINT_EXTENSION])
@@ -120,11 +125,13 @@ class SimulatorNode(Node):
             self.wait_started = None
             self.clock_every = max(1, int(round(self.clock_period / self.dt))) if self.clock_period > 0 else 1
             self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
+            self.loop.start_on_messages(self._cmd_sub, self._on_command)
         else:
             self.last_command_time = None
-            self.last_tick = None
+            self.rt_origin_ns = None    # wall time of step 0: the physics follows the wall clock
+            self.catch_ups = 0
             self.imu_every = max(1, int(round(self.step_rate / self.imu_rate)))
-            self.create_timer(self.dt, self._realtime_tick)
+            self.loop.start_periodic(self.dt, self._realtime_loop_tick)
         self.create_subscription(
             Bool, 'sim/run', self._on_run,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -141,6 +148,10 @@ class SimulatorNode(Node):
 
     # ---------------------------------------------------------------- common
     def _on_run(self, msg: Bool):
+        with self.loop.lock:
+            self._set_running(msg)
+
+    def _set_running(self, msg: Bool):
         if msg.data and not self.running:
             self.running = True
             self.get_logger().info('sim/run: starting')
@@ -233,17 +244,26 @@ class SimulatorNode(Node):
         self._publish_sample()
 
     def _lockstep_watch(self):
-        if self.waiting_for is None or self.wait_started is None:
+        with self.loop.lock:
+            waiting_for, wait_started = self.waiting_for, self.wait_started
+        if waiting_for is None or wait_started is None:
             return
-        late = (self.get_clock().now() - self.wait_started).nanoseconds * 1e-9
+        late = (self.get_clock().now() - wait_started).nanoseconds * 1e-9
         if late > self.lockstep_warn_after:
             self.get_logger().warn(
                 f'lockstep: no pressure_cmd for t={self.waiting_for * 1e-9:.3f} s after {late:.1f} s wall '
                 '(is the controller running in trigger:=sample mode?)', throttle_duration_sec=5.0)
 
     # ---------------------------------------------------------------- realtime
+    MAX_CATCH_UP = 50   # periods integrated at most in one late tick (beyond: time is dropped)
+
+    def _realtime_loop_tick(self):
+        HotLoop.take_all(self._cmd_sub, self._on_command)   # commands since the last tick (ZOH)
+        self._realtime_tick()
+
     def _realtime_tick(self):
         if not self.running or self._done():
+            self.rt_origin_ns = None
             return
         now = self.get_clock().now()
         if self.command_timeout > 0 and self.last_command_time is not None and self.command > 0.0:
@@ -251,9 +271,28 @@ class SimulatorNode(Node):
                 self.command = 0.0
                 self.watchdog_trips += 1
                 self.get_logger().warn('command watchdog: no pressure_cmd, venting to 0 Pa')
-        self._advance()
-        sec, nsec = divmod(now.nanoseconds, 1_000_000_000)
-        self._publish_sensors(sec, nsec, imu=(self.k % self.imu_every == 0))
+        # the physics follows the wall clock: a late tick (loaded machine) integrates the
+        # periods it missed instead of slowing the simulated FREE down
+        now_ns = now.nanoseconds
+        if self.rt_origin_ns is None:
+            self.rt_origin_ns = now_ns - self.k * self.dt_ns - self.dt_ns // 2   # ±T/2 of jitter: 1 step
+        steps = (now_ns - self.rt_origin_ns) // self.dt_ns - self.k + 1
+        if steps > self.MAX_CATCH_UP:
+            self.get_logger().warn(f'realtime: {steps} periods late, dropping {steps - 1} of them',
+                                   throttle_duration_sec=5.0)
+            self.rt_origin_ns += (steps - 1) * self.dt_ns
+            steps = 1
+        k_before = self.k
+        for _ in range(max(1, steps)):
+            self._advance()
+        if steps > 1:
+            self.catch_ups += 1
+        sec, nsec = divmod(now_ns, 1_000_000_000)
+        self._publish_sensors(sec, nsec, imu=(self.k // self.imu_every != k_before // self.imu_every))
+
+    def destroy_node(self):
+        self.loop.stop()
+        super().destroy_node()
 
 
 def main(args=None):

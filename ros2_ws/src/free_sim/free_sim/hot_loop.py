@@ -1,0 +1,211 @@
+"""A node's kHz hot path in a thread of its own, outside the rclpy executor.
+
+Why: every wake-up of rclpy's SingleThreadedExecutor rebuilds its wait set in Python
+(every subscription, timer, service, guard condition and QoS-event handler of the node) and
+dispatches through tasks: 270-460 µs of CPU per wake-up on the bench machine, so an empty
+500 Hz timer alone costs 14-23 % of a core, and a controller woken twice per period (timer +
+IMU sample) ~40 %.  ``rclpy.experimental.EventsExecutor`` would be cheaper but does not
+work with the rclpy 7.1.6 wheels (see ``node_main``).
+
+How: the hot-path subscription is created in :class:`PolledGroup`, a callback group the
+executor never executes, so it never wakes the executor; the loop thread takes its
+messages itself — either periodically (:meth:`HotLoop.start_periodic`: sleep to the next
+tick on the monotonic clock, skipping missed ticks like an rcl timer) or event-driven
+(:meth:`HotLoop.start_on_messages`: a private wait set holding only that subscription, the
+pattern of ``rclpy.wait_for_message``).  One wake-up per period, ~80-150 µs of CPU.
+Everything else (parameters, services, commands, slow timers) stays on the executor;
+shared state is guarded by :attr:`HotLoop.lock`, which the loop holds while its body runs.
+
+``priority`` > 0 runs the node's process with SCHED_FIFO at that priority, like ``chrt -f``
+(1-99; needs root or CAP_SYS_NICE — otherwise a warning and normal scheduling): every
+thread, including the DDS threads that receive the samples (a FIFO loop thread alone still
+waits for a normally scheduled receive thread).  On a machine busy with other work this is
+what keeps a 500 Hz loop on time.  Default 0: normal scheduling.
+
+The loop starts when an executor first spins the node (a one-shot steady timer), so a node
+built in a unit test and driven by direct method calls never gets a second thread.  An
+exception in the loop body is re-raised on the executor thread (a guard condition), i.e. it
+ends the process like an exception in an ordinary callback.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+
+class PolledGroup(CallbackGroup):
+    """Callback group whose entities the executor never waits on nor executes."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def set_process_fifo(priority: int) -> int:
+    """SCHED_FIFO ``priority`` (0: back to SCHED_OTHER) for every thread of this process;
+    threads created later inherit it, child processes do not (SCHED_RESET_ON_FORK).
+    Returns the number of threads changed."""
+    policy = (os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER) | os.SCHED_RESET_ON_FORK
+    param = os.sched_param(int(priority))
+    n = 0
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setscheduler(int(tid), policy, param)
+            n += 1
+        except ProcessLookupError:   # thread ended meanwhile
+            pass
+    return n
+
+
+def _never(_msg):   # a polled subscription's callback is never called by an executor
+    pass
+
+
+class HotLoop:
+    WAIT_NS = 100_000_000   # event-driven loop: re-check the stop flag at least this often
+
+    def __init__(self, node, name: str = 'hot_loop', priority: int = 0):
+        self.node = node
+        self.name = name
+        self.priority = int(priority)
+        self.group = PolledGroup()
+        self.lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread = None
+        self._target = None
+        self._exc = None
+        self._wake = GuardCondition(None, None, context=node.context)   # not in the node: ours only
+        self._crash = node.create_guard_condition(self._reraise)
+        self._starter = None
+
+    # ---------------------------------------------------------------- entities
+    def subscription(self, msg_type, topic: str, qos, raw: bool = True):
+        """A subscription the executor ignores; take its messages with :meth:`take_all`."""
+        return self.node.create_subscription(msg_type, topic, _never, qos, raw=raw, callback_group=self.group)
+
+    @staticmethod
+    def take_all(sub, handler, limit: int = 1000) -> int:
+        """Call ``handler(msg)`` for each message queued on ``sub`` (oldest first)."""
+        handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
+        n = 0
+        while n < limit:
+            with handle:
+                got = handle.take_message(msg_type, raw)
+            if got is None:
+                break
+            handler(got[0])
+            n += 1
+        return n
+
+    # ---------------------------------------------------------------- loops
+    def start_periodic(self, period_s: float, body):
+        """Run ``body()`` every ``period_s`` (monotonic clock) under :attr:`lock`."""
+        self._arm(self._periodic, (int(round(period_s * 1e9)), body))
+
+    def start_on_messages(self, sub, handler):
+        """Run ``handler(msg)`` under :attr:`lock` for every message of polled ``sub``."""
+        self._arm(self._on_messages, (sub, handler))
+
+    def _arm(self, fn, args):
+        if self._target is not None:
+            raise RuntimeError(f'{self.name}: already configured')
+        self._target = (fn, args)
+        self._starter = self.node.create_timer(0.0, self._start, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _start(self):
+        self.node.destroy_timer(self._starter)
+        self._starter = None
+        if self._thread is None and not self._stop.is_set():
+            fn, args = self._target
+            self._thread = threading.Thread(target=self._run, args=(fn, args), name=self.name, daemon=True)
+            self._thread.start()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _set_priority(self):
+        if self.priority > 0:
+            try:
+                n = set_process_fifo(self.priority)
+                self.node.get_logger().info(f'{self.name}: SCHED_FIFO priority {self.priority} ({n} threads)')
+            except (OSError, AttributeError) as exc:
+                self.node.get_logger().warning(f'{self.name}: cannot use SCHED_FIFO priority {self.priority} '
+                                               f'({exc}); normal scheduling')
+
+    def _run(self, fn, args):
+        try:
+            self._set_priority()
+            fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the executor thread
+            if self._stop.is_set():
+                return
+            self._exc = exc
+            self.node.get_logger().fatal(f'{self.name} thread failed: {exc!r}')
+            self._crash.trigger()
+
+    def _reraise(self):
+        if self._exc is not None:
+            raise RuntimeError(f'{self.name} thread failed') from self._exc
+
+    def _periodic(self, period_ns: int, body):
+        stop, lock, mono, sleep = self._stop, self.lock, time.monotonic_ns, time.sleep
+        next_t = mono() + period_ns
+        while not stop.is_set():
+            delay = next_t - mono()
+            if delay > 0:
+                sleep(delay * 1e-9)
+            now = mono()
+            if now - next_t >= period_ns:          # overran: skip the missed ticks
+                next_t += (now - next_t) // period_ns * period_ns
+            next_t += period_ns
+            with lock:
+                if stop.is_set():
+                    break
+                body()
+
+    def _on_messages(self, sub, handler):
+        ctx = self.node.context
+        ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, ctx.handle)
+        stop, lock, take_all = self._stop, self.lock, self.take_all
+        while not stop.is_set() and ctx.ok():
+            with sub.handle, self._wake.handle:
+                ws.clear_entities()
+                ws.add_subscription(sub.handle)
+                ws.add_guard_condition(self._wake.handle)
+                ws.wait(self.WAIT_NS)
+            with lock:
+                if stop.is_set():
+                    break
+                take_all(sub, handler)
+
+    def stop(self, timeout: float = 2.0):
+        """Stop the thread (before the node is destroyed)."""
+        self._stop.set()
+        try:
+            self._wake.trigger()
+        except Exception:  # noqa: BLE001 - context already shut down
+            pass
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        if self._starter is not None:
+            try:
+                self.node.destroy_timer(self._starter)
+            except Exception:  # noqa: BLE001
+                pass
+            self._starter = None
+        try:
+            self._wake.destroy()
+        except Exception:  # noqa: BLE001
+            pass
