@@ -35,6 +35,7 @@ import argparse
 import gc
 import json
 import math
+import os
 import sys
 import tempfile
 import time
@@ -51,26 +52,43 @@ TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 
 
 
 def _slots(stamps_ns: np.ndarray, period_ns: int):
-    """(on-time fraction, lateness ns within the period) of a periodic stream of stamps.
+    """(on-time fraction, deviation ns) of a periodic stream of stamps.
 
-    The nominal ticks are the grid whose phase is the 1st percentile of the stamps' phases
-    (callbacks run at or after their tick).  A tick is on time when a message is stamped
-    within T/2 after it; a tick with no such message (late or skipped) is not.
+    The loop's typical phase P is the circular mean of the stamps modulo T; each stamp
+    belongs to the nearest tick of the grid P + kT (deviation within ±T/2).  A period is
+    on time when some stamp belongs to it, i.e. the loop ran within half a period of its
+    usual time; a callback more than T/2 late lands on the next tick and leaves its own
+    period empty (late), a skipped tick leaves it empty too.
     """
     s = np.sort(np.asarray(stamps_ns, dtype=np.int64))
     if s.size < 3:
         return float('nan'), np.zeros(0)
     rel = (s - s[0]) % period_ns
     ang = np.angle(np.mean(np.exp(2j * np.pi * rel / period_ns)))
-    mean_phase = (ang / (2 * np.pi) * period_ns) % period_ns
-    off = ((rel - mean_phase + period_ns / 2) % period_ns) - period_ns / 2
-    phase = mean_phase + np.percentile(off, 1)
-    t0 = s[0] + phase - period_ns
-    k = np.floor((s - t0) / period_ns).astype(np.int64)
-    late = (s - t0) - k * period_ns
-    on_time = late <= period_ns / 2
+    phase = s[0] + (ang / (2 * np.pi) * period_ns) % period_ns
+    k = np.round((s - phase) / period_ns).astype(np.int64)
+    dev = (s - phase) - k * period_ns
     span = int(k.max() - k.min()) + 1
-    return np.unique(k[on_time]).size / span, late
+    return np.unique(k).size / span, dev
+
+
+def _slots_windowed(stamps_ns, period_ns: int, window: int = 500):
+    """:func:`_slots` over windows of ``window`` periods (1 s at 500 Hz), combined: the
+    stamps (system clock) and the loops' schedules (monotonic clock) drift apart by up to
+    ~100 ppm, which over a long run would slide one grid through the stamps."""
+    s = np.sort(np.asarray(stamps_ns, dtype=np.int64))
+    hit = total = 0.0
+    devs = []
+    for a in np.arange(s[0], s[-1] + 1, window * period_ns) if s.size else []:
+        w = s[(s >= a) & (s < a + window * period_ns)]
+        if w.size < 3:
+            continue
+        frac, dev = _slots(w, period_ns)
+        n = int(round((w[-1] - w[0]) / period_ns)) + 1
+        hit += frac * n
+        total += n
+        devs.append(dev)
+    return (hit / total if total else float('nan')), (np.concatenate(devs) if devs else np.zeros(0))
 
 
 def _dist(x_ns) -> dict:
@@ -187,6 +205,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         c0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         w0 = time.monotonic()
         probe.recording = True
+        t_rec = time.time()
         steps = [50.0, 20.0, 80.0]
         k = 0
         while time.monotonic() - w0 < seconds:
@@ -208,19 +227,23 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     cmd = np.array(probe.cmd, dtype=np.int64).reshape(-1, 2)
     imu_arr, imu_st = imu[:, 0], imu[:, 1]
     cmd_arr, cmd_st = cmd[:, 0], cmd[:, 1]
+    if os.environ.get('FREE_BENCH_DUMP'):
+        np.savez(Path(os.environ['FREE_BENCH_DUMP']) / f'rt-{trigger}-{priority}.npz', imu=imu, cmd=cmd)
     res = {'trigger': trigger, 'loop_priority': int(priority), 'probe_priority': probe.priority,
            'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
-           'faults_logged': ctl_log.count('IMU silent')}
-    sim_ok, sim_late = _slots(imu_st, period_ns)
+           'faults_logged': ctl_log.count('IMU silent'),
+           'fault_lines': [ln for ln in ctl_log.splitlines() if 'silent' in ln or 'active' in ln][:5],
+           'recording_started_at': t_rec}
+    sim_ok, sim_late = _slots_windowed(imu_st, period_ns)
     res['simulator_ticks_on_time_percent'] = 100.0 * sim_ok
-    res['simulator_tick_lateness_ms'] = _dist(sim_late)
+    res['simulator_tick_jitter_ms'] = _dist(np.abs(sim_late))
     res['imu_one_way_ms'] = _dist(imu_arr - imu_st)
     if trigger == 'timer':
-        ok, late = _slots(cmd_st, period_ns)
+        ok, late = _slots_windowed(cmd_st, period_ns)
         res['on_time_percent'] = 100.0 * ok
-        res['controller_tick_lateness_ms'] = _dist(late)
+        res['controller_tick_jitter_ms'] = _dist(np.abs(late))
         order = np.argsort(imu_arr)
         ia, ist = imu_arr[order], imu_st[order]
         j = np.searchsorted(ia, cmd_st, side='right') - 1     # newest sample that had arrived
@@ -237,16 +260,17 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
             arr = by_stamp.get(int(a))
             if arr is not None:
                 lat.append(arr - a)
-                on += arr < b
+                on += int(arr < b)
         res['on_time_percent'] = 100.0 * on / max(1, ist.size - 1)
         res['commands_missing'] = int(ist.size - 1 - len(lat))
         res['latency_ms'] = _dist(lat)
         res['latency_definition'] = 'command arrival - IMU sample stamp (the command carries the sample stamp)'
+    res['on_time_percent'] = float(res['on_time_percent'])
     res['meets'] = {
-        'on_time_percent': res['on_time_percent'] >= TARGETS['on_time_percent'],
-        'latency_median_ms': res['latency_ms']['median'] <= TARGETS['latency_median_ms'],
-        'latency_p99_ms': res['latency_ms']['p99'] <= TARGETS['latency_p99_ms'],
-        'controller_cpu_percent': res['controller_cpu_percent'] <= TARGETS['controller_cpu_percent']}
+        'on_time_percent': bool(res['on_time_percent'] >= TARGETS['on_time_percent']),
+        'latency_median_ms': bool(res['latency_ms']['median'] <= TARGETS['latency_median_ms']),
+        'latency_p99_ms': bool(res['latency_ms']['p99'] <= TARGETS['latency_p99_ms']),
+        'controller_cpu_percent': bool(res['controller_cpu_percent'] <= TARGETS['controller_cpu_percent'])}
     return res
 
 
@@ -268,15 +292,16 @@ def fmt(r: dict) -> str:
         f'  simulator ticks on time   {r["simulator_ticks_on_time_percent"]:7.2f} %;  imu/data one-way '
         f'median {r["imu_one_way_ms"]["median"]:.3f} / p99 {r["imu_one_way_ms"]["p99"]:.3f} / max '
         f'{r["imu_one_way_ms"]["max"]:.2f} ms']
-    if 'controller_tick_lateness_ms' in r:
-        d = r['controller_tick_lateness_ms']
+    if 'controller_tick_jitter_ms' in r:
+        d = r['controller_tick_jitter_ms']
         t = r['command_transport_ms']
-        lines.append(f'  controller tick lateness  median {d["median"]:.3f} / p99 {d["p99"]:.3f} / max '
+        lines.append(f'  controller tick jitter    median {d["median"]:.3f} / p99 {d["p99"]:.3f} / max '
                      f'{d["max"]:.2f} ms;  command transport median {t["median"]:.3f} / p99 {t["p99"]:.3f} ms')
     if 'commands_missing' in r:
         lines.append(f'  samples without a command: {r["commands_missing"]}')
     if r['faults_logged']:
-        lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s)')
+        lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s) (recording from '
+                     f'{r["recording_started_at"]:.3f}): ' + ' | '.join(r['fault_lines']))
     return '\n'.join(lines)
 
 
