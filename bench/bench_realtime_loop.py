@@ -177,11 +177,12 @@ class Probe:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0) -> dict:
+def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False) -> dict:
     from free_bringup import graphs
     from free_bringup.launcher import GraphRunner, load_config
     cfg = load_config(None, 'sim')
-    cfg.update(clock_mode='realtime', record=False)
+    cfg.update(clock_mode='realtime', record=record)
+    cfg.setdefault('recorder', {})['bag_path'] = str(tmp / f'bag-{trigger}-{priority}-{record}')
     cfg['simulator'].update(step_rate=rate, imu_rate=rate)
     cfg['controller'].update(rate=rate, trigger=trigger)
     if priority:
@@ -189,7 +190,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     ns = '/free0'
     period_ns = int(round(1e9 / rate))
     probe = Probe(ns)
-    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}-{priority}')
+    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}-{priority}-{record}')
     try:
         runner.start()
         deadline = time.monotonic() + 90
@@ -229,7 +230,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     cmd_arr, cmd_st = cmd[:, 0], cmd[:, 1]
     if os.environ.get('FREE_BENCH_DUMP'):
         np.savez(Path(os.environ['FREE_BENCH_DUMP']) / f'rt-{trigger}-{priority}.npz', imu=imu, cmd=cmd)
-    res = {'trigger': trigger, 'loop_priority': int(priority), 'probe_priority': probe.priority,
+    res = {'trigger': trigger, 'record': record, 'loop_priority': int(priority), 'probe_priority': probe.priority,
            'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
@@ -283,7 +284,7 @@ def fmt(r: dict) -> str:
     lines = [
         f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, '
         + (f'loop_priority={r["loop_priority"]} (SCHED_FIFO)' if r['loop_priority'] else 'normal scheduling')
-        + f', {r["seconds"]:.0f} s [load {r["load"]}]',
+        + (', with the recorder' if r.get('record') else '') + f', {r["seconds"]:.0f} s [load {r["load"]}]',
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
         f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
         f'p99 {lat["p99"]:.3f} ms ({ok("latency_p99_ms")}), max {lat["max"]:.2f} ms  (n={lat["n"]})',
@@ -305,14 +306,16 @@ def fmt(r: dict) -> str:
     return '\n'.join(lines)
 
 
-def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50)) -> list:
+def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
-        for prio in priorities:
-            for trig in triggers:
-                r = run_once(trig, rate, seconds, Path(d), prio)
-                print(fmt(r), flush=True)
-                out.append(r)
+        cases = [(trig, prio, False) for prio in priorities for trig in triggers]
+        if with_recorder:   # the graph as ./free experiment --clock realtime runs it (all topics recorded)
+            cases.append((triggers[-1], priorities[0], True))
+        for trig, prio, rec in cases:
+            r = run_once(trig, rate, seconds, Path(d), prio, rec)
+            print(fmt(r), flush=True)
+            out.append(r)
     return out
 
 
@@ -323,10 +326,11 @@ def main(argv=None):
     ap.add_argument('--trigger', nargs='+', default=['timer', 'sample'], choices=['timer', 'sample'])
     ap.add_argument('--priority', nargs='+', type=int, default=[0, 50],
                     help='loop_priority of simulator and controller (0: normal scheduling; N: SCHED_FIFO N)')
+    ap.add_argument('--no-recorder-case', action='store_true', help='skip the run with the recorder')
     ap.add_argument('--json', help='write results here')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.rate, a.trigger, a.priority)
+    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

@@ -230,6 +230,28 @@ class Orchestrator:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
         self.last_clock_wall = time.monotonic()
 
+    def watch_recorder(self, recorder_fq_name: str):
+        from std_msgs.msg import UInt64
+        self.recorder_count = None
+        self.recorder_changed = time.monotonic()
+
+        def _on(msg):
+            if msg.data != self.recorder_count:
+                self.recorder_count = msg.data
+                self.recorder_changed = time.monotonic()
+        self.node.create_subscription(UInt64, f'{recorder_fq_name}/received', _on, 10)
+
+    def wait_recorder_quiet(self, quiet: float, timeout: float):
+        """Spin until the recorder's message count has not changed for ``quiet`` s."""
+        if not hasattr(self, 'recorder_count'):
+            self.spin(1.0)
+            return
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.spin(0.05)
+            if self.recorder_count is not None and time.monotonic() - self.recorder_changed >= quiet:
+                return
+
     def spin(self, seconds: float):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -348,6 +370,8 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
             expected.append((command_topic, 'recorder'))
     orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
     orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
+    for rec in (s for s in specs if s.executable == 'recorder'):
+        orch.watch_recorder(rec.fq_name)
     runner = GraphRunner(specs, out / 'logs', echo=echo)
     try:
         runner.start()
@@ -365,6 +389,9 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         else:
             orch.send_commands(exp, t0_ns)
         if lockstep:
+            # the graph reports a subscription slightly before the DDS writer has matched it;
+            # a short settle keeps the very first samples from being lost to the recorder
+            orch.spin(0.5)
             orch.start_sim()
         t_start_wall = time.monotonic()
         end_sim = exp.duration - 0.5 / float(cfg['simulator'].get('step_rate', 500.0)) if lockstep else None
@@ -380,7 +407,10 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
                                           f'(see logs in {out / "logs"})')
             elif time.monotonic() >= end_wall:
                 break
-        orch.spin(1.0)  # let the recorder drain the last samples
+        if lockstep:  # nothing new is produced: wait until the recorder has taken everything
+            orch.wait_recorder_quiet(quiet=0.6, timeout=30.0)
+        else:
+            orch.spin(1.0)
         elapsed = time.monotonic() - t_start_wall
     finally:
         codes = runner.stop()

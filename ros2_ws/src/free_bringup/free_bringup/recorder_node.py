@@ -125,6 +125,11 @@ class RecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(discovery_period, self._scan, clock=steady)
         self.create_timer(flush_period, self.sink.flush, clock=steady)
+        # progress for orchestrators: messages taken so far (an experiment waits until this
+        # stops growing before it stops the graph, so nothing still in flight is lost)
+        from std_msgs.msg import UInt64
+        self._pub_received = self.create_publisher(UInt64, '~/received', 10)
+        self.create_timer(0.2, lambda: self._pub_received.publish(UInt64(data=self.received)), clock=steady)
         self.get_logger().info(f'recording to {path} ({storage})')
 
     def _scan(self):

@@ -354,6 +354,10 @@ class ControllerNode(Node):
             st.output_unclamped, st.output, float(st.saturated), self.mode)))
 
 
+    def on_exit(self):
+        """Process exit (free_sim.node_main): stop the loop before the publishers are flushed."""
+        self.loop.stop()
+
     def destroy_node(self):
         self.loop.stop()
         super().destroy_node()

@@ -290,6 +290,10 @@ class SimulatorNode(Node):
         sec, nsec = divmod(now_ns, 1_000_000_000)
         self._publish_sensors(sec, nsec, imu=(self.k // self.imu_every != k_before // self.imu_every))
 
+    def on_exit(self):
+        """Process exit (free_sim.node_main): stop the loop before the publishers are flushed."""
+        self.loop.stop()
+
     def destroy_node(self):
         self.loop.stop()
         super().destroy_node()
