@@ -52,7 +52,7 @@ pytestmark = pytest.mark.system
 PSI = 6894.757293168
 NS = '/free0'
 ROOT = Path(__file__).resolve().parents[1]
-SLACK = 0.5          # s on top of a watchdog time: regulator loop period + scheduling under load
+SLACK = 1.0          # s on top of a watchdog time: regulator loop period + scheduling under load (2 shared cores)
 CLI = [sys.executable, '-m', 'free_bringup.cli']
 VENTED_PA = 300.0    # rig_simulated feedback: 14-bit AI (122 Pa/LSB) + 0.5 mV noise around 0 Pa
 

@@ -407,11 +407,11 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
                                           f'(see logs in {out / "logs"})')
             elif time.monotonic() >= end_wall:
                 break
+        elapsed = time.monotonic() - t_start_wall   # the run itself (real-time factor), not the drain
         if lockstep:  # nothing new is produced: wait until the recorder has taken everything
             orch.wait_recorder_quiet(quiet=0.6, timeout=30.0)
         else:
             orch.spin(1.0)
-        elapsed = time.monotonic() - t_start_wall
     finally:
         codes = runner.stop()
         orch.close()
