@@ -175,6 +175,10 @@ def test_module_graph_named_motion(ros_domain, rclpy_context, tmp_path):
         spin_until(lambda: pub.get_subscription_count() > 0, 30.0, 'module_commander on /module/motion')
         # the recorder must be on /module/motion too before the command is sent
         spin_until(lambda: pub.get_subscription_count() >= 2, 30.0, 'recorder on /module/motion')
+        for c in range(4):  # ... and on every channel it must record
+            for topic in (f'/free{c}/pressure_cmd', f'/free{c}/pressure'):
+                spin_until(lambda t=topic: 'recorder' in {i.node_name for i in node.get_subscriptions_info_by_topic(t)},
+                           30.0, f'recorder on {topic}')
         pub.publish(String(data='case2_13'))           # diagonal pair: FREE 1 and 3
         spin_until(lambda: all(abs(latest[c] - motion_pa) < 0.01 * motion_pa for c in (0, 2)), 30.0,
                    'FREE 1 and 3 at the motion pressure')
