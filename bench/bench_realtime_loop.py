@@ -154,9 +154,11 @@ class Probe:
                             out((now(), sec * 1_000_000_000 + nsec))
         self._thread = threading.Thread(target=loop, daemon=True)
         self._thread.start()
-        try:   # the instrument must not be the one that is late: above the nodes' priority
+        try:   # the instrument must not be the one that is late: above the nodes' priority —
+            # its receive threads only; this (main) thread does the bookkeeping, gc, analysis
             from free_sim.hot_loop import set_process_fifo
             set_process_fifo(PROBE_PRIORITY)
+            os.sched_setscheduler(0, os.SCHED_OTHER | os.SCHED_RESET_ON_FORK, os.sched_param(0))
             self.priority = PROBE_PRIORITY
         except OSError:
             self.priority = 0
