@@ -202,8 +202,10 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
                 raise RuntimeError('sim graph did not come up')
             probe.spin(0.1)
         probe.spin(2.0)   # warm-up
+        t_gc = time.time()
         gc.collect()
         gc.freeze()
+        t_gc_end = time.time()
         pids = {p.spec.name: p.popen.pid for p in runner.procs}
         c0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         w0 = time.monotonic()
@@ -222,6 +224,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         if runner.dead_required():
             raise RuntimeError(f'{runner.dead_required().spec.name} died during the run')
         ctl_log = runner.process('controller').tail(400)
+        sim_log = runner.process('simulator').tail(400)
     finally:
         runner.stop()
         probe.close()
@@ -237,8 +240,9 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
            'faults_logged': ctl_log.count('IMU silent'),
-           'fault_lines': [ln for ln in ctl_log.splitlines() if 'silent' in ln or 'active' in ln][:5],
-           'recording_started_at': t_rec}
+           'fault_lines': [ln for ln in ctl_log.splitlines() if 'silent' in ln or 'active' in ln][:5]
+           + [ln for ln in sim_log.splitlines() if 'WARN' in ln or 'ERROR' in ln][:5],
+           'recording_started_at': t_rec, 'bench_gc': (t_gc, t_gc_end)}
     sim_ok, sim_late = _slots_windowed(imu_st, period_ns)
     res['simulator_ticks_on_time_percent'] = 100.0 * sim_ok
     res['simulator_tick_jitter_ms'] = _dist(np.abs(sim_late))
@@ -304,7 +308,8 @@ def fmt(r: dict) -> str:
         lines.append(f'  samples without a command: {r["commands_missing"]}')
     if r['faults_logged']:
         lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s) (recording from '
-                     f'{r["recording_started_at"]:.3f}): ' + ' | '.join(r['fault_lines']))
+                     f'{r["recording_started_at"]:.3f}, bench gc {r["bench_gc"][0]:.3f}-{r["bench_gc"][1]:.3f}): '
+                     + ' | '.join(r['fault_lines']))
     return '\n'.join(lines)
 
 

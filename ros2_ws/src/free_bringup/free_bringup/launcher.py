@@ -223,7 +223,7 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
     return cfg
 
 
-def run_until_stopped(runner: GraphRunner, failure_grace: float = 1.0) -> int:
+def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0) -> int:
     """Watch the graph until SIGINT/SIGTERM (exit 0) or a required node dies (exit 1).
 
     After a death the other nodes keep running for ``failure_grace`` s (a signal ends
@@ -263,9 +263,10 @@ def main(argv=None) -> int:
     ap.add_argument('--out', help='run directory (default runs/<graph>-<time>)')
     ap.add_argument('--no-record', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal instead of log files')
-    ap.add_argument('--failure-grace', type=float, default=1.0, metavar='S',
+    ap.add_argument('--failure-grace', type=float, default=3.0, metavar='S',
                     help='after a required node dies, keep the rest running this long (s) before '
-                         'stopping them (default 1: watchdogs act, the recorder records it)')
+                         'stopping them (default 3: watchdogs act, and a lagging recorder catches up '
+                         'before the publishers exit and take their unacknowledged samples with them)')
     a = ap.parse_args(argv)
     try:
         cfg = apply_overrides(load_config(a.config, a.graph), a.set)

@@ -285,6 +285,11 @@ class ControllerNode(Node):
         self._silence_seen = silent
         return confirmed
 
+    def _silence_report(self) -> str:
+        age = (self.get_clock().now().nanoseconds - (self.last_sample_rx or 0)) * 1e-9
+        return (f'IMU silent for more than {self.sensor_timeout:g} s (last sample {age:.3f} s ago, '
+                f'{self.bad_samples} bad samples so far)')
+
     def _fault(self, why: str):
         if self.mode != MODE_FAULT:
             self.faults += 1
@@ -306,7 +311,7 @@ class ControllerNode(Node):
 
     def _check_sensor_locked(self):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
-            self._fault(f'IMU silent for more than {self.sensor_timeout:g} s')
+            self._fault(self._silence_report())
 
     # ------------------------------------------------------------ control
     def _tick(self):
@@ -318,7 +323,7 @@ class ControllerNode(Node):
 
     def _on_timer(self):
         if self.mode == MODE_ACTIVE and self._sensor_silent():
-            self._fault(f'IMU silent for more than {self.sensor_timeout:g} s')
+            self._fault(self._silence_report())
         if self.mode == MODE_FAULT:
             self._publish_safe()
             return
