@@ -52,12 +52,20 @@ def run_once(topics: int, rate: float, seconds: float, storage: str, tmp: Path, 
                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     blast = subprocess.Popen([sys.executable, str(HERE / 'blaster.py'), str(topics), str(rate), str(seconds),
                               '--depth', str(depth)], stdout=subprocess.PIPE, text=True)
+    def next_json():
+        """The blaster's next JSON line (Fast DDS may print its own log lines to stdout too)."""
+        for line in blast.stdout:
+            if line.startswith('{'):
+                return json.loads(line)
+        return {'error': f'blaster exited with {blast.wait()}'}
     try:
-        first = json.loads(blast.stdout.readline() or '{}')
+        first = next_json()
         if 'start' not in first:
             raise RuntimeError(f'blaster failed: {first}')
         c0, w0 = cpu_seconds(rec.pid), time.monotonic()
-        result = json.loads(blast.stdout.readline())
+        result = next_json()
+        if 'sent' not in result:
+            raise RuntimeError(f'blaster failed: {result}')
         c1, w1 = cpu_seconds(rec.pid), time.monotonic()
         blast.wait(60)
         time.sleep(0.5)

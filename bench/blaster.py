@@ -10,7 +10,6 @@ subscribers first.  Prints one JSON line: messages sent per topic, duration, CPU
 """
 import argparse
 import json
-import os
 import sys
 import time
 

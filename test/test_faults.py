@@ -267,6 +267,11 @@ def test_controller_sigkill_regulator_vents_recorder_keeps_recording(ros_domain,
         probe.spin_until(lambda: diag_values(diags, 'channel 0').get('watchdog_trips') == '1', 30.0,
                          'watchdog trip in /diagnostics')
         stdout, stderr = launch.communicate(timeout=60)
+    except AssertionError as exc:   # say what the launcher saw (a node that died early, ...)
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGINT)
+        o, e = launch.communicate(timeout=60)
+        raise AssertionError(f'{exc}\n--- launcher (rc {launch.returncode}) ---\n{o}{e}') from None
     finally:
         if launch.poll() is None:
             os.killpg(launch.pid, signal.SIGINT)
@@ -689,7 +694,8 @@ def test_default_sim_graph_is_not_discoverable_from_another_host(ros_domain, tmp
             lenv = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
             r = subprocess.run(['ip', 'netns', 'exec', other, sys.executable, str(listener), '8'],
                                env=lenv, capture_output=True, text=True, timeout=120)
-            results[mode] = r.stdout.strip()
+            # the listener's verdict line (Fast DDS may print its own log lines to stdout too)
+            results[mode] = next((ln for ln in reversed(r.stdout.splitlines()) if ln.startswith('nodes=')), r.stdout)
             assert r.returncode == 0, r.stdout + r.stderr
         finally:
             os.killpg(launch.pid, signal.SIGINT)
