@@ -32,7 +32,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ('free_bringup', 'free_sim', 'free_control'):
-    p = ROOT / 'ros2_ws' / 'src' / pkg
+    p = ROOT / 'src' / pkg
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 

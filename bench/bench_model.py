@@ -28,7 +28,7 @@ try:
     from free_sim.model import PSI, FreeModel, load_parameter_set
 except ImportError:  # running from a source checkout without the colcon install sourced
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                    'ros2_ws', 'src', 'free_sim'))
+                                    'src', 'free_sim'))
     from free_sim.model import PSI, FreeModel, load_parameter_set
 from free_sim.imu_model import ImuModel
 from free_sim.model import accelerations

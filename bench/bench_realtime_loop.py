@@ -109,6 +109,7 @@ class Probe:
     def __init__(self, ns: str):
         import struct
         import threading
+
         import rclpy
         from rclpy.context import Context
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -116,8 +117,9 @@ class Probe:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import FluidPressure, Imu
         from std_msgs.msg import Float64
-        from free_sim import contract
-        from free_sim.hot_loop import PolledGroup
+
+        from free_common import contract
+        from free_common.hot_loop import PolledGroup
         self.rclpy = rclpy
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -156,7 +158,7 @@ class Probe:
         self._thread.start()
         try:   # the instrument must not be the one that is late: above the nodes' priority —
             # its receive threads only; this (main) thread does the bookkeeping, gc, analysis
-            from free_sim.hot_loop import set_process_fifo
+            from free_common.hot_loop import set_process_fifo
             set_process_fifo(PROBE_PRIORITY)
             os.sched_setscheduler(0, os.SCHED_OTHER | os.SCHED_RESET_ON_FORK, os.sched_param(0))
             self.priority = PROBE_PRIORITY
@@ -173,7 +175,7 @@ class Probe:
         self._stop.set()
         self._thread.join(2.0)
         if self.priority:
-            from free_sim.hot_loop import set_process_fifo
+            from free_common.hot_loop import set_process_fifo
             set_process_fifo(0)
         self.node.destroy_node()
         self.rclpy.shutdown(context=self.ctx)

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure
 
-from free_sim.cdr import encode_fluid_pressure
+from free_common.cdr import encode_fluid_pressure
 
 
 def main():

@@ -45,8 +45,8 @@ from bagread import metadata, read_raw, read_series  # noqa: E402
 
 from free_bringup import graphs  # noqa: E402
 from free_bringup.launcher import GraphRunner, describe_death, load_config, run_until_stopped  # noqa: E402
-from free_sim import contract  # noqa: E402
-from free_sim.cdr import decode_stamp  # noqa: E402
+from free_common import contract  # noqa: E402
+from free_common.cdr import decode_stamp  # noqa: E402
 
 pytestmark = pytest.mark.system
 PSI = 6894.757293168
@@ -260,12 +260,15 @@ def test_controller_sigkill_regulator_vents_recorder_keeps_recording(ros_domain,
         probe.spin_until(lambda: pressure[-1][1].fluid_pressure > 2 * PSI, 60.0, 'pressure above 2 psi',
                          every=lambda: sp.publish(Float64(data=math.radians(70.0))))
         p_at_kill = pressure[-1][1].fluid_pressure
+        # a loaded machine can stall the live controller > command_timeout once (a real, logged
+        # trip): count the trips the kill causes, not the trips since start
+        trips_before = int(diag_values(diags, 'channel 0').get('watchdog_trips', '0'))
         t_kill = time.time()
         os.kill(ctl, signal.SIGKILL)
         probe.spin_until(lambda: pressure[-1][0] > t_kill and pressure[-1][1].fluid_pressure < VENTED_PA, 30.0,
                          'regulator feedback vented to 0 Pa')
-        probe.spin_until(lambda: diag_values(diags, 'channel 0').get('watchdog_trips') == '1', 30.0,
-                         'watchdog trip in /diagnostics')
+        probe.spin_until(lambda: int(diag_values(diags, 'channel 0').get('watchdog_trips', '0')) > trips_before,
+                         30.0, 'watchdog trip in /diagnostics')
         stdout, stderr = launch.communicate(timeout=60)
     except AssertionError as exc:   # say what the launcher saw (a node that died early, ...)
         if launch.poll() is None:
@@ -623,7 +626,7 @@ _LISTENER = '''
 import sys, time, rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
-from free_sim import contract
+from free_common import contract
 rclpy.init()
 n = Node('other_host_listener')
 got = []

@@ -1,0 +1,216 @@
+"""Recorder node: raw (serialized) subscriptions → a rosbag2 bag written with ``rosbags``.
+
+* Storage MCAP (default, as rosbag2 Jazzy) or sqlite3.
+* Topics: an explicit list (``topics``) and/or a regular expression (``regex``) matched
+  against the live graph every ``discovery_period`` (like ``ros2 bag record -e``).
+* Log time: ``header`` (default) uses the message's ``header.stamp`` when it has one —
+  sim time in lockstep, so two lockstep runs give identical bags — else the node clock.
+* Run metadata (JSON string) goes to the bag's ``custom_data['free_bench']``.
+* Crash safety: every ``flush_period`` the pending MCAP chunk is closed and the file
+  flushed (sqlite3: committed), so a SIGKILL loses at most that much;
+  ``./free recover`` rebuilds the index/metadata.  SIGINT/SIGTERM close the bag cleanly.
+* The output directory is checked for writability and free space at start, so a full
+  disk is a clear error before the experiment, not after it.
+"""
+import importlib
+import os
+import re
+import shutil
+import struct
+import sys
+import time
+from pathlib import Path
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from free_bringup.bagwriter import BagWriter
+from free_common.node_main import NodeExit, run_node
+from free_common.params import declare
+
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Types whose serialized form starts with std_msgs/Header (stamp = first 8 bytes after CDR header).
+_HEADER_TYPES = {
+    'sensor_msgs/msg/FluidPressure', 'sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState',
+    'trajectory_msgs/msg/JointTrajectory', 'diagnostic_msgs/msg/DiagnosticArray',
+    'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/PoseStamped',
+    'geometry_msgs/msg/QuaternionStamped', 'std_msgs/msg/Header', 'sensor_msgs/msg/Temperature',
+}
+_STAMP = struct.Struct('<iI')
+DRAIN_BATCH = 500   # queued messages taken per callback before other topics/timers get a turn
+
+
+class RecorderError(NodeExit):
+    """Clear, user-facing recorder start-up problem (bad path, full disk, ...): exit 3."""
+
+    code = 3
+
+
+def check_output_dir(bag_path: Path, min_free_bytes: int) -> None:
+    """Fail early if ``bag_path`` cannot be created or the disk is (nearly) full."""
+    if bag_path.exists():
+        raise RecorderError(f'bag path {bag_path} already exists (rosbag2 bags are never overwritten)')
+    parent = bag_path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecorderError(f'cannot create run directory {parent}: {exc.strerror}') from exc
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RecorderError(f'run directory {parent} is not writable')
+    probe = parent / f'.free-write-probe-{os.getpid()}'
+    try:
+        with open(probe, 'wb') as fh:
+            fh.write(b'\0' * 4096)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise RecorderError(f'cannot write to {parent}: {exc.strerror}') from exc
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    free = shutil.disk_usage(parent).free
+    if free < min_free_bytes:
+        raise RecorderError(f'only {free / 1e6:.1f} MB free under {parent}; need at least '
+                            f'{min_free_bytes / 1e6:.1f} MB (parameter min_free_mb)')
+
+
+def _msg_class(type_name: str):
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class RecorderNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        bag_path = declare(self, 'bag_path', '', 'output bag directory (must not exist)')
+        storage = declare(self, 'storage', 'mcap', 'storage plugin', choices=['mcap', 'sqlite3'])
+        self.topics = list(declare(self, 'topics', [''], 'topics to record (absolute names)'))
+        self.topics = [t for t in self.topics if t]
+        regex = declare(self, 'regex', '', 'also record topics matching this regular expression')
+        metadata_json = declare(self, 'metadata_json', '{}', 'run metadata (JSON) stored as custom_data')
+        self.log_time = declare(self, 'log_time', 'header', 'log time source', choices=['header', 'receive'])
+        flush_period = declare(self, 'flush_period', 0.5, 'flush to disk at least this often, s (wall)',
+                               lo=0.05, hi=60.0)
+        min_free_mb = declare(self, 'min_free_mb', 50.0, 'refuse to start below this free space, MB',
+                              lo=0.0, hi=1e7)
+        fsync = declare(self, 'fsync', False, 'fsync at every flush (power-cut safety; may stall)')
+        self.drain_quiet = declare(self, 'drain_quiet', 0.5, 'on stop: close after this long without messages, s',
+                                   lo=0.0, hi=60.0)
+        self.drain_max = declare(self, 'drain_max', 4.0, 'on stop: close after at most this long, s '
+                                 '(keep below the launcher grace period, 5 s)', lo=0.0, hi=600.0)
+        discovery_period = declare(self, 'discovery_period', 0.2, 'graph scan period for new topics, s',
+                                   lo=0.01, hi=60.0)
+        if not bag_path:
+            raise RecorderError('parameter bag_path is required')
+        path = Path(bag_path).expanduser().resolve()
+        check_output_dir(path, int(min_free_mb * 1e6))
+        self.regex = re.compile(regex) if regex else None
+        if not self.get_parameter('use_sim_time').value:
+            self._now_ns = time.time_ns   # the ROS clock without sim time is the system clock
+        self.sink = BagWriter(path, storage, custom_data={'free_bench': metadata_json}, fsync=fsync).open()
+        self.subs = {}
+        self.types = {}
+        self.received = 0
+        self.write_errors = 0
+        self._scan()
+        # wall-clock timers: with use_sim_time a paused or stalled sim clock must neither stop
+        # topic discovery nor hold data in memory
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_period, self._scan, clock=steady)
+        self.create_timer(flush_period, self.sink.flush, clock=steady)
+        # progress for orchestrators: messages taken so far (an experiment waits until this
+        # stops growing before it stops the graph, so nothing still in flight is lost)
+        from std_msgs.msg import UInt64
+        self._pub_received = self.create_publisher(UInt64, '~/received', 10)
+        self.create_timer(0.2, lambda: self._pub_received.publish(UInt64(data=self.received)), clock=steady)
+        self.get_logger().info(f'recording to {path} ({storage})')
+
+    def _scan(self):
+        live = dict(self.get_topic_names_and_types())
+        for topic, types in live.items():
+            if topic in self.subs or not types:
+                continue
+            wanted = topic in self.topics or (self.regex is not None and self.regex.search(topic))
+            if wanted:
+                self._subscribe(topic, types[0])
+
+    def _subscribe(self, topic: str, msgtype: str):
+        try:
+            cls = _msg_class(msgtype)
+        except (ImportError, AttributeError, ValueError):
+            self.get_logger().warn(f'cannot record {topic}: message type {msgtype} not available')
+            self.subs[topic] = None
+            return
+        self.sink.add_topic(topic, msgtype)
+        has_header = msgtype in _HEADER_TYPES and self.log_time == 'header'
+        holder = []
+        self.subs[topic] = sub = self.create_subscription(
+            cls, topic, lambda data, t=topic, h=has_header: self._on_message(t, h, data, holder[0]),
+            RECORD_QOS, raw=True)
+        holder.append(sub)
+        self.types[topic] = msgtype
+        self.get_logger().info(f'recording {topic} [{msgtype}]')
+
+    def _on_message(self, topic: str, has_header: bool, data: bytes, sub):
+        """Write ``data``, then every message already queued on ``sub`` (up to DRAIN_BATCH).
+
+        Taking the queued samples here instead of one per executor round trip cuts the
+        per-message cost from ~90 µs (rclpy's wait-set rebuild and task machinery) to ~15 µs,
+        so the recorder keeps up with bursts on a loaded machine.
+        """
+        handle, write, now_ns = sub.handle, self._write, self._now_ns
+        write(topic, has_header, data, now_ns)
+        for _ in range(DRAIN_BATCH):
+            with handle:
+                got = handle.take_message(sub.msg_type, True)
+            if got is None:
+                break
+            write(topic, has_header, got[0], now_ns)
+
+    def _write(self, topic: str, has_header: bool, data: bytes, now_ns):
+        self.received += 1
+        t_ns = None
+        if has_header and len(data) >= 12:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            if sec or nsec:
+                t_ns = sec * 1_000_000_000 + nsec
+        if t_ns is None:
+            t_ns = now_ns()
+        try:
+            self.sink.write(topic, t_ns, data)
+        except Exception as exc:  # disk full mid-run etc.: keep the node (and earlier data) alive
+            self.write_errors += 1
+            self.get_logger().error(f'write failed ({self.write_errors}): {exc}', throttle_duration_sec=1.0)
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def drain(self, executor):
+        """On stop: a recorder that lags behind its publishers (loaded machine) keeps taking
+        samples until the graph has been quiet for drain_quiet s (at most drain_max s)."""
+        deadline = time.monotonic() + self.drain_max
+        last_count, quiet_since = self.received, time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < self.drain_quiet:
+            executor.spin_once(timeout_sec=0.02)
+            if self.received != last_count:
+                last_count, quiet_since = self.received, time.monotonic()
+
+    def on_exit(self):
+        self.close()
+
+    def close(self):
+        self.sink.close()
+        self.get_logger().info(f'bag closed: {self.sink.count} messages')
+
+
+def main(args=None):
+    return run_node(RecorderNode, 'recorder', args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

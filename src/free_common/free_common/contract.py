@@ -1,0 +1,50 @@
+"""The topic contract of DESIGN.md in code: names, QoS and message helpers shared by nodes.
+
+Every bench node imports its topic names and QoS from here so that simulator, drivers,
+controller and recorder cannot drift apart.  Names are relative: a node runs in the
+channel namespace ``/free<i>`` (default ``/free0``).
+
+QoS (:mod:`free_common.qos`): everything on the bench is *reliable*, volatile, keep-last 1000.  On loopback
+reliable costs nothing measurable against best effort, the lockstep simulator relies on
+every command arriving, and the recorder must not lose samples: a reliable writer with
+keep-last N overwrites samples a slow reader has not acknowledged yet, so N must cover
+the longest stall of a reader (1000 samples = 2 s at 500 Hz; measured stalls of the
+recorder under load were ~0.6 s with depth 10 losing data).  A best-effort subscriber
+(e.g. a lab's rviz) still matches a reliable publisher.
+"""
+
+# per-channel topics (relative names)
+PRESSURE_CMD = 'pressure_cmd'          # sensor_msgs/FluidPressure, gauge Pa
+PRESSURE = 'pressure'                  # sensor_msgs/FluidPressure, gauge Pa (regulator feedback)
+IMU = 'imu/data'                       # sensor_msgs/Imu (REP 145)
+ROTATION = 'rotation'                  # sensor_msgs/JointState ['rotation']
+REFERENCE = 'reference'                # sensor_msgs/JointState ['rotation']
+ROTATION_SETPOINT = 'rotation_setpoint'        # std_msgs/Float64, rad
+ROTATION_TRAJECTORY = 'rotation_trajectory'    # trajectory_msgs/JointTrajectory
+SIM_STATE = 'sim/state'                # sensor_msgs/JointState ['extension', 'rotation']
+EXTENSION = 'extension'                # sensor_msgs/JointState ['extension']
+CONTROLLER_STATE = 'controller/state'  # sensor_msgs/JointState, PID terms (see free_control)
+PRESSURE_SCHEDULE = 'pressure_schedule'  # trajectory_msgs/JointTrajectory ['pressure'], open-loop
+                                         # program: stamped start, levels held (free_control.pressure_program)
+
+JOINT_ROTATION = 'rotation'
+JOINT_EXTENSION = 'extension'
+JOINT_PRESSURE = 'pressure'            # joint of pressure_schedule, Pa
+
+# QoS profiles live in free_common.qos (rclpy); ``contract.BENCH_QOS`` etc. still work,
+# imported on first use so that this module stays importable without rclpy (bag analysis).
+_QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS')
+
+
+def __getattr__(name):
+    if name in _QOS_NAMES:
+        from free_common import qos
+        return getattr(qos, name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
+def channel_namespace(channel: int) -> str:
+    """Namespace of actuator channel ``channel`` (0-3): ``/free<channel>``."""
+    if not 0 <= int(channel) <= 15:
+        raise ValueError(f'channel {channel} out of range 0..15')
+    return f'/free{int(channel)}'

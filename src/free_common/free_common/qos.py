@@ -1,0 +1,35 @@
+"""The bench's QoS profiles (the topic contract's QoS half; names in :mod:`free_common.contract`).
+
+Define a profile here once and use it by name: no node builds its own copy.
+"""
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+BENCH_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+# Commands that must survive a late-joining subscriber (the last set-point / trajectory).
+COMMAND_LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+# Timed programs (rotation_trajectory, pressure_schedule): latched, and deep enough that a
+# controller starting late still gets every program an experiment script queued.
+SCHEDULE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=50,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+# /clock from the lockstep simulator or the player.
+CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+# /diagnostics (REP 107 aggregator-compatible: reliable, volatile).
+DIAG_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,0 +1,309 @@
+"""Simulator node: a drop-in for the rig (regulator driver + FREE + IMU) on one channel.
+
+Subscribes ``pressure_cmd`` and publishes exactly what the rig's drivers publish
+(``pressure``, ``imu/data``) plus the ground truth ``sim/state`` and ``extension``.
+
+Clock modes
+-----------
+``realtime``
+    Wall-clock timer at ``step_rate``; commands are applied as they arrive (zero-order
+    hold), a command watchdog vents like the real regulator driver.
+``lockstep``
+    The simulator owns ``/clock``.  For sample k it publishes ``/clock`` = t_k and the
+    sensor messages stamped t_k, then waits for the ``pressure_cmd`` stamped t_k (the
+    controller echoes the sample stamp) before integrating one control period.  Nothing
+    depends on wall time, so two runs give identical data and a loaded machine only
+    slows the run down.  With ``start_paused`` the first sample is published when
+    ``sim/run`` (std_msgs/Bool, latched) becomes true; ``duration`` stops the run.
+"""
+import dataclasses
+import math
+import sys
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, Imu, JointState
+from std_msgs.msg import Bool
+
+from free_common import contract
+from free_common.cdr import (
+    CdrError,
+    JointStateEncoder,
+    decode_fluid_pressure,
+    encode_clock,
+    encode_fluid_pressure,
+    encode_imu,
+)
+from free_common.hot_loop import HotLoop
+from free_common.node_main import run_node
+from free_common.params import declare
+from free_common.units import PSI
+from free_sim.imu_model import ImuModel, ImuNoise
+from free_sim.model import FreeModel, ModelDomainError, load_parameter_set
+from free_sim.regulator import RegulatorModel
+
+
+class SimulatorNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('simulator', **kwargs)
+        self.params_set = declare(self, 'params_set', 'thesis_sec6_2_40deg',
+                                  'FREE parameter set name (free_sim/config/free_params.yaml)')
+        self.params_file = declare(self, 'params_file', '', 'YAML with parameter sets (empty: package default)')
+        self.clock_mode = declare(self, 'clock_mode', 'realtime', 'realtime or lockstep',
+                                  choices=['realtime', 'lockstep'])
+        self.step_rate = declare(self, 'step_rate', 500.0, 'physics/sample rate, Hz', lo=1.0, hi=20000.0)
+        self.imu_rate = declare(self, 'imu_rate', 100.0,
+                                'IMU publish rate in realtime mode, Hz (lockstep: one sample per step)',
+                                lo=1.0, hi=20000.0)
+        self.imu_profile = declare(self, 'imu_profile', 'bno055', 'IMU stand-in profile',
+                                   choices=['ideal', 'bno055', 'razor', 'vmu931'])
+        self.imu_seed = declare(self, 'imu_seed', 1, 'seed of the IMU noise generator', lo=0, hi=2**31 - 1)
+        self.imu_frame_id = declare(self, 'imu_frame_id', 'free_cap_imu', 'frame_id of imu/data')
+        self.regulator_profile = declare(self, 'regulator_profile', 'enfield_tr', 'regulator stand-in',
+                                         choices=['ideal', 'enfield_tr'])
+        self.p_max = declare(self, 'p_max', 10.0 * PSI, 'pressure clamp like the rig driver, Pa',
+                             lo=0.0, hi=145.0 * PSI)
+        self.command_timeout = declare(self, 'command_timeout', 0.25,
+                                       'realtime: vent when no command for this long, s', lo=0.0, hi=60.0)
+        self.start_paused = declare(self, 'start_paused', False, 'wait for sim/run before the first step')
+        self.duration = declare(self, 'duration', 0.0, 'stop stepping after this much sim time (0: never), s',
+                                lo=0.0, hi=1e7)
+        self.clock_period = declare(self, 'clock_period', 0.01,
+                                    'lockstep: publish /clock at most every this much sim time, s '
+                                    '(messages carry exact stamps; /clock only drives timers)', lo=0.0, hi=1.0)
+        self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
+                                           'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0)
+
+        # Overrides of the stand-ins' profiles (negative: keep the profile's value).
+        reg_over = {k: v for k, v in (
+            ('time_constant', declare(self, 'regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0)),
+            ('ramp_rate', declare(self, 'regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9)),
+            ('quantum', declare(self, 'regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5)),
+        ) if v >= 0.0}
+        imu_over = {k: v for k, v in (
+            ('gyro_noise', declare(self, 'imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0)),
+            ('orientation_noise', declare(self, 'imu_orientation_noise', -1.0, 'heading noise, rad', lo=-1.0, hi=1.0)),
+            ('accel_noise', declare(self, 'imu_accel_noise', -1.0, 'accelerometer noise, m/s²', lo=-1.0, hi=100.0)),
+            ('gyro_bias_initial', declare(self, 'imu_gyro_bias', -1.0,
+                                          'initial z-gyro bias, rad/s (the heading drifts by it)', lo=-1.0, hi=10.0)),
+            ('gyro_bias_random_walk', declare(self, 'imu_gyro_bias_random_walk', -1.0,
+                                              'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
+        ) if v >= 0.0}
+
+        self.free_params = load_parameter_set(self.params_set, self.params_file or None)
+        self.model = FreeModel(self.free_params)
+        self.regulator = RegulatorModel.from_profile(self.regulator_profile, **reg_over)
+        self.imu = ImuModel(dataclasses.replace(ImuNoise.profile(self.imu_profile), **imu_over), seed=self.imu_seed)
+
+        q = contract.BENCH_QOS
+        self.pub_pressure = self.create_publisher(FluidPressure, contract.PRESSURE, q)
+        self.pub_imu = self.create_publisher(Imu, contract.IMU, q)
+        self.pub_state = self.create_publisher(JointState, contract.SIM_STATE, q)
+        self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
+        # hot path: raw CDR in and out (free_common.cdr; rclpy message objects cost 40-90 µs each),
+        # run by the loop's own thread (free_common.hot_loop), not by the executor
+        prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
+                       '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
+        self.loop = HotLoop(self, 'sim_loop', priority=prio)
+        self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q)
+        self._frame = self.imu_frame_id.encode()
+        self._enc_state = JointStateEncoder(b'', [contract.JOINT_EXTENSION, contract.JOINT_ROTATION])
+        self._enc_ext = JointStateEncoder(b'', [contract.JOINT_EXTENSION])
+        self.model_faults = 0
+
+        self.dt_ns = int(round(1e9 / self.step_rate))
+        self.dt = self.dt_ns * 1e-9
+        self.k = 0
+        self.command = 0.0
+        self.rejected_commands = 0
+        self.stale_commands = 0
+        self.watchdog_trips = 0
+        self.running = not self.start_paused
+        self.finished = False
+
+        if self.clock_mode == 'lockstep':
+            self.pub_clock = self.create_publisher(
+                Clock, '/clock', contract.CLOCK_QOS)
+            self.waiting_for = None
+            self.wait_started = None
+            self.clock_every = max(1, int(round(self.clock_period / self.dt))) if self.clock_period > 0 else 1
+            self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
+            self.loop.start_on_messages(self._cmd_sub, self._on_command)
+        else:
+            self.last_command_time = None
+            self.rt_origin_ns = None    # wall time of step 0: the physics follows the wall clock
+            self.catch_ups = 0
+            self.imu_every = max(1, int(round(self.step_rate / self.imu_rate)))
+            self.loop.start_periodic(self.dt, self._realtime_loop_tick)
+        self.create_subscription(
+            Bool, 'sim/run', self._on_run, contract.COMMAND_LATCHED_QOS)
+        self.get_logger().info(
+            f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
+            f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
+            f'regulator {self.regulator_profile!r}' + (' (paused until sim/run)' if not self.running else ''))
+        if self.clock_mode == 'lockstep':
+            if self.running:
+                self._publish_sample()
+            else:  # give sim-time nodes a defined time while paused
+                self.pub_clock.publish(encode_clock(0, 0))
+
+    # ---------------------------------------------------------------- common
+    def _on_run(self, msg: Bool):
+        with self.loop.lock:
+            self._set_running(msg)
+
+    def _set_running(self, msg: Bool):
+        if msg.data and not self.running:
+            self.running = True
+            self.get_logger().info('sim/run: starting')
+            if self.clock_mode == 'lockstep':
+                self._publish_sample()
+        elif not msg.data:
+            self.running = False
+
+    def _accept_command(self, p: float):
+        if not math.isfinite(p):
+            self.rejected_commands += 1
+            self.get_logger().warn(f'non-finite pressure_cmd rejected ({self.rejected_commands} so far)',
+                                   throttle_duration_sec=1.0)
+            return False
+        self.command = min(max(p, 0.0), self.p_max)
+        return True
+
+    def _publish_sample(self):
+        t_ns = self.k * self.dt_ns
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        if self.k % self.clock_every == 0:
+            self.pub_clock.publish(encode_clock(sec, nsec))
+        self._publish_sensors(sec, nsec, imu=True)
+        if self.clock_mode == 'lockstep':
+            self.waiting_for = t_ns
+            self.wait_started = self.get_clock().now()
+
+    def _publish_sensors(self, sec: int, nsec: int, imu: bool):
+        s, phi, s_dot, phi_dot = (float(x) for x in self.model.state)
+        if imu:  # first: in lockstep the controller's reply (the critical path) starts from it
+            s_dd, phi_dd = self.model.last_accelerations
+            x = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
+                                 else self.dt * self.imu_every)
+            w, qx, qy, qz = x.orientation
+            self.pub_imu.publish(encode_imu(
+                sec, nsec, self._frame, (qx, qy, qz, w), x.orientation_covariance, x.angular_velocity,
+                x.angular_velocity_covariance, x.linear_acceleration, x.linear_acceleration_covariance))
+        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', self.regulator.pressure))
+        # effort carries radius r (m) and fiber angle γ (rad) of Eqs. (2.1)/(2.2)
+        self.pub_state.publish(self._enc_state.encode(
+            sec, nsec, (s, phi), (s_dot, phi_dot), (self.model.current_radius, self.model.current_fiber_angle)))
+        self.pub_ext.publish(self._enc_ext.encode(sec, nsec, (s,), (s_dot,)))
+
+    def _advance(self):
+        p = self.regulator.step(self.command, self.dt)
+        try:
+            self.model.step(p, self.dt)
+        except ModelDomainError as exc:
+            # the lumped model has no equilibrium here (fibres unwinding, thesis Eq. 2.2
+            # singularity): behave like a burst FREE — vent, keep the node and the recording.
+            self.model_faults += 1
+            self.get_logger().error(f'FREE model left its domain at {p:.0f} Pa: {exc}; venting',
+                                    throttle_duration_sec=1.0)
+            self.regulator.reset(0.0)
+            self.command = 0.0
+            self.model.reset(state=[self.model.state[0], self.model.state[1], 0.0, 0.0], time=self.model.time)
+        self.k += 1
+
+    def _done(self) -> bool:
+        if self.duration > 0 and self.k * self.dt_ns >= int(round(self.duration * 1e9)):
+            if not self.finished:
+                self.finished = True
+                self.get_logger().info(f'duration {self.duration:g} s reached after {self.k} steps')
+            return True
+        return False
+
+    # ---------------------------------------------------------------- lockstep
+    def _on_command(self, raw: bytes):
+        try:
+            sec, nsec, p = decode_fluid_pressure(raw)
+        except CdrError as exc:
+            self.rejected_commands += 1
+            self.get_logger().warn(f'malformed pressure_cmd dropped: {exc}', throttle_duration_sec=1.0)
+            return
+        if self.clock_mode != 'lockstep':
+            if self._accept_command(p):
+                self.last_command_time = self.get_clock().now()
+            return
+        if self.waiting_for is None or not self.running:
+            return
+        if sec * 1_000_000_000 + nsec != self.waiting_for:
+            self.stale_commands += 1
+            return
+        self._accept_command(p)  # a rejected (NaN) command keeps the previous one
+        self.waiting_for = None
+        self._advance()
+        if self._done():  # final /clock = end time, so sim-time listeners see the end
+            self.pub_clock.publish(encode_clock(*divmod(self.k * self.dt_ns, 1_000_000_000)))
+            return
+        self._publish_sample()
+
+    def _lockstep_watch(self):
+        with self.loop.lock:
+            waiting_for, wait_started = self.waiting_for, self.wait_started
+        if waiting_for is None or wait_started is None:
+            return
+        late = (self.get_clock().now() - wait_started).nanoseconds * 1e-9
+        if late > self.lockstep_warn_after:
+            self.get_logger().warn(
+                f'lockstep: no pressure_cmd for t={self.waiting_for * 1e-9:.3f} s after {late:.1f} s wall '
+                '(is the controller running in trigger:=sample mode?)', throttle_duration_sec=5.0)
+
+    # ---------------------------------------------------------------- realtime
+    MAX_CATCH_UP = 50   # periods integrated at most in one late tick (beyond: time is dropped)
+
+    def _realtime_loop_tick(self):
+        HotLoop.take_all(self._cmd_sub, self._on_command)   # commands since the last tick (ZOH)
+        self._realtime_tick()
+
+    def _realtime_tick(self):
+        if not self.running or self._done():
+            self.rt_origin_ns = None
+            return
+        now = self.get_clock().now()
+        if self.command_timeout > 0 and self.last_command_time is not None and self.command > 0.0:
+            if (now - self.last_command_time).nanoseconds * 1e-9 > self.command_timeout:
+                self.command = 0.0
+                self.watchdog_trips += 1
+                self.get_logger().warn('command watchdog: no pressure_cmd, venting to 0 Pa')
+        # the physics follows the wall clock: a late tick (loaded machine) integrates the
+        # periods it missed instead of slowing the simulated FREE down
+        now_ns = now.nanoseconds
+        if self.rt_origin_ns is None:
+            self.rt_origin_ns = now_ns - self.k * self.dt_ns - self.dt_ns // 2   # ±T/2 of jitter: 1 step
+        steps = (now_ns - self.rt_origin_ns) // self.dt_ns - self.k + 1
+        if steps > self.MAX_CATCH_UP:
+            self.get_logger().warn(f'realtime: {steps} periods late, dropping {steps - 1} of them',
+                                   throttle_duration_sec=5.0)
+            self.rt_origin_ns += (steps - 1) * self.dt_ns
+            steps = 1
+        k_before = self.k
+        for _ in range(max(1, steps)):
+            self._advance()
+        if steps > 1:
+            self.catch_ups += 1
+        sec, nsec = divmod(now_ns, 1_000_000_000)
+        self._publish_sensors(sec, nsec, imu=(self.k // self.imu_every != k_before // self.imu_every))
+
+    def on_exit(self):
+        """Process exit (free_common.node_main): stop the loop before the publishers are flushed."""
+        self.loop.stop()
+
+    def destroy_node(self):
+        self.loop.stop()
+        super().destroy_node()
+
+
+def main(args=None):
+    return run_node(SimulatorNode, 'simulator', args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
