@@ -36,7 +36,8 @@ import time
 from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.guard_condition import GuardCondition
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+from free_common.rcl_waitset import SubscriptionWaiter
 
 
 class PolledGroup(CallbackGroup):
@@ -177,14 +178,10 @@ class HotLoop:
 
     def _on_messages(self, sub, handler):
         ctx = self.node.context
-        ws = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, ctx.handle)
+        waiter = SubscriptionWaiter(ctx, sub, self._wake)
         stop, lock, take_all = self._stop, self.lock, self.take_all
         while not stop.is_set() and ctx.ok():
-            with sub.handle, self._wake.handle:
-                ws.clear_entities()
-                ws.add_subscription(sub.handle)
-                ws.add_guard_condition(self._wake.handle)
-                ws.wait(self.WAIT_NS)
+            waiter.wait(self.WAIT_NS)
             with lock:
                 if stop.is_set():
                     break
