@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('free_bringup', 'free_sim', 'free_control'):
+for pkg in ('free_common', 'free_bringup', 'free_sim', 'free_control'):
     p = ROOT / 'src' / pkg
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
