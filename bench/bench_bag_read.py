@@ -9,7 +9,7 @@ and times, in the same run and on the same (page-cached) file:
   iterate  rosbags Reader.messages() without deserialising (reference point)
   plain    rosbags Reader + typestore.deserialize_cdr per message, fields into numpy
            arrays -- "the plain approach" of the issue
-  bagio    free_bringup.bagio.read_bag(topics) -- the report path
+  bagio    free_bringup.bag.reader.read_bag(topics) -- the report path
 
 The one-hour figures are the measured ones scaled by 60/minutes (all four methods are
 linear in the number of messages).  ``run()`` returns a dict; the script prints a table
@@ -36,7 +36,9 @@ for pkg in ('free_common', 'free_bringup', 'free_sim', 'free_control'):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-from free_bringup import bagio, synthbag  # noqa: E402
+from free_bringup.bag import synth as synthbag  # noqa: E402
+from free_bringup.bag.reader import read_bag  # noqa: E402
+from free_bringup.bag.types import typestore  # noqa: E402
 
 RATE = 500.0
 TOPICS = ['/free0/pressure_cmd', '/free0/pressure', '/free0/imu/data', '/free0/rotation', '/free0/reference']
@@ -126,7 +128,7 @@ def plain(path: Path) -> tuple[float, dict]:
 
 def fast(path: Path) -> tuple[float, object]:
     t0 = time.perf_counter()
-    bag = bagio.read_bag(path, TOPICS)
+    bag = read_bag(path, TOPICS)
     return time.perf_counter() - t0, bag
 
 
@@ -144,7 +146,7 @@ def check_equal(ref: dict, bag) -> None:
 
 def run(minutes: float = 10.0, storage: str = 'mcap', repeat: int = 1, workdir: str | None = None,
         keep: bool = False) -> dict:
-    bagio.typestore()
+    typestore()
     tmp = Path(tempfile.mkdtemp(prefix='bench-bag-', dir=workdir))
     path = tmp / 'bag'
     try:
@@ -188,7 +190,7 @@ def format_result(r: dict) -> str:
              '| method | time (s) | µs/message | MB/s | one hour (s) |',
              '|---|---:|---:|---:|---:|']
     names = {'floor': 'raw file read (floor, page cache)', 'iterate': 'rosbags Reader, no deserialize',
-             'plain': 'rosbags Reader + deserialize_cdr (plain)', 'bagio': 'free_bringup.bagio.read_bag'}
+             'plain': 'rosbags Reader + deserialize_cdr (plain)', 'bagio': 'free_bringup.bag.reader.read_bag'}
     for k in ('floor', 'iterate', 'plain', 'bagio'):
         x = r[k]
         lines.append(f'| {names[k]} | {x["seconds"]:.3f} | {x["us_per_msg"]:.3f} | {x["mb_per_s"]:.0f} | '

@@ -16,8 +16,9 @@ from machine import machine_line  # noqa: E402
 
 
 def run(rates=(500.0,), record_options=(True, False)) -> dict:
-    from free_bringup.experiments import build_config, load_experiments, run_experiment
-    from free_bringup.schedule import from_config
+    from free_bringup.experiment.config import build_config, load_experiments
+    from free_bringup.experiment.runner import run_experiment
+    from free_bringup.experiment.schedules import from_config
 
     class A:
         clock, graph, config, imu_profile, regulator, set = 'lockstep', 'sim', None, None, None, []

@@ -182,8 +182,8 @@ class Probe:
 
 
 def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False) -> dict:
-    from free_bringup import graphs
-    from free_bringup.launcher import GraphRunner, load_config
+    from free_bringup.graph.launcher import GraphRunner, load_config
+    from free_bringup.graph.sim import sim_graph
     cfg = load_config(None, 'sim')
     cfg.update(clock_mode='realtime', record=record)
     cfg.setdefault('recorder', {})['bag_path'] = str(tmp / f'bag-{trigger}-{priority}-{record}')
@@ -194,7 +194,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     ns = '/free0'
     period_ns = int(round(1e9 / rate))
     probe = Probe(ns)
-    runner = GraphRunner(graphs.sim_graph(cfg), tmp / f'logs-{trigger}-{priority}-{record}')
+    runner = GraphRunner(sim_graph(cfg), tmp / f'logs-{trigger}-{priority}-{record}')
     try:
         runner.start()
         deadline = time.monotonic() + 90

@@ -77,7 +77,7 @@ def run_once(topics: int, rate: float, seconds: float, storage: str, tmp: Path, 
                 p.kill()
                 p.wait()
         log.close()
-    from free_bringup.bagio import read_bag
+    from free_bringup.bag.reader import read_bag
     b = read_bag(bag)
     recorded, lost, dups, lags = 0, 0, 0, []
     for name in names:

@@ -43,8 +43,9 @@ from std_srvs.srv import SetBool
 sys.path.insert(0, os.path.dirname(__file__))
 from bagread import metadata, read_raw, read_series  # noqa: E402
 
-from free_bringup import graphs  # noqa: E402
-from free_bringup.launcher import GraphRunner, describe_death, load_config, run_until_stopped  # noqa: E402
+from free_bringup.graph.launcher import GraphRunner, describe_death, load_config, run_until_stopped  # noqa: E402
+from free_bringup.graph.sim import sim_graph  # noqa: E402
+from free_bringup.graph.spec import NodeSpec  # noqa: E402
 from free_common import contract  # noqa: E402
 from free_common.cdr import decode_stamp  # noqa: E402
 
@@ -310,7 +311,7 @@ def test_recorder_sigkill_bag_recoverable(ros_domain, probe, tmp_path, storage):
     bag = tmp_path / 'run' / 'bag'
     cfg = realtime_sim_cfg(record=True, recorder={'storage': storage, 'bag_path': str(bag),
                                                   'metadata_json': json.dumps({'experiment': 'killed'})})
-    specs = graphs.sim_graph(cfg)
+    specs = sim_graph(cfg)
     watched = [f'{NS}/sim/state', f'{NS}/pressure_cmd', f'{NS}/imu/data']
     # the probe receives the same reliable streams as the recorder: it is the reference
     ref = {t: probe.collect(Imu if t.endswith('imu/data') else JointState if 'state' in t else FluidPressure,
@@ -372,7 +373,7 @@ def test_imu_silent_controller_faults_and_resumes_only_on_enable(ros_domain, pro
     def after(msgs, t0):   # by the publisher's stamp: a busy probe may take the messages late
         return [m for _, m in msgs if stamp(m) > t0]
 
-    with GraphRunner(graphs.sim_graph(cfg), tmp_path / 'logs') as runner:
+    with GraphRunner(sim_graph(cfg), tmp_path / 'logs') as runner:
         sim = runner.process('simulator').popen
         probe.spin_until(lambda: probe.subscribed(f'{NS}/rotation_setpoint', 'controller') and states, 90.0,
                          'controller active')
@@ -416,7 +417,7 @@ def test_imu_silent_controller_faults_and_resumes_only_on_enable(ros_domain, pro
 # ------------------------------------------------- 4. bad commands, parameter ranges
 def test_bad_commands_clamped_or_rejected_and_counted(ros_domain, probe, tmp_path):
     vlog = tmp_path / 'volts.log'
-    specs = [graphs.NodeSpec('free_drivers', 'regulator_driver', 'regulator', '', {
+    specs = [NodeSpec('free_drivers', 'regulator_driver', 'regulator', '', {
         'backend': 'simulated', 'autostart': True, 'channels': [0], 'sim_profile': 'ideal',
         'sim_volts_log': str(vlog), 'diagnostics_period': 0.25, 'command_timeout': 0.25})]
     pressure = probe.collect(FluidPressure, f'{NS}/pressure')
@@ -483,7 +484,7 @@ def test_parameter_ranges_refused_at_start_and_live(ros_domain, probe, tmp_path)
         assert 'configuration error' in r.stderr and name in r.stderr and 'out of range' in r.stderr
         assert 'Traceback' not in r.stderr, r.stderr
     # live, on a running controller
-    specs = [graphs.NodeSpec('free_control', 'controller', 'controller', NS, {'rate': 50.0})]
+    specs = [NodeSpec('free_control', 'controller', 'controller', NS, {'rate': 50.0})]
     with GraphRunner(specs, tmp_path / 'logs'):
         node = f'{NS}/controller'
         for name, value in (('kp', -1.0), ('ki', -5.0), ('p_max', 200 * PSI), ('anti_windup', 'bogus'),
@@ -537,7 +538,7 @@ def test_launcher_reports_the_recorders_startup_error(ros_domain, tmp_path, caps
     """No pre-flight here (GraphRunner directly): the recorder itself refuses, the launcher says why."""
     cfg = realtime_sim_cfg(record=True, rate=100.0, recorder={'bag_path': str(tmp_path / 'bag'),
                                                               'min_free_mb': 1e7})
-    runner = GraphRunner(graphs.sim_graph(cfg), tmp_path / 'logs')
+    runner = GraphRunner(sim_graph(cfg), tmp_path / 'logs')
     runner.start()
     t0 = time.monotonic()
     try:
@@ -560,11 +561,11 @@ def test_two_benches_do_not_see_each_other(ros_domain, second_domain, probe, tmp
     env_b = dict(os.environ, ROS_DOMAIN_ID=str(second_domain))
     env_a = {k: v for k, v in os.environ.items() if k != 'ROS_AUTOMATIC_DISCOVERY_RANGE'}
     benches = {  # (probe domain, namespace): graph
-        ('A', '/free0'): GraphRunner(graphs.sim_graph(realtime_sim_cfg(rate=rate, controller=loose)),
+        ('A', '/free0'): GraphRunner(sim_graph(realtime_sim_cfg(rate=rate, controller=loose)),
                                      tmp_path / 'a0', env=env_a),
-        ('A', '/free1'): GraphRunner(graphs.sim_graph(realtime_sim_cfg(rate=rate, channel=1, controller=loose)),
+        ('A', '/free1'): GraphRunner(sim_graph(realtime_sim_cfg(rate=rate, channel=1, controller=loose)),
                                      tmp_path / 'a1'),
-        ('B', '/free0'): GraphRunner(graphs.sim_graph(realtime_sim_cfg(rate=rate, controller=loose)),
+        ('B', '/free0'): GraphRunner(sim_graph(realtime_sim_cfg(rate=rate, controller=loose)),
                                      tmp_path / 'b0', env=env_b),
     }
     targets = {('A', '/free0'): 0.9, ('A', '/free1'): 0.4, ('B', '/free0'): 0.6}

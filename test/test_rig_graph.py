@@ -25,8 +25,9 @@ import yaml
 sys.path.insert(0, os.path.dirname(__file__))
 from bagread import metadata, read_raw, read_series  # noqa: E402
 
-from free_bringup.experiments import build_config, run_experiment  # noqa: E402
-from free_bringup.schedule import Experiment, step_sequence  # noqa: E402
+from free_bringup.experiment.config import build_config  # noqa: E402
+from free_bringup.experiment.runner import run_experiment  # noqa: E402
+from free_bringup.experiment.schedules import Experiment, step_sequence  # noqa: E402
 
 pytestmark = pytest.mark.system
 PSI = 6894.757293168
@@ -152,8 +153,8 @@ def test_module_graph_named_motion(ros_domain, rclpy_context, tmp_path):
     from sensor_msgs.msg import FluidPressure
     from std_msgs.msg import String
 
-    from free_bringup.graphs import GRAPHS
-    from free_bringup.launcher import GraphRunner, load_config
+    from free_bringup.graph.launcher import GraphRunner, load_config
+    from free_bringup.graph.registry import GRAPHS
     from free_common import contract
 
     cfg = load_config('rig_simulated', 'module')

@@ -11,8 +11,9 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 from bagread import metadata, read_raw, read_series  # noqa: E402
 
-from free_bringup.experiments import build_config, run_experiment  # noqa: E402
-from free_bringup.schedule import Experiment, step_sequence  # noqa: E402
+from free_bringup.experiment.config import build_config  # noqa: E402
+from free_bringup.experiment.runner import run_experiment  # noqa: E402
+from free_bringup.experiment.schedules import Experiment, step_sequence  # noqa: E402
 
 pytestmark = pytest.mark.system
 PSI = 6894.757293168

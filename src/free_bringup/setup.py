@@ -29,9 +29,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = free_bringup.recorder_node:main',
+            'recorder = free_bringup.nodes.recorder:main',
             'free_bench = free_bringup.cli:main',
-            'player = free_bringup.player_node:main',
+            'player = free_bringup.nodes.player_node:main',
         ],
     },
 )

@@ -8,17 +8,19 @@ import sys
 
 COMMANDS = {
     # name: (module:function, one-line help)
-    'experiment': ('free_bringup.experiments:main', 'run a named experiment (sim or rig), record a bag, report'),
-    'launch': ('free_bringup.launcher:main', 'start a node graph (sim, rig, module) as separate processes'),
-    'report': ('free_bringup.report:main', 're-derive metrics.json and plots from a run directory or bag'),
-    'compare': ('free_bringup.compare:main', 'overlay two runs, normalised RMSD (thesis Eq. 6.3)'),
-    'validate': ('free_bringup.validate:main', 'open-loop model validation against a bag\'s measured pressure'),
-    'info': ('free_bringup.bagtools:info_main', 'topics, types, counts, duration, run metadata of a bag'),
-    'export': ('free_bringup.bagtools:export_main', 'export topics to CSV on one time base'),
-    'recover': ('free_bringup.bagtools:recover_main', 'make a bag from a killed recorder readable again'),
-    'play': ('free_bringup.player:main', 'play a bag into a live graph'),
-    'identify': ('free_bringup.identify:main', 'identify stiffness / damping / regulator parameters from bags'),
-    'tune': ('free_bringup.tune:main', 'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
+    'experiment': ('free_bringup.experiment.runner:main', 'run a named experiment (sim or rig), record a bag, report'),
+    'launch': ('free_bringup.graph.launcher:main', 'start a node graph (sim, rig, module) as separate processes'),
+    'report': ('free_bringup.analysis.report:main', 're-derive metrics.json and plots from a run directory or bag'),
+    'compare': ('free_bringup.analysis.compare:main', 'overlay two runs, normalised RMSD (thesis Eq. 6.3)'),
+    'validate': ('free_bringup.analysis.validate:main', "open-loop model validation against a bag's measured pressure"),
+    'info': ('free_bringup.bag.tools:info_main', 'topics, types, counts, duration, run metadata of a bag'),
+    'export': ('free_bringup.bag.tools:export_main', 'export topics to CSV on one time base'),
+    'recover': ('free_bringup.bag.tools:recover_main', 'make a bag from a killed recorder readable again'),
+    'play': ('free_bringup.nodes.player:main', 'play a bag into a live graph'),
+    'identify': ('free_bringup.analysis.identify:main',
+                 'identify stiffness / damping / regulator parameters from bags'),
+    'tune': ('free_bringup.experiment.tune:main',
+             'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }
 
 

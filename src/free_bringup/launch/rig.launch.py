@@ -2,7 +2,7 @@
 
     ros2 launch free_bringup rig.launch.py [config:=/path/to/rig.yaml] [out:=runs/x]
 """
-from free_bringup.launch_support import generate_for
+from free_bringup.graph.launch_support import generate_for
 
 GRAPH = 'rig'
 

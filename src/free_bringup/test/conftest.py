@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from free_bringup import synthbag as sb
+from free_bringup.bag import synth as sb
 
 
 @pytest.fixture(scope='session')

@@ -7,8 +7,12 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from free_bringup import bagio
-from free_bringup import synthbag as sb
+from free_bringup.analysis.signals import rotation_signal
+from free_bringup.bag import synth as sb
+from free_bringup.bag.data import BagError
+from free_bringup.bag.mcap_scan import McapScan
+from free_bringup.bag.reader import BagReader, read_bag
+from free_bringup.bag.sqlite_scan import SqliteScan
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -130,7 +134,7 @@ def test_bagio_equals_typestore_on_every_field(tmp_path, storage, compress):
     msgs = _varied_messages(rng)
     sb.write_messages(tmp_path / 'bag', msgs, storage=storage, metadata={'experiment': 'x', 'channel': 3},
                       compress=compress)
-    bag = bagio.read_bag(tmp_path / 'bag')
+    bag = read_bag(tmp_path / 'bag')
     assert bag.warnings == []
     assert not bag.truncated
     assert bag.meta == {'experiment': 'x', 'channel': 3}
@@ -148,7 +152,7 @@ def test_time_base_header_or_log_time(tmp_path):
             (3_000, '/x/z', sb.FLUID_PRESSURE, sb.encode_fluid_pressure(0, 3.0)),
             (4_000, '/x/f', sb.FLOAT64, sb.encode_float64(4.0))]
     sb.write_messages(tmp_path / 'bag', msgs)
-    bag = bagio.read_bag(tmp_path / 'bag')
+    bag = read_bag(tmp_path / 'bag')
     assert bag['/x/p'].time_source == 'header'
     assert np.allclose(bag['/x/p'].t, [5.0, 5.002])
     assert bag['/x/z'].time_source == 'log' and bag['/x/z'].t[0] == pytest.approx(3e-6)
@@ -190,46 +194,46 @@ def _bench_bag(path, n=3000, storage='mcap'):
 def test_run_dir_bag_dir_file_and_relative_topics(tmp_path):
     _bench_bag(tmp_path / 'run' / 'bag')
     for p in (tmp_path / 'run', tmp_path / 'run' / 'bag', tmp_path / 'run' / 'bag' / 'bag.mcap'):
-        bag = bagio.read_bag(p, topics=['pressure', '/free0/rotation'])
+        bag = read_bag(p, topics=['pressure', '/free0/rotation'])
         assert set(bag) == {'/free0/pressure', '/free0/rotation'}
         assert bag.topic('pressure') is bag['/free0/pressure']
         assert len(bag['/free0/rotation']) == 3000
     # reading a storage file directly: no metadata.yaml semantics, still the data
-    rot = bagio.rotation_signal(bagio.read_bag(tmp_path / 'run'))
+    rot = rotation_signal(read_bag(tmp_path / 'run'))
     assert rot[2] == '/free0/rotation'
-    imu = bagio.rotation_signal(bagio.read_bag(tmp_path / 'run', topics=['imu/data']))
+    imu = rotation_signal(read_bag(tmp_path / 'run', topics=['imu/data']))
     assert imu[2] == '/free0/imu/data'
     assert np.allclose(imu[1], 0.1 * np.arange(3000) / 500.0, atol=1e-12)
 
 
 def test_errors_are_clear(tmp_path):
-    with pytest.raises(bagio.BagError, match='no such file'):
-        bagio.read_bag(tmp_path / 'nope')
+    with pytest.raises(BagError, match='no such file'):
+        read_bag(tmp_path / 'nope')
     (tmp_path / 'empty').mkdir()
-    with pytest.raises(bagio.BagError, match='no bag here'):
-        bagio.read_bag(tmp_path / 'empty')
+    with pytest.raises(BagError, match='no bag here'):
+        read_bag(tmp_path / 'empty')
     (tmp_path / 'e2').mkdir()
     (tmp_path / 'e2' / 'x.mcap').write_bytes(b'')
-    with pytest.raises(bagio.BagError, match='empty'):
-        bagio.read_bag(tmp_path / 'e2')
+    with pytest.raises(BagError, match='empty'):
+        read_bag(tmp_path / 'e2')
     (tmp_path / 'e3').mkdir()
     (tmp_path / 'e3' / 'x.mcap').write_bytes(b'hello world, not an mcap file' * 10)
-    with pytest.raises(bagio.BagError, match='not an MCAP'):
-        bagio.read_bag(tmp_path / 'e3')
+    with pytest.raises(BagError, match='not an MCAP'):
+        read_bag(tmp_path / 'e3')
     (tmp_path / 'e4').mkdir()
     (tmp_path / 'e4' / 'x.db3').write_bytes(os.urandom(5000))
-    with pytest.raises(bagio.BagError):
-        bagio.read_bag(tmp_path / 'e4')
+    with pytest.raises(BagError):
+        read_bag(tmp_path / 'e4')
     (tmp_path / 'e5').mkdir()
     (tmp_path / 'e5' / 'metadata.yaml').write_text('{{{ not yaml')
-    with pytest.raises(bagio.BagError, match='no bag here'):
-        bagio.read_bag(tmp_path / 'e5')
+    with pytest.raises(BagError, match='no bag here'):
+        read_bag(tmp_path / 'e5')
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_truncated_bag_gives_prefix_and_warning(tmp_path, storage):
     _bench_bag(tmp_path / 'full', n=6000, storage=storage)
-    full = bagio.read_bag(tmp_path / 'full')
+    full = read_bag(tmp_path / 'full')
     f = next((tmp_path / 'full').glob('*.mcap' if storage == 'mcap' else '*.db3'))
     data = f.read_bytes()
     rng = np.random.default_rng(11)
@@ -237,7 +241,7 @@ def test_truncated_bag_gives_prefix_and_warning(tmp_path, storage):
         d = tmp_path / f'cut{cut}'
         d.mkdir()
         (d / f.name).write_bytes(data[:cut])
-        bag = bagio.read_bag(d)
+        bag = read_bag(d)
         assert bag.truncated and bag.warnings
         assert any('metadata.yaml missing' in w for w in bag.warnings)
         n = sum(len(v) for v in bag.values())
@@ -255,14 +259,13 @@ def test_corrupt_record_in_mcap_is_a_warning(tmp_path):
     data = bytearray(f.read_bytes())
     # break the footer (-> linear scan) and put garbage where the 3rd chunk starts
     data[-8:] = b'XXXXXXXX'
-    from free_bringup.bagio import McapScan
     shutil.copy(f, tmp_path / 'probe.mcap')
     scan = McapScan(tmp_path / 'probe.mcap')
     third = scan.chunks[2].offset
     scan.close()
     data[third:third + 9] = b'\xee' + b'\xff' * 8
     f.write_bytes(bytes(data))
-    bag = bagio.read_bag(tmp_path / 'b')
+    bag = read_bag(tmp_path / 'b')
     assert bag.truncated
     assert any('corrupt record' in w for w in bag.warnings)
     assert 0 < len(bag['/free0/pressure']) < 20000
@@ -272,7 +275,7 @@ def test_iter_raw_is_time_ordered_and_byte_identical(tmp_path):
     rng = np.random.default_rng(3)
     msgs = _varied_messages(rng, 200)
     sb.write_messages(tmp_path / 'bag', msgs)
-    with bagio.BagReader(tmp_path / 'bag') as r:
+    with BagReader(tmp_path / 'bag') as r:
         got = list(r.iter_raw())
     assert [(t, topic, data) for t, topic, _, data in got] == [(t, topic, data) for t, topic, _, data in msgs]
 
@@ -289,17 +292,17 @@ def test_bench_script_runs_small(tmp_path):
     for k in ('floor', 'iterate', 'plain', 'bagio'):
         assert res[k]['seconds'] > 0
     assert 'ratio_plain_over_bagio' in res and res['machine']['nproc'] >= 1
-    assert '| free_bringup.bagio.read_bag |' in mod.format_result(res)
+    assert '| free_bringup.bag.reader.read_bag |' in mod.format_result(res)
 
 
 def test_sqlite_row_path_equals_concat_path(tmp_path, monkeypatch):
     rng = np.random.default_rng(9)
     msgs = _varied_messages(rng, 300)
     sb.write_messages(tmp_path / 'bag', msgs, storage='sqlite3')
-    fast = bagio.read_bag(tmp_path / 'bag')
-    monkeypatch.setattr(bagio.SqliteScan, '_concat_batches', lambda self, wanted: None)
-    monkeypatch.setattr(bagio.SqliteScan, 'SQL_BATCH_ROWS', 7)
-    slow = bagio.read_bag(tmp_path / 'bag')
+    fast = read_bag(tmp_path / 'bag')
+    monkeypatch.setattr(SqliteScan, '_concat_batches', lambda self, wanted: None)
+    monkeypatch.setattr(SqliteScan, 'SQL_BATCH_ROWS', 7)
+    slow = read_bag(tmp_path / 'bag')
     _assert_same(slow, msgs)
     _assert_same(fast, msgs)
 
@@ -308,8 +311,8 @@ def test_sqlite_concat_in_small_batches(tmp_path, monkeypatch):
     rng = np.random.default_rng(10)
     msgs = _varied_messages(rng, 300)
     sb.write_messages(tmp_path / 'bag', msgs, storage='sqlite3')
-    monkeypatch.setattr(bagio.SqliteScan, 'SQL_BATCH_ROWS', 17)
-    _assert_same(bagio.read_bag(tmp_path / 'bag'), msgs)
+    monkeypatch.setattr(SqliteScan, 'SQL_BATCH_ROWS', 17)
+    _assert_same(read_bag(tmp_path / 'bag'), msgs)
 
 
 def test_unchunked_mcap_with_toplevel_messages(tmp_path):
@@ -334,7 +337,7 @@ def test_unchunked_mcap_with_toplevel_messages(tmp_path):
     f.write(b'\x89MCAP0\r\n')
     (tmp_path / 'b').mkdir()
     (tmp_path / 'b' / 'b.mcap').write_bytes(f.getvalue())
-    bag = bagio.read_bag(tmp_path / 'b' / 'b.mcap')
+    bag = read_bag(tmp_path / 'b' / 'b.mcap')
     td = bag['/free0/pressure']
     assert np.array_equal(td['fluid_pressure'], np.arange(50.0))
     assert np.array_equal(td.log_time, 1000 + np.arange(50))

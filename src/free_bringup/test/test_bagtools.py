@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from free_bringup import bagio, bagtools
-from free_bringup import synthbag as sb
+from free_bringup.bag import synth as sb
+from free_bringup.bag import tools as bagtools
+from free_bringup.bag.reader import read_bag
 
 
 def _bag(path, n=5000, storage='mcap', meta=None):
@@ -71,7 +72,7 @@ def test_export_csv_one_time_base(tmp_path, capsys):
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_recover_after_truncation_at_random_points(tmp_path, storage):
     _bag(tmp_path / 'full', storage=storage)
-    full = bagio.read_bag(tmp_path / 'full')
+    full = read_bag(tmp_path / 'full')
     f = next(p for p in (tmp_path / 'full').iterdir() if p.suffix in ('.mcap', '.db3'))
     data = f.read_bytes()
     rng = np.random.default_rng(5 if storage == 'mcap' else 6)
@@ -81,12 +82,12 @@ def test_recover_after_truncation_at_random_points(tmp_path, storage):
         (d / f.name).write_bytes(data[:cut])
         with pytest.raises(Exception):  # noqa: B017 - rosbags alone cannot read it (any of its errors)
             _rosbags_count(d)
-        before = sum(len(v) for v in bagio.read_bag(d).values())
+        before = sum(len(v) for v in read_bag(d).values())
         res = bagtools.recover_bag(d)
         assert res['ok'], res
         assert res['messages_recovered'] == before == _rosbags_count(d)
         assert (d / (f.name + '.orig')).exists()
-        bag = bagio.read_bag(d)
+        bag = read_bag(d)
         assert not bag.truncated and bag.warnings == []
         for topic, td in bag.items():            # exactly the prefix of the full recording
             ref = full[topic]
@@ -108,7 +109,7 @@ def test_recover_complete_bag_is_a_no_op_and_regenerates_metadata(tmp_path):
         assert r.message_count == 2000
         assert set(r.topics) == {'/free0/pressure_cmd', '/free0/pressure', '/free0/rotation', '/free0/imu/data'}
     # the run metadata survives in the MCAP's own metadata record (written at close)
-    assert bagio.read_bag(tmp_path / 'b').meta == {'experiment': 'e', 'channel': 0, 'p_max': 1.0}
+    assert read_bag(tmp_path / 'b').meta == {'experiment': 'e', 'channel': 0, 'p_max': 1.0}
 
 
 def test_recover_restores_run_metadata_from_run_yaml(tmp_path):
@@ -124,12 +125,12 @@ def test_recover_restores_run_metadata_from_run_yaml(tmp_path):
     info = _y.safe_load((tmp_path / 'run' / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert json.loads(info['custom_data']['free_bench'])['experiment'] == 'fig6_16'
     assert _rosbags_count(tmp_path / 'run' / 'bag') == 250
-    assert bagio.read_bag(tmp_path / 'run').meta['experiment'] == 'fig6_16'
+    assert read_bag(tmp_path / 'run').meta['experiment'] == 'fig6_16'
 
 
 _WRITER = textwrap.dedent('''
     import sys, time
-    from free_bringup import synthbag as sb
+    from free_bringup.bag import synth as sb
     storage, wal = sys.argv[1], sys.argv[2] == 'wal'
     with sb.BagBuilder(sys.argv[3], storage=storage, metadata={'experiment': 'killed', 'channel': 0}) as b:
         if wal:
@@ -172,7 +173,7 @@ def test_recover_bag_of_sigkilled_writer(tmp_path, storage, wal):
     assert not (bag / 'metadata.yaml').exists()
     res = bagtools.recover_bag(bag)
     assert res['ok'], res
-    b = bagio.read_bag(bag)
+    b = read_bag(bag)
     n_rot = len(b['/free0/rotation'])
     n_p = len(b['/free0/pressure'])
     assert n_rot >= flushed and n_p >= flushed           # everything flushed came back

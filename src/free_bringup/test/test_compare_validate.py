@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from free_bringup import compare, validate
-from free_bringup import synthbag as sb
-from free_bringup.metrics import rmsd_normalised
+from free_bringup.analysis import compare, validate
+from free_bringup.analysis.metrics import rmsd_normalised
+from free_bringup.bag import synth as sb
 
 PSI = sb.PSI
 

@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from free_bringup import bagio, identify, sweep
-from free_bringup import synthbag as sb
+from free_bringup.analysis import identify, sweep
+from free_bringup.bag import synth as sb
+from free_bringup.bag.reader import read_bag
 
 PSI = sb.PSI
 
@@ -80,7 +81,7 @@ def test_sweep_statistics_means_std_and_hysteresis(tmp_path):
     s = -1e-8 * cmd
     sb.write_series_bag(tmp_path / 'b', pressure_cmd=(t, cmd), pressure=(t, cmd), imu=(t, phi),
                         extension=(t, s))
-    st = sweep.sweep_statistics(bagio.read_bag(tmp_path / 'b'))
+    st = sweep.sweep_statistics(read_bag(tmp_path / 'b'))
     up = {round(r['pressure_cmd_pa'] / PSI): r for r in st['up']}
     dn = {round(r['pressure_cmd_pa'] / PSI): r for r in st['down']}
     assert sorted(up) == [0, 1, 2, 3, 4, 5] and sorted(dn) == [0, 1, 2, 3, 4]

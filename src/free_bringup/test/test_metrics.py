@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from free_bringup import metrics as M
+from free_bringup.analysis import metrics as M
 
 DEG = math.pi / 180
 
@@ -74,7 +74,7 @@ def test_segment_reference_steps_and_moves():
     assert segs[0].t_end == pytest.approx(3.0) and segs[-1].t_end == pytest.approx(t[-1])
     assert segs[1].value_from == pytest.approx(50 * DEG) and segs[1].value_to == pytest.approx(20 * DEG)
     # cubic moves (Eq. 3.29 corrected) of 1.5 s every 3 s
-    from free_bringup.synthbag import cubic_reference
+    from free_bringup.bag.synth import cubic_reference
     sp = [40 * DEG, 10 * DEG, 70 * DEG]
     r = np.array([cubic_reference(sp[int(x // 3) - 1] if x >= 3 else 0.0, sp[int(x // 3)], 1.5, x % 3)[0] for x in t])
     segs = M.segment_reference(t, r)

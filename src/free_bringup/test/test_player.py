@@ -8,9 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from free_bringup import bagio
-from free_bringup import player as P
-from free_bringup import synthbag as sb
+from free_bringup.bag import synth as sb
+from free_bringup.bag.data import BagError
+from free_bringup.bag.reader import BagReader
+from free_bringup.bag.types import typestore
+from free_bringup.nodes import player as P
 
 
 class FakeClock:
@@ -109,7 +111,7 @@ def test_selection_and_remap_helpers():
     avail = ['/free0/pressure', '/free0/rotation', '/free0/imu/data', '/clock']
     assert P.select_topics(avail, regex='free0/(p|r)') == ['/free0/pressure', '/free0/rotation']
     assert P.select_topics(avail, exclude=['/clock']) == avail[:3]
-    with pytest.raises(bagio.BagError, match='not in the bag'):
+    with pytest.raises(BagError, match='not in the bag'):
         P.select_topics(avail, topics=['/nope'])
     rm = P.parse_remaps(['/free0/pressure:=/x/p', '/free0:=/free1'])
     assert P.remap_topic('/free0/pressure', rm) == '/x/p'
@@ -166,7 +168,7 @@ class _Sub:
 def test_player_in_process_selection_remap_bytes_and_clock(rclpy_context, tmp_path):
     from sensor_msgs.msg import FluidPressure, JointState
     t = _bag(tmp_path / 'bag')
-    with bagio.BagReader(tmp_path / 'bag') as r:
+    with BagReader(tmp_path / 'bag') as r:
         raw = {}
         for _, topic, _, data in r.iter_raw():
             raw.setdefault(topic, []).append(data)
@@ -232,7 +234,7 @@ def test_player_cli_between_processes(rclpy_context, tmp_path):
     from sensor_msgs.msg import JointState
     t = _bag(tmp_path / 'bag', n=60)
     sub = _Sub(rclpy_context, {'/free7/rotation': JointState})
-    code = ('import sys; from free_bringup.player import main; '
+    code = ('import sys; from free_bringup.nodes.player import main; '
             f'sys.exit(main([{str(tmp_path / "bag")!r}, "--topics", "/free0/rotation", "--remap", "/free0:=/free7", '
             '"--rate", "4", "--wait-subscribers", "15", "--delay", "0.2", "--no-keyboard"]))')
     try:
@@ -245,14 +247,14 @@ def test_player_cli_between_processes(rclpy_context, tmp_path):
             time.sleep(0.02)
     finally:
         sub.close()
-    vals = [bagio.typestore().deserialize_cdr(d, 'sensor_msgs/msg/JointState').position[0]
+    vals = [typestore().deserialize_cdr(d, 'sensor_msgs/msg/JointState').position[0]
             for _, d in sub.got['/free7/rotation']]
     assert vals == pytest.approx(1e-3 * np.arange(60))
     assert len(t) == 60
 
 
 def test_player_cli_bad_bag(tmp_path):
-    code = f'import sys; from free_bringup.player import main; sys.exit(main([{str(tmp_path / "x")!r}]))'
+    code = f'import sys; from free_bringup.nodes.player import main; sys.exit(main([{str(tmp_path / "x")!r}]))'
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60,
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 2 and "play: configuration error" in proc.stderr and 'Traceback' not in proc.stderr

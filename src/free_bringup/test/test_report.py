@@ -6,8 +6,9 @@ import shutil
 import numpy as np
 import pytest
 
-from free_bringup import bagio, report
-from free_bringup import synthbag as sb
+from free_bringup.analysis import report
+from free_bringup.bag import synth as sb
+from free_bringup.bag.data import BagError
 
 DEG = math.pi / 180
 PNG = b'\x89PNG\r\n\x1a\n'
@@ -101,7 +102,7 @@ def test_partial_report_takes_run_metadata_from_run_yaml(step_run, tmp_path):
 def test_unreadable_bag_is_a_clear_error(tmp_path, capsys):
     (tmp_path / 'run' / 'bag').mkdir(parents=True)
     (tmp_path / 'run' / 'bag' / 'bag.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x01' + b'\x00' * 3)
-    with pytest.raises(bagio.BagError):
+    with pytest.raises(BagError):
         report.report_run(tmp_path / 'run')
     assert report.main([str(tmp_path / 'run')]) == 1
     err = capsys.readouterr().err

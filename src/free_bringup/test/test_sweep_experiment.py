@@ -6,10 +6,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from free_bringup import graphs, report, sweep
-from free_bringup import synthbag as sb
-from free_bringup.experiments import ExperimentError, build_config, experiment_overrides, load_experiments, resolve
-from free_bringup.schedule import from_config
+from free_bringup.analysis import report, sweep
+from free_bringup.bag import synth as sb
+from free_bringup.experiment.config import (
+    ExperimentError,
+    build_config,
+    experiment_overrides,
+    load_experiments,
+    resolve,
+)
+from free_bringup.experiment.schedules import from_config
+from free_bringup.graph import registry
 
 PSI = sb.PSI
 
@@ -45,13 +52,13 @@ def test_sweep_overrides_and_open_loop_graph():
     cfg = build_config(exp, _args(set=rest))
     assert 'controller' not in cfg and cfg['pressure_schedule']['rate'] == 100.0
     assert cfg['simulator']['duration'] == pytest.approx(exp.duration)
-    specs = graphs.OPEN_LOOP_GRAPHS['sim'](cfg)
+    specs = registry.OPEN_LOOP_GRAPHS['sim'](cfg)
     assert [s.executable for s in specs] == ['simulator', 'pressure_schedule', 'recorder']
     assert specs[1].parameters['trigger'] == 'sample' and specs[1].parameters['use_sim_time'] is True
     assert '/free0/pressure_schedule' in specs[2].parameters['topics']
     rt = build_config(exp, _args(clock='realtime'))
     assert rt['simulator']['duration'] == 0.0    # runs until the graph stops
-    assert graphs.OPEN_LOOP_GRAPHS['sim'](rt)[1].parameters['trigger'] == 'timer'
+    assert registry.OPEN_LOOP_GRAPHS['sim'](rt)[1].parameters['trigger'] == 'timer'
     with pytest.raises(ExperimentError, match='not a sweep'):
         experiment_overrides('fig6_16', {'kind': 'steps'}, ['sweep.hold=1'])
     with pytest.raises(ExperimentError, match='KEY one of'):

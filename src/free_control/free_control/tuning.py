@@ -55,7 +55,7 @@ the *sampled* loop as the controller node runs it (:func:`sampled_closed_loop_po
 be stable at that period, with the plant gain at phi = 0 and at the step target.  The
 linear model has no regulator lag, so check the result with :func:`verify_nonlinear`
 (``--check``), through the real lockstep node graph (``./free tune --check-lockstep``,
-added by ``free_bringup.tune``: simulator with regulator and IMU stand-ins + controller
+added by ``free_bringup.experiment.tune``: simulator with regulator and IMU stand-ins + controller
 processes) and on the rig.
 
 Sampling matters: the Sec. 6.2 FREE has a lightly damped torsional mode

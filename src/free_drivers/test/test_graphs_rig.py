@@ -18,13 +18,13 @@ def by_exe(specs):
 
 
 def test_graphs_registered():
-    from free_bringup.graphs import GRAPHS
-    from free_bringup.graphs_rig import module_graph, rig_graph
+    from free_bringup.graph.registry import GRAPHS
+    from free_bringup.graph.rig import module_graph, rig_graph
     assert GRAPHS['rig'] is rig_graph and GRAPHS['module'] is module_graph
 
 
 def test_rig_graph_bucknell():
-    from free_bringup.graphs_rig import rig_graph
+    from free_bringup.graph.rig import rig_graph
     c = cfg('rig_bucknell.yaml')
     specs = rig_graph(c)
     assert [s.executable for s in specs] == ['regulator_driver', 'bno055_imu', 'controller', 'recorder']
@@ -56,7 +56,7 @@ def test_rig_graph_bucknell():
 
 
 def test_rig_graph_simulated_has_emulator_on_the_drivers_port():
-    from free_bringup.graphs_rig import rig_graph
+    from free_bringup.graph.rig import rig_graph
     c = cfg('rig_simulated.yaml')
     specs = rig_graph(c)
     assert [s.executable for s in specs] == ['regulator_driver', 'imu_emulator', 'bno055_imu',
@@ -71,7 +71,7 @@ def test_rig_graph_simulated_has_emulator_on_the_drivers_port():
 
 
 def test_stand_ins_refused_in_a_rig_run():
-    from free_bringup.graphs_rig import rig_graph
+    from free_bringup.graph.rig import rig_graph
     c = cfg('rig_simulated.yaml')
     c['rig_run'] = True
     with pytest.raises(ValueError, match='emulated IMU'):
@@ -84,7 +84,7 @@ def test_stand_ins_refused_in_a_rig_run():
 
 
 def test_module_graph():
-    from free_bringup.graphs_rig import module_graph
+    from free_bringup.graph.rig import module_graph
     specs = module_graph(cfg('rig_bucknell.yaml'))
     s = by_exe(specs)
     assert list(s) == ['regulator_driver', 'bno055_imu', 'module_commander', 'recorder']
@@ -110,7 +110,7 @@ def test_config_parameters_load_into_the_real_nodes(rclpy_context, config):
     """Types/ranges of every YAML value are accepted by the nodes' declarations."""
     from rclpy.parameter import Parameter
 
-    from free_bringup.graphs_rig import module_graph, rig_graph
+    from free_bringup.graph.rig import module_graph, rig_graph
     from free_drivers.bno055_node import Bno055Node
     from free_drivers.module_node import ModuleNode
     from free_drivers.regulator_node import RegulatorNode
@@ -137,7 +137,7 @@ def test_config_parameters_load_into_the_real_nodes(rclpy_context, config):
 
 def test_default_rig_config_is_the_hardware_and_stand_ins_are_asked_for_by_name():
     """No --config: the rig/module graphs load the Bucknell hardware config, never stand-ins."""
-    from free_bringup.launcher import LaunchError, load_config, resolve_config
+    from free_bringup.graph.launcher import LaunchError, load_config, resolve_config
     for graph in ('rig', 'module'):
         c = load_config(None, graph)
         assert c['rig_run'] is True and c['regulator']['backend'] == 'nidaqmx'

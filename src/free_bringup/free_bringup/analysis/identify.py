@@ -6,7 +6,7 @@ static stiffness (Fig. 6.7)
     Linear regression of elastomer force vs extension and moment vs rotation from an
     (unpressurised) loading experiment -- a CSV file (see :func:`load_loading_csv`).
 pressure-dependent stiffness (Fig. 6.8)
-    A static pressure sweep (``free_bringup.sweep``): at every held level P the measured
+    A static pressure sweep (``free_bringup.analysis.sweep``): at every held level P the measured
     static s, φ and pressure put into the static Eqs. (2.17)/(2.18),
 
         k_e = π r² P (1 − 2cot²γ) / (s − s₀),     k_t = −2π r³ P cotγ / (φ − φ₀),
@@ -43,8 +43,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import BagError, extension_signal, find_bag, pressure_signal, read_bag, rotation_signal
+from free_bringup.bag.data import BagError
+from free_bringup.bag.paths import find_bag
+from free_bringup.bag.reader import read_bag
+
 from .metrics import experiment_time_zero, zoh
+from .signals import extension_signal, pressure_signal, rotation_signal
 
 G = 9.81
 

@@ -246,7 +246,7 @@ def experiment_time_zero(bag) -> float:
 
 def run_metrics(bag) -> dict:
     """All metrics of one run (BagData from bagio.read_bag)."""
-    from .bagio import extension_signal, pressure_signal, rotation_signal
+    from .signals import extension_signal, pressure_signal, rotation_signal
     meta = bag.meta if isinstance(bag.meta, dict) else {}
     t_zero = experiment_time_zero(bag)
     rot = rotation_signal(bag)

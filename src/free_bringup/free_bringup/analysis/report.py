@@ -5,7 +5,7 @@ Rig bags and simulated bags get the same report.  The plot follows the thesis fi
 
 A static pressure sweep (run metadata ``kind: sweep``, or ``sweep=True``) is reported as
 per-level statistics instead of step metrics (``metrics['sweep']``, see
-:func:`free_bringup.sweep.sweep_statistics`): ``plot.png`` is then rotation and elongation
+:func:`free_bringup.analysis.sweep.sweep_statistics`): ``plot.png`` is then rotation and elongation
 vs pressure with std error bars, up and down (thesis Figs. 6.1-6.5), and the time series
 goes to ``timeseries.png``.
 
@@ -24,10 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from free_bringup.bag.data import BagError
+from free_bringup.bag.paths import find_bag
+from free_bringup.bag.reader import read_bag
 from free_common.units import PSI
 
-from .bagio import BagError, extension_signal, find_bag, pressure_signal, read_bag, rotation_signal
 from .metrics import DEG, experiment_time_zero, run_metrics
+from .signals import extension_signal, pressure_signal, rotation_signal
 
 SCHEMA = 'free_bench.metrics/1'
 
@@ -48,7 +51,7 @@ def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None)
 
     ``path``: a run directory (containing ``bag/``) or a bag (directory or file).  A damaged
     bag gives a partial report (``partial: true`` and ``warnings``); an unreadable one
-    raises :class:`free_bringup.bagio.BagError`.  ``sweep``: report as a static sweep
+    raises :class:`free_bringup.bag.data.BagError`.  ``sweep``: report as a static sweep
     (None: when the run metadata says ``kind: sweep``).
     """
     bag_path = find_bag(path)

@@ -111,7 +111,7 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
     or, for a single hold, the within-hold standard deviation (sensor noise).
     The top level belongs to the up branch; the ``combined`` rows pool both directions.
     """
-    from .bagio import extension_signal, pressure_signal, rotation_signal
+    from .signals import extension_signal, pressure_signal, rotation_signal
     cmd = pressure_signal(bag, 'pressure_cmd')
     if cmd is None:
         raise ValueError('the bag has no pressure_cmd topic: not a sweep recording')

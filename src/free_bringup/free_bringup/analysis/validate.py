@@ -25,9 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import BagError, extension_signal, find_bag, pressure_signal, read_bag, rotation_signal
+from free_bringup.bag.data import BagError
+from free_bringup.bag.paths import find_bag
+from free_bringup.bag.reader import read_bag
+
 from .metrics import DEG, experiment_time_zero, interp, rmsd_normalised
 from .report import PSI, clean_json, new_figure, output_dir, write_json
+from .signals import extension_signal, pressure_signal, rotation_signal
 
 
 class ParamsError(ValueError):

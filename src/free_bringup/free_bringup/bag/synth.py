@@ -6,7 +6,7 @@ with ``rosbags.rosbag2.Writer`` (MCAP by default, sqlite3 on request), exactly l
 recorder: log time = ``header.stamp`` for stamped types, run metadata as JSON under
 ``custom_data['free_bench']``.
 
-    from free_bringup.synthbag import BagBuilder, encode_fluid_pressure
+    from free_bringup.bag.synth import BagBuilder, encode_fluid_pressure
     with BagBuilder(path, storage='mcap', metadata={'experiment': 'x', 'channel': 0}) as b:
         b.add('/free0/pressure', 'sensor_msgs/msg/FluidPressure', t_ns,
               encode_fluid_pressure(t_ns, 1234.0))
@@ -23,7 +23,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from free_bringup.bagwriter import BagWriter
+from free_bringup.bag.writer import BagWriter
 from free_common import cdr
 from free_common.units import PSI
 

@@ -11,7 +11,7 @@ recover  make a bag left by a killed recorder readable again:
            same log times), then ``metadata.yaml`` is regenerated.
          * sqlite3: a hot rollback journal or a WAL is applied (sqlite's own recovery);
            a damaged database file is salvaged page by page (every intact table-leaf page,
-           see ``bagio.salvage_sqlite``) into a fresh db3; ``metadata.yaml`` is regenerated
+           see ``free_bringup.bag.salvage.salvage_sqlite``) into a fresh db3; ``metadata.yaml`` is regenerated
            from the database contents.
          Run metadata (``custom_data``) comes from the old metadata.yaml, the MCAP metadata
          record, or the run directory's ``run.yaml`` -- in that order.  The originals are
@@ -32,8 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import BagError, BagReader, Conn, McapScan, read_bag, resolve_bag, typestore
-from .metrics import experiment_time_zero, interp, zoh
+from free_bringup.analysis.metrics import experiment_time_zero, interp, zoh
+
+from .data import BagError, Conn
+from .mcap_scan import McapScan
+from .paths import custom_from_run_dir, resolve_bag
+from .reader import BagReader, read_bag
+from .types import ensure_type, typestore
 
 
 # ---------------------------------------------------------------------------- info
@@ -245,8 +250,7 @@ def _custom_data(bag_dir: Path, scans) -> dict:
                     return dict(info['custom_data'])
             except Exception:  # noqa: BLE001
                 pass
-    from .bagio import _custom_from_run_dir
-    return _custom_from_run_dir(bag_dir)
+    return custom_from_run_dir(bag_dir)
 
 
 def write_metadata_yaml(bag_dir: Path, storage: str, files: list, conns: list, counts: dict,
@@ -293,8 +297,7 @@ def write_metadata_yaml(bag_dir: Path, storage: str, files: list, conns: list, c
 
 def _add_connection(writer, c: Conn):
     ts = typestore()
-    from .bagio import _ensure_type
-    if _ensure_type(ts, c):
+    if ensure_type(ts, c):
         return writer.add_connection(c.topic, c.msgtype, typestore=ts, serialization_format=c.encoding or 'cdr',
                                      offered_qos_profiles=_qos(c))
     return writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef or '', rihs01='RIHS01_' + '0' * 64,

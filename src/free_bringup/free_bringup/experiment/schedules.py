@@ -85,9 +85,9 @@ SWEEP_KEYS = {'p_max_psi': 5.0, 'n_steps': 5, 'hold': 2.0, 'repeats': 2, 'settle
 def sweep_experiment(name: str, entry: dict) -> Experiment:
     """Static pressure sweep (thesis Sec. 6.1, Figs. 6.1-6.5), open loop: 0 → p_max → 0 in
     ``n_steps`` equal steps each way, each level held ``hold`` s, ``repeats`` cycles
-    (:func:`free_bringup.sweep.sweep_schedule`).  ``settle_fraction``: the first part of each
-    hold left out of the statistics (:func:`free_bringup.sweep.sweep_statistics`)."""
-    from .sweep import PSI, sweep_duration, sweep_schedule
+    (:func:`free_bringup.analysis.sweep.sweep_schedule`).  ``settle_fraction``: the first part of each
+    hold left out of the statistics (:func:`free_bringup.analysis.sweep.sweep_statistics`)."""
+    from free_bringup.analysis.sweep import PSI, sweep_duration, sweep_schedule
     cfg = {k: entry.get(k, v) for k, v in SWEEP_KEYS.items()}
     p_max = float(cfg['p_max_psi']) * PSI
     hold = float(cfg['hold'])

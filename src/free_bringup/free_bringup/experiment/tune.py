@@ -5,8 +5,8 @@ closed loop of FreeModel + PidController) stays free of free_bringup, which depe
 This front end adds the check of the gains (the searched ones with ``--search``) against
 the *real lockstep graph*: simulator (with its regulator and IMU stand-ins), controller and
 recorder as separate processes over DDS, run by the experiment machinery
-(:func:`free_bringup.experiments.run_experiment`) and reported from the bag
-(:func:`free_bringup.report.report_run`) — the same path as ``./free experiment``.  Both
+(:func:`free_bringup.experiment.runner.run_experiment`) and reported from the bag
+(:func:`free_bringup.analysis.report.report_run`) — the same path as ``./free experiment``.  Both
 results are printed side by side.
 
 What the lockstep check adds over the in-process one: the regulator lag/slew
@@ -48,9 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def lockstep_experiment(params_set: str, gains, setpoints, hold: float, dt: float,
                         trajectory_time: float | None = None):
-    """The check as an :class:`~free_bringup.schedule.Experiment`: each set-point held
+    """The check as an :class:`~free_bringup.experiment.schedules.Experiment`: each set-point held
     ``hold`` s (steps, or cubic moves of ``trajectory_time``), the gains, rate 1/dt."""
-    from free_bringup.schedule import Experiment, cubic_moves, step_sequence
+    from free_bringup.experiment.schedules import Experiment, cubic_moves, step_sequence
     sps = [float(x) for x in setpoints]
     if trajectory_time:
         cmds, kind = cubic_moves(sps, hold, float(trajectory_time)), 'trajectory'
@@ -68,8 +68,9 @@ def run_lockstep_check(params_set: str, gains, setpoints, hold: float, dt: float
                        imu_profile: str | None = None, regulator: str | None = None,
                        overrides=()) -> tuple[dict, dict]:
     """Run the check through the lockstep graph; returns (report metrics, graph config)."""
-    from free_bringup.experiments import build_config, run_experiment
-    from free_bringup.report import report_run
+    from free_bringup.analysis.report import report_run
+    from free_bringup.experiment.config import build_config
+    from free_bringup.experiment.runner import run_experiment
     exp = lockstep_experiment(params_set, gains, setpoints, hold, dt, trajectory_time)
     sets = list(overrides)
     if params_file:
@@ -112,10 +113,10 @@ def lockstep_row(s: dict | None) -> dict:
 
 def tail_error(nonlinear, t0: float, t1: float, target: float) -> float | None:
     """φ − φ_d of the in-process run, mean over the last 20 % of [t0, t1) — the report's
-    steady-state window (free_bringup.metrics.SSE_FRACTION), so both columns compare."""
+    steady-state window (free_bringup.analysis.metrics.SSE_FRACTION), so both columns compare."""
     import numpy as np
 
-    from free_bringup.metrics import SSE_FRACTION
+    from free_bringup.analysis.metrics import SSE_FRACTION
     idx = np.nonzero((nonlinear.t >= t0 - 1e-12) & (nonlinear.t < t1 - 1e-12))[0]
     if idx.size == 0:
         return None
@@ -156,9 +157,9 @@ def _default_out(args) -> Path:
 
 
 def _lockstep_check(params, gains, setpoints, nonlinear, args) -> int:
-    from free_bringup.bagio import BagError
-    from free_bringup.experiments import ExperimentError
-    from free_bringup.launcher import LaunchError
+    from free_bringup.bag.data import BagError
+    from free_bringup.experiment.config import ExperimentError
+    from free_bringup.graph.launcher import LaunchError
     out = _default_out(args).resolve()
     if (out / 'bag').exists():
         print(f'free tune: error: {out / "bag"} already exists; choose another --lockstep-out', file=sys.stderr)

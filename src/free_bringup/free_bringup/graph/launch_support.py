@@ -1,7 +1,7 @@
-"""Turn a graph description (free_bringup.graphs) into a launch_ros LaunchDescription.
+"""Turn a graph description (free_bringup.graph) into a launch_ros LaunchDescription.
 
 Only used by ``launch/*.launch.py`` on machines with a full ROS 2 install (launch_ros is not
-on PyPI); the process launcher (free_bringup.launcher) is the other front end of the same
+on PyPI); the process launcher (free_bringup.graph.launcher) is the other front end of the same
 ``NodeSpec`` lists.
 """
 import os
@@ -23,8 +23,8 @@ def generate_for(graph: str):
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
     from launch.substitutions import LaunchConfiguration
 
-    from free_bringup.graphs import GRAPHS
-    from free_bringup.launcher import load_config
+    from free_bringup.graph.launcher import load_config
+    from free_bringup.graph.registry import GRAPHS
 
     def _setup(context):
         cfg_path = LaunchConfiguration('config').perform(context) or None

@@ -1,6 +1,6 @@
 """Process launcher for bench graphs (for labs without ``launch_ros``).
 
-Starts every :class:`~free_bringup.graphs.NodeSpec` as its own process, finding the
+Starts every :class:`~free_bringup.graph.spec.NodeSpec` as its own process, finding the
 executable through the ament index the way ``ros2 run`` does, with its parameters in a
 generated ``--params-file``.  Ctrl-C / SIGTERM stop the graph (SIGINT to every node,
 then SIGTERM, then SIGKILL after a grace period); the recorder is stopped last, so the
@@ -26,8 +26,9 @@ from pathlib import Path
 
 import yaml
 
-from free_bringup.diskcheck import RunDirError, preflight
-from free_bringup.graphs import GRAPHS, NodeSpec
+from free_bringup.graph.preflight import RunDirError, preflight
+from free_bringup.graph.registry import GRAPHS
+from free_bringup.graph.spec import NodeSpec
 
 # Nodes stopped only after all others have exited (package, executable).
 STOP_LAST = {('free_bringup', 'recorder')}

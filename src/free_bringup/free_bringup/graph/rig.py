@@ -39,7 +39,9 @@ import re
 import tempfile
 import uuid
 
-from free_bringup.graphs import NodeSpec, _merged, _ns
+from free_common.contract import channel_namespace
+
+from .spec import NodeSpec, merged, recorder_spec
 
 IMU_DRIVERS = {'razor': 'razor_imu', 'bno055': 'bno055_imu', 'vmu931': 'vmu931_imu',
                'arduino': 'arduino_bridge'}
@@ -51,7 +53,7 @@ def _common(cfg: dict) -> dict:
 
 
 def _regulator(cfg: dict, channels) -> NodeSpec:
-    params = _merged({'rig_run': bool(cfg.get('rig_run', False))}, cfg.get('regulator'))
+    params = merged({'rig_run': bool(cfg.get('rig_run', False))}, cfg.get('regulator'))
     params['channels'] = [int(c) for c in channels]
     params['autostart'] = True          # no lifecycle manager in the launcher
     params['rig_run'] = bool(cfg.get('rig_run', False))
@@ -68,7 +70,7 @@ def _imu(cfg: dict, namespace: str) -> list:
     kind = imu.get('driver', 'bno055')
     if kind not in IMU_DRIVERS:
         raise ValueError(f'imu.driver must be one of {sorted(IMU_DRIVERS)}, got {kind!r}')
-    params = _merged({}, imu.get('parameters'))
+    params = merged({}, imu.get('parameters'))
     emu = imu.get('emulator')
     specs = []
     if emu:
@@ -77,7 +79,7 @@ def _imu(cfg: dict, namespace: str) -> list:
                              'stand-in and cannot be part of a rig run')
         if params.get('port', 'auto') == 'auto':
             params['port'] = _auto_port()
-        eparams = _merged({'device': kind}, emu if isinstance(emu, dict) else {})
+        eparams = merged({'device': kind}, emu if isinstance(emu, dict) else {})
         eparams['link_path'] = params['port']
         eparams['device'] = kind
         specs.append(NodeSpec('free_drivers', 'imu_emulator', 'imu_emulator', namespace, eparams))
@@ -104,11 +106,11 @@ def _optional_regex(names) -> str:
 def _recorder(cfg: dict, topics: list, optional: list) -> list:
     if not cfg.get('record', True):
         return []
-    params = _merged(_common(cfg), cfg.get('recorder'))
+    params = merged(_common(cfg), cfg.get('recorder'))
     if 'topics' not in params and 'regex' not in params:
         params['topics'] = list(topics)
         params['regex'] = _optional_regex(optional)
-    return [NodeSpec('free_bringup', 'recorder', 'recorder', '', params)]
+    return [recorder_spec(params)]
 
 
 def rig_graph(cfg: dict) -> list[NodeSpec]:
@@ -116,11 +118,11 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
     ch = int(cfg.get('channel', 0))
     if not 0 <= ch <= 3:
         raise ValueError(f'channel must be 0..3, got {ch}')
-    ns = _ns(ch)
+    ns = channel_namespace(ch)
     specs = [_regulator(cfg, [ch])]
     specs += _imu(cfg, ns)
     # the rig runs on wall time: the controller computes on its own timer at ``rate``
-    ctl = _merged({'trigger': 'timer'}, _merged(_common(cfg), cfg.get('controller')))
+    ctl = merged({'trigger': 'timer'}, merged(_common(cfg), cfg.get('controller')))
     specs.append(NodeSpec('free_control', 'controller', 'controller', ns, ctl))
     specs += _recorder(cfg, [f'{ns}/{t}' for t in RIG_TOPICS] + [DIAGNOSTICS],
                        [f'{ns}/{t}' for t in RIG_OPTIONAL])
@@ -129,7 +131,7 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
 
 def module_graph(cfg: dict) -> list[NodeSpec]:
     """Regulator driver (4 channels) + IMU driver + module commander (+ recorder)."""
-    mod = _merged({}, cfg.get('module'))
+    mod = merged({}, cfg.get('module'))
     chans = [int(c) for c in mod.get('free_channels', [0, 1, 2, 3])]
     if len(chans) != 4 or len(set(chans)) != 4 or not all(0 <= c <= 3 for c in chans):
         raise ValueError(f'module.free_channels must be 4 distinct channels 0..3, got {chans}')
@@ -138,16 +140,8 @@ def module_graph(cfg: dict) -> list[NodeSpec]:
     mod.setdefault('use_sim_time', _common(cfg)['use_sim_time'])
     mod['free_channels'] = chans
     specs.append(NodeSpec('free_drivers', 'module_commander', 'module_commander', MODULE_NAMESPACE, mod))
-    per_channel = [f'{_ns(c)}/{t}' for c in sorted(chans) for t in ('pressure_cmd', 'pressure')]
+    per_channel = [f'{channel_namespace(c)}/{t}' for c in sorted(chans) for t in ('pressure_cmd', 'pressure')]
     specs += _recorder(cfg, per_channel + [f'{MODULE_NAMESPACE}/{t}' for t in MODULE_TOPICS] + [DIAGNOSTICS],
                        [f'{MODULE_NAMESPACE}/{t}' for t in MODULE_OPTIONAL])
     return specs
 
-
-RIG_GRAPHS = {'rig': rig_graph, 'module': module_graph}
-
-# graphs.py merges RIG_GRAPHS at its import; if this module was imported first that merge
-# saw a partially initialised module, so register here too (idempotent).
-from free_bringup import graphs as _graphs  # noqa: E402
-
-_graphs.GRAPHS.update(RIG_GRAPHS)

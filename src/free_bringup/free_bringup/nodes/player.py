@@ -27,9 +27,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator
 
+from free_bringup.bag.data import BagError
+from free_bringup.bag.reader import BagReader
 from free_common import contract
-
-from .bagio import BagError, BagReader
 
 
 # ---------------------------------------------------------------------------- selection

@@ -1,11 +1,11 @@
-"""Console script ``player`` (``ros2 run free_bringup player BAG [options]``): see free_bringup.player."""
+"""Console script ``player`` (``ros2 run free_bringup player BAG [options]``): see free_bringup.nodes.player."""
 import sys
 
 
 def main(args=None):
     from rclpy.utilities import remove_ros_args
 
-    from free_bringup.player import main as play
+    from free_bringup.nodes.player import main as play
     argv = remove_ros_args(list(sys.argv if args is None else args))[1:]
     return play(argv)
 

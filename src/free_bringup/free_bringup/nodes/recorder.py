@@ -25,7 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from free_bringup.bagwriter import BagWriter
+from free_bringup.bag.writer import BagWriter
 from free_common.node_main import NodeExit, run_node
 from free_common.params import declare
 

@@ -1,0 +1,57 @@
+"""Bench signals of a read bag: rotation (controller topic, simulator truth or IMU
+quaternion), elongation and pressure as ``(t, x, source topic)``; bag warnings.  No rclpy."""
+from __future__ import annotations
+
+import warnings as _warnings
+from typing import Sequence
+
+import numpy as np
+
+from free_bringup.bag.data import BagData
+
+
+def quaternion_yaw(w, x, y, z) -> np.ndarray:
+    """Rotation about z (rad) of unit quaternions, unwrapped (bench IMU convention)."""
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.unwrap(yaw) if yaw.size else yaw
+
+
+def rotation_signal(bag: BagData, prefer: Sequence[str] = ('rotation', 'sim/state', 'imu/data')):
+    """(t, φ, source) of the FREE rotation: the controller's ``rotation`` topic, else the
+    simulator's ground truth, else the IMU quaternion (relative to its first sample)."""
+    for src in prefer:
+        td = bag.topic(src)
+        if td is None or not len(td):
+            continue
+        if src == 'imu/data':
+            if 'orientation.w' not in td:
+                continue
+            phi = quaternion_yaw(td['orientation.w'], td['orientation.x'], td['orientation.y'],
+                                 td['orientation.z'])
+            return td.t, phi - phi[0], bag.namespace + '/imu/data'
+        if 'rotation' in td:
+            return td.t, td['rotation'], td.topic
+    return None
+
+
+def extension_signal(bag: BagData, prefer: Sequence[str] = ('extension', 'sim/state')):
+    for src in prefer:
+        td = bag.topic(src)
+        if td is not None and len(td) and 'extension' in td:
+            return td.t, td['extension'], td.topic
+    return None
+
+
+def pressure_signal(bag: BagData, which: str = 'pressure'):
+    td = bag.topic(which)
+    if td is None or not len(td) or 'fluid_pressure' not in td:
+        return None
+    return td.t, td['fluid_pressure'], td.topic
+
+
+def warn_all(bag: BagData, stream=None):
+    for w in bag.warnings:
+        if stream is None:
+            _warnings.warn(w, stacklevel=2)
+        else:
+            print(f'warning: {w}', file=stream)

@@ -1,0 +1,186 @@
+"""The experiment's own in-process rclpy node: waits until the graph is wired, sends the
+timed commands (latched, acknowledged), starts the simulator and watches clock, data and
+driver diagnostics.  Used by :func:`free_bringup.experiment.runner.run_experiment`."""
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+from free_bringup.graph.launcher import describe_death
+from free_common import contract
+
+from .config import ExperimentError
+
+if TYPE_CHECKING:
+    from free_bringup.graph.launcher import GraphRunner
+
+    from .schedules import Experiment
+
+
+class Orchestrator:
+    """In-process rclpy node that wires, starts and watches an experiment."""
+
+    def __init__(self, namespace: str, lockstep: bool, open_loop: bool = False):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Bool
+        from trajectory_msgs.msg import JointTrajectory
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node('experiment', namespace=namespace, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        latched = contract.SCHEDULE_QOS
+        self.pub_traj = self.node.create_publisher(JointTrajectory, 'rotation_trajectory', latched)
+        # open loop: the pressure program for free_control's pressure_schedule node
+        self.pub_schedule = self.node.create_publisher(JointTrajectory, 'pressure_schedule', latched) \
+            if open_loop else None
+        self.pub_run = self.node.create_publisher(Bool, 'sim/run', contract.COMMAND_LATCHED_QOS)
+        self.sim_time = None
+        self.last_clock_wall = time.monotonic()
+        self.driver_error = None
+        if lockstep:
+            self.node.create_subscription(Clock, '/clock', self._on_clock, 10)
+
+    def watch_drivers(self, status_names: list[str]):
+        """Fail the run when one of these diagnostics statuses (a driver's own status, e.g.
+        ``/regulator: driver``) reports ERROR — e.g. its DAQ did not open at configure."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        names = set(status_names)
+        if not names:
+            return
+
+        def _on_diag(arr):
+            for st in arr.status:
+                if st.name in names and st.level == DiagnosticStatus.ERROR and self.driver_error is None:
+                    self.driver_error = f'{st.name}: {st.message}'
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', _on_diag,
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def check(self, runner: GraphRunner):
+        """Raise if a required node died or a watched driver reported an error."""
+        dead = runner.dead_required()
+        if dead is not None:
+            raise ExperimentError(describe_death(dead))
+        if self.driver_error is not None:
+            fq_name = self.driver_error.split(':', 1)[0]
+            procs = [p for p in runner.procs if p.spec.fq_name == fq_name]
+            tail = procs[0].tail(3) if procs else ''
+            raise ExperimentError(f'driver error: {self.driver_error}' + (
+                f'\n--- last lines of {procs[0].log_path} ---\n{tail}' if tail else
+                f' (node logs in {runner.log_dir})'))
+
+    def _on_clock(self, msg):
+        self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.last_clock_wall = time.monotonic()
+
+    def watch_recorder(self, recorder_fq_name: str):
+        from std_msgs.msg import UInt64
+        self.recorder_count = None
+        self.recorder_changed = time.monotonic()
+
+        def _on(msg):
+            if msg.data != self.recorder_count:
+                self.recorder_count = msg.data
+                self.recorder_changed = time.monotonic()
+        self.node.create_subscription(UInt64, f'{recorder_fq_name}/received', _on, 10)
+
+    def wait_recorder_quiet(self, quiet: float, timeout: float):
+        """Spin until the recorder's message count has not changed for ``quiet`` s."""
+        if not hasattr(self, 'recorder_count'):
+            self.spin(1.0)
+            return
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.spin(0.05)
+            if self.recorder_count is not None and time.monotonic() - self.recorder_changed >= quiet:
+                return
+
+    def spin(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
+    def wait_wired(self, expected: list[tuple[str, str]], runner: GraphRunner, timeout: float):
+        """Wait until each (topic, node name) subscription exists."""
+        deadline = time.monotonic() + timeout
+        missing = expected
+        while time.monotonic() < deadline:
+            self.check(runner)
+            missing = [(t, n) for t, n in expected
+                       if n not in {i.node_name for i in self.node.get_subscriptions_info_by_topic(t)}]
+            if not missing:
+                return
+            self.spin(0.1)
+        raise ExperimentError('graph not wired after %.0f s; missing subscriptions: %s' % (
+            timeout, ', '.join(f'{n} on {t}' for t, n in missing)))
+
+    def send_commands(self, exp: Experiment, t0_ns: int):
+        from builtin_interfaces.msg import Duration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        from free_common.msgs import stamp_from_ns
+        for cmd in exp.commands:
+            msg = JointTrajectory()
+            msg.header.stamp = stamp_from_ns(t0_ns + int(round(cmd.start * 1e9)))
+            msg.joint_names = ['rotation']
+            for tfs, pos in cmd.waypoints:
+                pt = JointTrajectoryPoint()
+                pt.positions = [float(pos)]
+                pt.velocities = [0.0]
+                pt.time_from_start = Duration(sec=int(tfs), nanosec=int(round((tfs % 1.0) * 1e9)))
+                msg.points.append(pt)
+            self.pub_traj.publish(msg)
+        from rclpy.duration import Duration as RclDuration
+        if not self.pub_traj.wait_for_all_acked(RclDuration(seconds=10.0)):
+            raise ExperimentError('controller/recorder did not acknowledge the experiment commands')
+
+    def send_pressure_schedule(self, exp: Experiment, t0_ns: int):
+        """The open-loop program (``exp.pressure_schedule``) as one latched JointTrajectory
+        (joint ``pressure``, stamp = t0, levels held from each point's time_from_start on)."""
+        from builtin_interfaces.msg import Duration
+        from rclpy.duration import Duration as RclDuration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        from free_common.msgs import stamp_from_ns
+        msg = JointTrajectory()
+        msg.header.stamp = stamp_from_ns(t0_ns)
+        msg.joint_names = ['pressure']
+        for t, p in exp.pressure_schedule:
+            ns = int(round(float(t) * 1e9))
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(p)], time_from_start=Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+        self.pub_schedule.publish(msg)
+        if not self.pub_schedule.wait_for_all_acked(RclDuration(seconds=10.0)):
+            raise ExperimentError('pressure_schedule/recorder did not acknowledge the pressure program')
+
+    def wait_streaming(self, topics: list[tuple[str, type]], runner: GraphRunner, timeout: float):
+        """Wait until a message arrived on each (topic, type): the devices really stream."""
+        seen = set()
+        subs = [self.node.create_subscription(typ, topic, lambda _m, t=topic: seen.add(t),
+                                              contract.BENCH_QOS, raw=True) for topic, typ in topics]
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                self.check(runner)
+                if len(seen) == len(topics):
+                    return
+                self.spin(0.1)
+            raise ExperimentError('no data after %.0f s on: %s (see the node logs in %s)' % (
+                timeout, ', '.join(t for t, _ in topics if t not in seen), runner.log_dir))
+        finally:
+            for sub in subs:
+                self.node.destroy_subscription(sub)
+
+    def start_sim(self):
+        from std_msgs.msg import Bool
+        self.pub_run.publish(Bool(data=True))
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)

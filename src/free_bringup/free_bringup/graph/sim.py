@@ -1,0 +1,50 @@
+"""The simulated graphs: simulator + controller (``sim``) and its open-loop variant (no
+controller; a timed pressure program), each with the recorder.  No rclpy import."""
+from __future__ import annotations
+
+from free_common.contract import channel_namespace
+
+from .spec import NodeSpec, merged, recorder_spec
+
+SIM_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'sim/state', 'extension',
+              'controller/state', 'rotation_setpoint', 'rotation_trajectory']
+SIM_SWEEP_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'sim/state', 'extension', 'pressure_schedule']
+
+
+def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
+    """Simulator + one free_control node ``commander`` (parameters in ``cfg[commander]``)
+    + recorder of ``topics`` (unless ``record`` is false), in the channel's namespace."""
+    ns = channel_namespace(int(cfg.get('channel', 0)))
+    lockstep = cfg.get('clock_mode', 'lockstep') == 'lockstep'
+    sim = merged({'clock_mode': 'lockstep' if lockstep else 'realtime',
+                  'start_paused': lockstep}, cfg.get('simulator'))
+    cmd = merged({'use_sim_time': lockstep, 'trigger': 'sample' if lockstep else 'timer'},
+                 cfg.get(commander))
+    specs = [NodeSpec('free_sim', 'simulator', 'simulator', ns, sim),
+             NodeSpec('free_control', commander, commander, ns, cmd)]
+    if cfg.get('record', True):
+        specs.append(recorder_spec(merged({'use_sim_time': lockstep, 'topics': [f'{ns}/{t}' for t in topics]},
+                                          cfg.get('recorder'))))
+    return specs
+
+
+def sim_graph(cfg: dict) -> list[NodeSpec]:
+    """Simulator + controller (+ recorder unless ``record`` is false) for one channel.
+
+    ``cfg`` keys: ``channel``, ``clock_mode`` ('lockstep' | 'realtime'), ``record``,
+    and per-node parameter dicts ``simulator``, ``controller``, ``recorder``.
+    In lockstep the simulator owns ``/clock``, every other node uses sim time and the
+    controller computes once per sample.
+    """
+    return _simulated(cfg, 'controller', SIM_TOPICS)
+
+
+def sim_sweep_graph(cfg: dict) -> list[NodeSpec]:
+    """Open-loop variant of :func:`sim_graph`: simulator + ``pressure_schedule`` (+ recorder).
+
+    No controller: free_control's ``pressure_schedule`` node commands the levels of a
+    timed pressure program (static sweep, thesis Sec. 6.1) — in lockstep once per sample
+    with the sample's stamp, in realtime at its ``rate``.  ``cfg['pressure_schedule']``
+    holds its parameters; a ``controller`` section is ignored.
+    """
+    return _simulated(cfg, 'pressure_schedule', SIM_SWEEP_TOPICS)
