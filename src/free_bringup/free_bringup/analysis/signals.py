@@ -1,8 +1,7 @@
 """Bench signals of a read bag: rotation (controller topic, simulator truth or IMU
-quaternion), elongation and pressure as ``(t, x, source topic)``; bag warnings.  No rclpy."""
+quaternion), elongation and pressure as ``(t, x, source topic)``.  No rclpy."""
 from __future__ import annotations
 
-import warnings as _warnings
 from typing import Sequence
 
 import numpy as np
@@ -48,10 +47,3 @@ def pressure_signal(bag: BagData, which: str = 'pressure'):
         return None
     return td.t, td['fluid_pressure'], td.topic
 
-
-def warn_all(bag: BagData, stream=None):
-    for w in bag.warnings:
-        if stream is None:
-            _warnings.warn(w, stacklevel=2)
-        else:
-            print(f'warning: {w}', file=stream)

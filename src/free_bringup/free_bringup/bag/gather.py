@@ -50,9 +50,3 @@ def gather_u64(buf, addr):
 def gather_u16(buf, addr):
     return gather(buf, addr, '<u2')
 
-
-def _gather_rows(buf: np.ndarray, st: np.ndarray, length: int) -> np.ndarray:
-    """(n, length) uint8 copy of the messages starting at ``st`` (all of ``length`` bytes)."""
-    if st.size == 0:
-        return np.empty((0, length), np.uint8)
-    return byte_items(buf, length)[st].view(np.uint8).reshape(st.size, length)

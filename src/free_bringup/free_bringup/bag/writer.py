@@ -86,15 +86,51 @@ class BagWriter:
         st = self.writer.storage
         if st is None:
             return
-        if self.storage == 'mcap':
-            if st.chunk.bio.tell():
-                st.close_chunk()
-            st.bio.flush()  # in the OS page cache: survives a SIGKILL of this process
-            if self.fsync:
-                os.fsync(st.bio.fileno())
-        else:
-            st.conn.commit()
+        flush_storage(st, self.storage, self.fsync)
 
     def close(self):
         if self.writer.storage is not None:
             self.writer.close()
+
+
+# -- the one place that reaches into rosbags' storage writers ---------------------------
+# rosbags (pinned 0.11.9) has no public "flush what is written so far": Writer.close()
+# finalises the bag.  Its McapWriter keeps the pending chunk in ``chunk.bio`` (BytesIO),
+# writes it with ``close_chunk()`` and the file through ``bio``; Sqlite3Writer keeps the
+# database connection in ``conn``.  check_storage_api() names what moved if an upgrade
+# changes that (the tests call it on a real writer).
+_MCAP_API = ('chunk', 'close_chunk', 'bio')
+_SQLITE_API = ('conn',)
+
+
+class RosbagsApiError(RuntimeError):
+    """The installed rosbags no longer has the storage-writer internals flush() relies on."""
+
+
+def check_storage_api(storage_writer, storage: str) -> None:
+    """Raise :class:`RosbagsApiError` (one clear line) unless ``storage_writer`` has what
+    :func:`flush_storage` uses."""
+    import rosbags
+    need = _MCAP_API if storage == 'mcap' else _SQLITE_API
+    missing = [a for a in need if not hasattr(storage_writer, a)]
+    if storage == 'mcap' and not missing and not hasattr(storage_writer.chunk, 'bio'):
+        missing.append('chunk.bio')
+    if missing:
+        raise RosbagsApiError(
+            f'rosbags {getattr(rosbags, "__version__", "?")}: {type(storage_writer).__name__} has no '
+            f'{", ".join(missing)} (BagWriter.flush was written for rosbags==0.11.9); '
+            'update free_bringup.bag.writer.flush_storage')
+
+
+def flush_storage(st, storage: str, fsync: bool = False) -> None:
+    """Close the pending MCAP chunk and flush the file (sqlite3: commit), so a process killed
+    afterwards leaves everything written so far readable after ``./free recover``."""
+    check_storage_api(st, storage)
+    if storage == 'mcap':
+        if st.chunk.bio.tell():
+            st.close_chunk()
+        st.bio.flush()  # in the OS page cache: survives a SIGKILL of this process
+        if fsync:
+            os.fsync(st.bio.fileno())
+    else:
+        st.conn.commit()
