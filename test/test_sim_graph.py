@@ -21,7 +21,7 @@ NS = '/free0'
 
 
 class _Args:
-    """Stand-in for the CLI's argparse namespace (same fields as experiments.main)."""
+    """Stand-in for the CLI's argparse namespace (same fields as experiment.runner.main)."""
 
     def __init__(self, clock='lockstep', **kw):
         self.clock = clock

@@ -245,7 +245,7 @@ def experiment_time_zero(bag) -> float:
 
 
 def run_metrics(bag) -> dict:
-    """All metrics of one run (BagData from bagio.read_bag)."""
+    """All metrics of one run (BagData from free_bringup.bag.reader.read_bag)."""
     from .signals import extension_signal, pressure_signal, rotation_signal
     meta = bag.meta if isinstance(bag.meta, dict) else {}
     t_zero = experiment_time_zero(bag)
