@@ -1,0 +1,188 @@
+"""``./free experiment NAME``: run a named experiment through the real node graph.
+
+1. start simulator (or rig drivers), controller and recorder as separate processes;
+2. wait until the graph is wired (every expected subscription matched);
+3. send the experiment's timed commands (latched ``rotation_trajectory`` messages,
+   acknowledged by the controller and the recorder) and start the simulator;
+4. wait for the end of the experiment (sim time in lockstep, wall time in realtime),
+   watching that no node dies; stop the graph (the recorder closes the bag);
+5. derive ``metrics.json`` and ``plot.png`` from the bag alone (``free_bringup.analysis.report``)
+   and print the run directory and a short table.
+
+Open-loop experiments (kind ``sweep``: the static pressure sweep of thesis Sec. 6.1) run
+the graph's open-loop variant (``registry.OPEN_LOOP_GRAPHS``: free_control's
+``pressure_schedule`` node instead of the controller); step 3 sends the pressure program
+(latched ``pressure_schedule``), and the report is the per-level sweep statistics and the
+Figs. 6.1-6.5-style plot.  ``--set sweep.p_max_psi=4`` etc. change the sweep itself.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from free_bringup.graph import registry
+from free_bringup.graph.launcher import GraphRunner, LaunchError
+from free_bringup.graph.preflight import RunDirError, preflight
+from free_bringup.graph.sim import SIM_TOPICS
+from free_common import contract
+from free_common.units import PSI
+
+from .config import ExperimentError, build_config, experiment_overrides, load_experiments, resolve
+from .orchestrator import Orchestrator
+from .schedules import Experiment, from_config
+
+
+def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', echo: bool = False,
+                   stall_timeout: float = 30.0) -> Path:
+    lockstep = cfg.get('clock_mode') == 'lockstep'
+    ns = contract.channel_namespace(cfg.get('channel', 0))
+    rate = float(cfg.get('simulator', {}).get('step_rate') or cfg.get('controller', {}).get('rate') or 500.0)
+    try:  # before any node starts: a clear error, not a dead recorder after the wiring timeout
+        preflight(out, cfg, expected_messages=int((exp.duration + 2.0) * rate * len(SIM_TOPICS)))
+    except RunDirError as exc:
+        raise ExperimentError(str(exc)) from None
+    meta = exp.metadata()
+    commander = 'pressure_schedule' if exp.open_loop else 'controller'   # who publishes pressure_cmd
+    command_topic = f'{ns}/pressure_schedule' if exp.open_loop else f'{ns}/rotation_trajectory'
+    meta.update({'graph': graph, 'clock_mode': cfg.get('clock_mode'), 'channel': int(cfg.get('channel', 0)),
+                 'gains': None if exp.open_loop else {k: cfg['controller'].get(k) for k in ('kp', 'ki', 'kd')},
+                 'p_max': cfg[commander].get('p_max', 10.0 * 6894.757293168),
+                 'config': cfg})
+    cfg.setdefault('recorder', {})
+    cfg['recorder'].setdefault('bag_path', str(out / 'bag'))
+    cfg['recorder']['metadata_json'] = json.dumps(meta, default=str)
+    specs = (registry.OPEN_LOOP_GRAPHS if exp.open_loop else registry.GRAPHS)[graph](cfg)
+    (out / 'run.yaml').write_text(yaml.safe_dump({'experiment': exp.name, 'metadata': meta}, sort_keys=False))
+    # who takes the commands: the simulator, or the regulator driver once it is configured
+    # (a driver that failed to open its DAQ never subscribes: the run stops here)
+    expected = [(f'{ns}/pressure_cmd', 'simulator' if graph == 'sim' else 'regulator')]
+    if not exp.open_loop or lockstep:   # the open-loop commander reads imu/data only for the stamps
+        expected.append((f'{ns}/imu/data', commander))
+    expected.append((command_topic, commander))
+    for rec in (s for s in specs if s.name == 'recorder'):
+        expected += [(t, 'recorder') for t in rec.parameters.get('topics') or []
+                     if not t.endswith('rotation_setpoint')]
+        if (command_topic, 'recorder') not in expected:   # rig: recorded by regex
+            expected.append((command_topic, 'recorder'))
+    orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
+    orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
+    for rec in (s for s in specs if s.executable == 'recorder'):
+        orch.watch_recorder(rec.fq_name)
+    runner = GraphRunner(specs, out / 'logs', echo=echo)
+    try:
+        runner.start()
+        orch.wait_wired(expected, runner, timeout=60.0)
+        if graph != 'sim':   # the devices (or stand-ins) first: IMU streaming, regulator feedback
+            from sensor_msgs.msg import FluidPressure, Imu
+            orch.wait_streaming([(f'{ns}/imu/data', Imu), (f'{ns}/pressure', FluidPressure)], runner,
+                                timeout=30.0)
+        if lockstep:
+            t0_ns = 0
+        else:
+            t0_ns = orch.node.get_clock().now().nanoseconds + int(1.0e9)
+        if exp.open_loop:
+            orch.send_pressure_schedule(exp, t0_ns)
+        else:
+            orch.send_commands(exp, t0_ns)
+        if lockstep:
+            # the graph reports a subscription slightly before the DDS writer has matched it;
+            # a short settle keeps the very first samples from being lost to the recorder
+            orch.spin(0.5)
+            orch.start_sim()
+        t_start_wall = time.monotonic()
+        end_sim = exp.duration - 0.5 / float(cfg['simulator'].get('step_rate', 500.0)) if lockstep else None
+        end_wall = t_start_wall + exp.duration + 1.0 if not lockstep else None
+        while True:
+            orch.spin(0.05)
+            orch.check(runner)
+            if lockstep:
+                if orch.sim_time is not None and orch.sim_time >= end_sim:
+                    break
+                if time.monotonic() - orch.last_clock_wall > stall_timeout:
+                    raise ExperimentError(f'lockstep stalled at t={orch.sim_time} s for {stall_timeout:.0f} s '
+                                          f'(see logs in {out / "logs"})')
+            elif time.monotonic() >= end_wall:
+                break
+        elapsed = time.monotonic() - t_start_wall   # the run itself (real-time factor), not the drain
+        if lockstep:  # nothing new is produced: wait until the recorder has taken everything
+            orch.wait_recorder_quiet(quiet=0.6, timeout=30.0)
+        else:
+            orch.spin(1.0)
+    finally:
+        codes = runner.stop()
+        orch.close()
+    bad = {n: c for n, c in codes.items() if c not in (0, None)}
+    if bad:
+        print(f'warning: nodes exited non-zero at shutdown: {bad}', file=sys.stderr)
+    (out / 'timing.json').write_text(json.dumps({
+        'experiment_duration_s': exp.duration, 'wall_s': elapsed,
+        'real_time_factor': exp.duration / elapsed if elapsed > 0 else None}, indent=1))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='free experiment', description='Run a named experiment, record, report.')
+    ap.add_argument('name', nargs='?', help='experiment name or alias (see --list)')
+    ap.add_argument('--list', action='store_true', help='list experiments')
+    ap.add_argument('--clock', choices=['lockstep', 'realtime'], default='lockstep')
+    ap.add_argument('--graph', default='sim', choices=sorted(registry.GRAPHS))
+    ap.add_argument('--config', help='graph YAML file or shipped config name (default: sim.yaml; '
+                    'rig: rig_bucknell.yaml = real hardware; rig_simulated = stand-ins)')
+    ap.add_argument('--out', help='run directory (default runs/<name>-<time>)')
+    ap.add_argument('--storage', choices=['mcap', 'sqlite3'])
+    ap.add_argument('--rate', type=float, help='sample/control rate, Hz')
+    ap.add_argument('--imu-profile', choices=['ideal', 'bno055', 'razor', 'vmu931'])
+    ap.add_argument('--regulator', choices=['ideal', 'enfield_tr'])
+    ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                    help='node parameter / graph setting override; for sweeps also sweep.KEY=VALUE '
+                         '(p_max_psi, n_steps, hold, repeats, settle_fraction)')
+    ap.add_argument('--no-report', action='store_true')
+    ap.add_argument('--echo', action='store_true', help='node output to this terminal')
+    a = ap.parse_args(argv)
+    try:
+        table = load_experiments()
+        if a.list or not a.name:
+            for n, e in table.items():
+                print(f'{n:8} ({", ".join(e.get("aliases", []))}): {e.get("description", "")}')
+            return 0 if a.list else 2
+        name, entry = resolve(a.name, table)
+        entry, a.set = experiment_overrides(name, entry, a.set)
+        exp = from_config(name, entry)
+        cfg = build_config(exp, a)
+        if a.storage:
+            cfg.setdefault('recorder', {})['storage'] = a.storage
+        out = Path(a.out or Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+        if (out / 'bag').exists():
+            raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
+        print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
+        if exp.open_loop:
+            sw = exp.sweep
+            print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '
+                  f'{sw["hold"]:g} s holds, {sw["repeats"]} cycle(s) = {exp.duration:g} s', flush=True)
+        run_experiment(exp, cfg, out, graph=a.graph, echo=a.echo)
+    except (ExperimentError, LaunchError, ValueError, OSError, yaml.YAMLError) as exc:
+        print(f'experiment failed: {exc}', file=sys.stderr)
+        return 1
+    timing = json.loads((out / 'timing.json').read_text())
+    print(f'run finished: {exp.duration:g} s of experiment in {timing["wall_s"]:.1f} s wall '
+          f'({timing["real_time_factor"]:.1f}x real time)')
+    if not a.no_report:
+        from free_bringup.analysis.report import format_table, report_run
+        try:
+            metrics = report_run(out)
+        except Exception as exc:  # report problems must not hide that the bag exists
+            print(f'report failed ({exc}); the bag is in {out / "bag"}', file=sys.stderr)
+            return 1
+        print(format_table(metrics))
+    print(f'run directory: {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
