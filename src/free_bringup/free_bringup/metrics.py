@@ -1,7 +1,8 @@
 """Step-response and tracking metrics of a run, and the normalised RMSD of thesis Eq. (6.3).
 
-Pure numpy, no rclpy.  Rise time, overshoot and the 2 % settling time use exactly the
-definitions of python-control's ``step_info`` (checked against it in the tests).
+Pure numpy, no rclpy.  Rise time, overshoot and the settling times come from
+:mod:`free_control.step_metrics` (the definitions of python-control's ``step_info``,
+checked against it in the tests).
 
 Definitions (all times in s from the start of the step, angles in rad):
 
@@ -27,11 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from free_control import step_metrics as step_metrics_core
+
 DEG = math.pi / 180.0
 SSE_FRACTION = 0.2          # last part of the hold used for the steady-state error
 SETTLE_FRACTION = 0.02      # 2 % band
 SETTLE_ABS = 1.0 * DEG      # ±1° band
-RISE_LIMITS = (0.1, 0.9)
+RISE_LIMITS = step_metrics_core.RISE_LIMITS
 
 
 # ---------------------------------------------------------------------------- Eq. (6.3)
@@ -183,25 +186,14 @@ def step_metrics(t, y, t_start: float, t_end: float, target: float, y0: float | 
 
 def _settling(T, yn, threshold: float):
     """First time after which |yn − 1| < threshold until the end (None if never)."""
-    outside = np.nonzero(np.abs(yn - 1.0) >= threshold)[0]
-    if outside.size == 0:
-        return float(T[0])
-    k = int(outside[-1]) + 1
-    return float(T[k]) if k < T.size else None
+    return step_metrics_core.settling_time(T, np.abs(yn - 1.0), threshold)
 
 
 def _step_info(yn, T) -> dict:
-    """Rise time (10-90 %) and overshoot of a normalised response (final value 1).
-
-    Same definitions as ``control.step_info`` for time-series data (rise: first sample at
-    or above 10 % to first sample at or above 90 %; overshoot: 100·(max − 1) if positive);
-    the tests check equality.  Computed here because importing python-control costs ~1 s
-    per report and step_info fails (IndexError) on responses that never reach 90 %."""
-    lo = np.nonzero(yn >= RISE_LIMITS[0])[0]
-    hi = np.nonzero(yn >= RISE_LIMITS[1])[0]
-    rise = float(T[hi[0]] - T[lo[0]]) if hi.size and lo.size else None
-    over = float(np.max(yn) - 1.0) * 100.0
-    return {'rise': rise, 'overshoot': over if over > 0 else 0.0}
+    """Rise time (10-90 %) and overshoot of a normalised response (final value 1), from
+    free_control.step_metrics (python-control ``step_info`` definitions; None: never at 90 %)."""
+    rise = step_metrics_core.rise_time(T, yn, RISE_LIMITS)
+    return {'rise': float(rise) if math.isfinite(rise) else None, 'overshoot': step_metrics_core.overshoot(yn)}
 
 
 def tracking_metrics(t, y, t_ref, ref, t_start: float | None = None, t_end: float | None = None) -> dict:
