@@ -1,5 +1,9 @@
 """Controller node: PID / cubic-trajectory control of FREE rotation (thesis ch. 3).
 
+A thin adapter around :class:`free_control.loop.ControlLoop`, which holds the whole
+runtime (modes, pending goals, sensor-silence check, σ, first cycle, PID and reference):
+this node decodes messages, calls the loop and encodes what it returns.
+
 Reads ``imu/data``, zeroes rotation at activation (as the thesis's Arduino sketch does),
 tracks the reference from ``rotation_setpoint`` (steps) or ``rotation_trajectory``
 (timed waypoints, cubic segments) and publishes ``pressure_cmd``, ``rotation``,
@@ -25,7 +29,6 @@ current reference, position and rate, so the reference never jumps.  A point wit
 Safety: sensor silent longer than ``sensor_timeout`` → command 0 Pa, state FAULT, logged;
 control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 """
-import math
 import sys
 
 from rcl_interfaces.msg import SetParametersResult
@@ -42,14 +45,12 @@ from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
 from free_common.params import declare
 from free_common.units import PSI
-from free_control.pid import AntiWindup, DerivativeMode, PidController, PidGains
-from free_control.rotation import RotationEstimator, plant_sign
-from free_control.trajectory import ReferenceGenerator
+from free_control.loop import MODE_ACTIVE, MODE_FAULT, MODE_WAITING, STATE_NAMES, ControlLoop, ControlOutput
+from free_control.pid import AntiWindup, DerivativeMode, PidGains
+from free_control.rotation import plant_sign
 from free_sim.model import load_parameter_set, pressure_for_rotation
 
-STATE_NAMES = ['error', 'error_rate', 'p_term', 'i_term', 'd_term', 'feedforward',
-               'output_unclamped', 'output', 'saturated', 'mode']
-MODE_WAITING, MODE_ACTIVE, MODE_FAULT = 0.0, 1.0, 2.0
+__all__ = ['ControllerNode', 'MODE_ACTIVE', 'MODE_FAULT', 'MODE_WAITING', 'STATE_NAMES', 'main']
 
 _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
                 'derivative_filter_time_constant', 'tracking_time_constant', 'i_min', 'i_max',
@@ -91,19 +92,12 @@ class ControllerNode(Node):
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.
         self.sigma = float(plant_sign(None if handedness == 'auto' else handedness,
                                       self.free_params.winding_angle))
-        self.pid = PidController(self._gains_from(self._param_values()))
-        self.reference = ReferenceGenerator()
-        self.estimator = RotationEstimator(axis=tuple(axis))
-        self.pending = []          # [(start_ns, JointTrajectory)] sorted by start
-        self.mode = MODE_WAITING
-        self.last_sample_ns = None  # stamp of the latest IMU sample
-        self.last_sample_rx = None  # node-clock time it arrived
-        self.phi = 0.0
-        self.phi_dot = 0.0
-        self.last_update_ns = None
-        self.faults = 0
-        self.bad_samples = 0
-        self._silence_seen = False  # the previous sensor check already saw a silence
+        use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.control_loop = ControlLoop(
+            self._gains_from(self._param_values()), self.sigma,
+            feedforward=lambda phi_d: pressure_for_rotation(self.free_params, phi_d),
+            sensor_timeout=self.sensor_timeout, axis=tuple(axis), lockstep=self.trigger == 'sample',
+            stamp_is_clock=self.trigger == 'sample' and use_sim_time, log=self._log)
 
         q = contract.BENCH_QOS
         self.pub_cmd = self.create_publisher(FluidPressure, contract.PRESSURE_CMD, q)
@@ -115,7 +109,6 @@ class ControllerNode(Node):
         prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                        '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'control_loop', priority=prio)
-        self._stamp_is_clock = self.trigger == 'sample' and bool(self.get_parameter('use_sim_time').value)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
@@ -135,6 +128,28 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '
             f'Kd={self.pid.gains.kd:g}, p_max={self.pid.gains.output_max:.0f} Pa, σ={self.sigma:+.0f}')
+
+    # ------------------------------------------------------------ the loop's state (read-only views)
+    pid = property(lambda self: self.control_loop.pid)
+    reference = property(lambda self: self.control_loop.reference)
+    mode = property(lambda self: self.control_loop.mode)
+    phi = property(lambda self: self.control_loop.phi)
+    phi_dot = property(lambda self: self.control_loop.phi_dot)
+    faults = property(lambda self: self.control_loop.faults)
+    bad_samples = property(lambda self: self.control_loop.bad_samples)
+    last_sample_ns = property(lambda self: self.control_loop.last_sample_ns)
+
+    def _log(self, level: str, msg: str):
+        logger = self.get_logger()
+        if level == 'warn':
+            logger.warn(msg, throttle_duration_sec=1.0)
+        elif level == 'error':
+            logger.error(msg)
+        else:
+            logger.info(msg)
+
+    def _clock_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------ parameters
     def _param_values(self, overrides=None):
@@ -171,22 +186,14 @@ class ControllerNode(Node):
             gains = self._gains_from(self._param_values(changed))
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.pid.set_gains(gains)
+        self.control_loop.set_gains(gains)
         self.get_logger().info('gains updated: ' + ', '.join(f'{k}={v}' for k, v in changed.items()))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ commands
-    def _now_ns(self) -> int:
-        if self.trigger == 'sample' and self.last_sample_ns is not None:
-            return self.last_sample_ns
-        return self.get_clock().now().nanoseconds
-
     def _on_setpoint(self, msg: Float64):
-        if not math.isfinite(msg.data):
-            self.get_logger().warn('non-finite rotation_setpoint ignored')
-            return
         with self.loop.lock:
-            self.reference.set_setpoint(self._now_ns() * 1e-9, float(msg.data))
+            self.control_loop.set_setpoint(self._clock_ns(), float(msg.data))
 
     def _on_trajectory(self, msg: JointTrajectory):
         with self.loop.lock:
@@ -196,27 +203,14 @@ class ControllerNode(Node):
         if msg.joint_names and contract.JOINT_ROTATION not in msg.joint_names:
             self.get_logger().warn(f'rotation_trajectory for joints {list(msg.joint_names)} ignored')
             return
-        start = stamp_to_ns(msg.header.stamp)
-        self.pending.append((start, msg))
-        self.pending.sort(key=lambda x: x[0])
-        self._activate_due(self._now_ns())
-
-    def _activate_due(self, now_ns: int):
-        while self.pending and self.pending[0][0] <= now_ns:
-            start, msg = self.pending.pop(0)
-            t0 = max(start, 0) * 1e-9 if start > 0 else now_ns * 1e-9
-            idx = list(msg.joint_names).index(contract.JOINT_ROTATION) if msg.joint_names else 0
-            waypoints = []
-            for pt in msg.points:
-                tfs = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
-                waypoints.append((tfs, float(pt.positions[idx])))
-            try:
-                if len(waypoints) == 1 and waypoints[0][0] == 0.0:
-                    self.reference.set_setpoint(t0, waypoints[0][1])
-                else:
-                    self.reference.set_trajectory(t0, waypoints)
-            except ValueError as exc:
-                self.get_logger().error(f'rotation_trajectory rejected: {exc}')
+        idx = list(msg.joint_names).index(contract.JOINT_ROTATION) if msg.joint_names else 0
+        try:
+            waypoints = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9, float(pt.positions[idx]))
+                         for pt in msg.points]
+        except IndexError:
+            self.get_logger().error('rotation_trajectory rejected: a point has no position for rotation')
+            return
+        self.control_loop.add_trajectory(stamp_to_ns(msg.header.stamp), waypoints, self._clock_ns())
 
     def _on_enable(self, request, response):
         with self.loop.lock:
@@ -224,16 +218,12 @@ class ControllerNode(Node):
 
     def _enable(self, request, response):
         if request.data:
-            if self.mode == MODE_FAULT:
-                self.pid.reset()
-                self.mode = MODE_WAITING if self.last_sample_ns is None else MODE_ACTIVE
-                self.get_logger().info('re-enabled by request')
-            response.success = True
-            response.message = 'enabled'
+            response.message = self.control_loop.enable()
         else:
-            self._fault('disabled by request')
-            response.success = True
+            self.control_loop.fault('disabled by request')
+            self._publish(self.control_loop.safe_output(self._clock_ns()))
             response.message = 'disabled: commanding 0 Pa'
+        response.success = True
         return response
 
     # ------------------------------------------------------------ sensing
@@ -241,75 +231,16 @@ class ControllerNode(Node):
         try:
             sec, nsec, q, gyro = decode_imu(raw)
         except CdrError as exc:
-            self.bad_samples += 1
-            self.get_logger().warn(f'malformed IMU message dropped ({self.bad_samples}): {exc}',
-                                   throttle_duration_sec=1.0)
+            self.control_loop.drop_sample(f'malformed IMU message dropped: {exc}')
             return
         t_ns = sec * 1_000_000_000 + nsec
-        if not all(math.isfinite(v) for v in q + gyro) or math.fsum(v * v for v in q) < 1e-6:
-            self.bad_samples += 1
-            self.get_logger().warn(f'bad IMU sample dropped ({self.bad_samples})', throttle_duration_sec=1.0)
-            return
-        try:  # the estimator zeroes itself on its first sample (activation)
-            phi, phi_dot = self.estimator.update(t_ns * 1e-9, q, gyro)
-        except ValueError as exc:
-            self.bad_samples += 1
-            self.get_logger().warn(f'IMU sample dropped ({self.bad_samples}): {exc}', throttle_duration_sec=1.0)
-            return
-        self.phi, self.phi_dot = phi, phi_dot
-        self.last_sample_ns = t_ns
-        now_ns = self.get_clock().now().nanoseconds
-        # lockstep: the sample stamp *is* sim time, and this (loop) thread may see the /clock
-        # the executor thread processes a little behind the samples
-        self.last_sample_rx = max(now_ns, t_ns) if self._stamp_is_clock else now_ns
-        if self.mode == MODE_WAITING:
-            self.mode = MODE_ACTIVE
-            self.get_logger().info('first IMU sample: rotation zero captured, control active')
-        if self.trigger == 'sample':
-            self._control(t_ns)
-
-    def _sensor_silent(self) -> bool:
-        """IMU silent for more than ``sensor_timeout``, seen on two consecutive checks.
-
-        When this process itself was not scheduled for a while (a loaded machine), the
-        executor runs the overdue timer *before* the IMU samples that queued up meanwhile,
-        so the first check sees a silence that is really our own stall.  Those samples are
-        taken right after that callback: silence at the next check too is the sensor's.
-        Call once per check (timer tick)."""
-        if self.last_sample_rx is None:
-            return False
-        silent = (self.get_clock().now().nanoseconds - self.last_sample_rx) * 1e-9 > self.sensor_timeout
-        confirmed = silent and self._silence_seen
-        self._silence_seen = silent
-        return confirmed
-
-    def _silence_report(self) -> str:
-        age = (self.get_clock().now().nanoseconds - (self.last_sample_rx or 0)) * 1e-9
-        return (f'IMU silent for more than {self.sensor_timeout:g} s (last sample {age:.3f} s ago, '
-                f'{self.bad_samples} bad samples so far)')
-
-    def _fault(self, why: str):
-        if self.mode != MODE_FAULT:
-            self.faults += 1
-            self.get_logger().error(f'{why}: commanding 0 Pa until ~/enable')
-        self.mode = MODE_FAULT
-        self.pid.reset()
-        self.last_update_ns = None   # no PID step over the fault's length after ~/enable
-        self._publish_safe()
-
-    def _publish_safe(self):
-        """0 Pa and a controller/state with mode FAULT, so the fault is visible every cycle."""
-        sec, nsec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
-        self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', 0.0))
-        self.pub_state.publish(self._enc_state.encode(sec, nsec, (0.0,) * 9 + (self.mode,)))
+        if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
+            self._publish(self.control_loop.control(t_ns))
 
     def _check_sensor(self):
         with self.loop.lock:
-            self._check_sensor_locked()
-
-    def _check_sensor_locked(self):
-        if self.mode == MODE_ACTIVE and self._sensor_silent():
-            self._fault(self._silence_report())
+            if self.control_loop.check_sensor(self._clock_ns()):
+                self._publish(self.control_loop.safe_output(self._clock_ns()))
 
     # ------------------------------------------------------------ control
     def _tick(self):
@@ -317,45 +248,17 @@ class ControllerNode(Node):
         control with the newest.  Taking them here, not via the executor, also means that a
         stall of this process cannot look like a silent sensor."""
         HotLoop.take_all(self._imu_sub, self._on_imu)
-        self._on_timer()
+        self._publish(self.control_loop.tick(self._clock_ns()))
 
-    def _on_timer(self):
-        if self.mode == MODE_ACTIVE and self._sensor_silent():
-            self._fault(self._silence_report())
-        if self.mode == MODE_FAULT:
-            self._publish_safe()
+    def _publish(self, out: ControlOutput):
+        if out is None:
             return
-        if self.mode != MODE_ACTIVE:
-            return
-        self._control(self.get_clock().now().nanoseconds)
-
-    def _control(self, t_ns: int):
-        if self.mode != MODE_ACTIVE:
-            return
-        self._activate_due(t_ns)
-        t = t_ns * 1e-9
-        phi_d, phi_d_dot, _ = self.reference.sample(t)
-        dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
-        self.last_update_ns = t_ns
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        ff = 0.0
-        g = self.pid.gains
-        if g.feedforward_gain > 0.0:
-            ff = pressure_for_rotation(self.free_params, phi_d)
-        s = self.sigma
-        if dt > 0.0:
-            out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
-                                  measurement_rate=s * self.phi_dot, feedforward=ff)
-        else:  # first cycle: no dt yet, command from feed-forward only
-            out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
-        self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', out))
-        self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (self.phi,), (self.phi_dot,)))
-        self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (phi_d,), (phi_d_dot,)))
-        st = self.pid.state
-        self.pub_state.publish(self._enc_state.encode(sec, nsec, (
-            st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
-            st.output_unclamped, st.output, float(st.saturated), self.mode)))
-
+        sec, nsec = divmod(out.t_ns, 1_000_000_000)
+        self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', out.pressure))
+        if not out.safe:
+            self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (out.phi,), (out.phi_dot,)))
+            self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (out.phi_d,), (out.phi_d_dot,)))
+        self.pub_state.publish(self._enc_state.encode(sec, nsec, out.state))
 
     def on_exit(self):
         """Process exit (free_common.node_main): stop the loop before the publishers are flushed."""

@@ -1,69 +1,73 @@
-"""The controller's IMU-silence fault, in process and without timing: callbacks are called
-directly, the silence is made by ageing the last reception time."""
+"""The control loop's sensor-silence fault without timing: the loop is given the clock,
+the silence is made by ageing the last reception time."""
 import pytest
 
-from free_common.cdr import encode_imu
+from free_control.loop import MODE_ACTIVE, MODE_FAULT, ControlLoop
+from free_control.pid import PidGains
 
-ZERO9 = [0.0] * 9
-
-
-def _imu_raw(sec: int) -> bytes:
-    return encode_imu(sec, 0, b'imu', (0.0, 0.0, 0.0, 1.0), ZERO9, (0.0, 0.0, 0.0), ZERO9,
-                      (0.0, 0.0, 9.81), ZERO9)
+S = 1_000_000_000
+Q0 = (1.0, 0.0, 0.0, 0.0)
 
 
-@pytest.fixture
-def controller(rclpy_context):
-    from free_control.controller_node import ControllerNode
-    node = ControllerNode(context=rclpy_context)
-    yield node
-    node.destroy_node()
+def _loop(**kw):
+    return ControlLoop(PidGains(kp=10342.0, ki=94803.0), 1.0, sensor_timeout=0.1, **kw)
 
 
-def _age_last_sample(node, seconds: float):
-    node.last_sample_rx = node.get_clock().now().nanoseconds - int(seconds * 1e9)
+def _age(loop):
+    """The clock time at which the last sample looks 5 timeouts old."""
+    return loop.last_sample_rx + int(5 * loop.sensor_timeout * S)
 
 
-def test_own_stall_is_not_a_sensor_fault(controller):
+def test_own_stall_is_not_a_sensor_fault():
     """After this process stalls, the overdue tick runs before the queued samples: no fault."""
-    from free_control.controller_node import MODE_ACTIVE
-    c = controller
-    c._on_imu(_imu_raw(1))
+    c = _loop()
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
     assert c.mode == MODE_ACTIVE
-    _age_last_sample(c, 5 * c.sensor_timeout)    # looks silent: the samples are still queued
-    c._on_timer()
+    late = _age(c)                                # looks silent: the samples are still queued
+    assert c.tick(late).safe is False
     assert c.mode == MODE_ACTIVE
-    c._on_imu(_imu_raw(2))                        # the executor takes the queued sample
-    c._on_timer()
-    c._on_timer()
+    c.imu_sample(2 * S, Q0, (0.0, 0.0, 0.0), rx_ns=late)   # the queued sample arrives
+    c.tick(late)
+    c.tick(late + 1000)
     assert c.mode == MODE_ACTIVE and c.faults == 0
 
 
-def test_silent_sensor_faults_on_the_next_tick(controller):
-    from free_control.controller_node import MODE_ACTIVE, MODE_FAULT
-    c = controller
-    c._on_imu(_imu_raw(1))
-    _age_last_sample(c, 5 * c.sensor_timeout)
-    c._on_timer()
+def test_silent_sensor_faults_on_the_next_tick():
+    c = _loop()
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    late = _age(c)
+    c.tick(late)
     assert c.mode == MODE_ACTIVE
-    c._on_timer()                                 # still nothing: the sensor really is silent
+    out = c.tick(late + 1000)                        # still nothing: the sensor really is silent
     assert c.mode == MODE_FAULT and c.faults == 1
-    c._on_imu(_imu_raw(2))                        # latched until ~/enable
-    c._on_timer()
+    assert out.safe and out.pressure == 0.0 and out.state[-1] == MODE_FAULT
+    c.imu_sample(2 * S, Q0, (0.0, 0.0, 0.0), rx_ns=late + 2000)   # latched until enable
+    assert c.tick(late + 3000).pressure == 0.0
+    assert c.mode == MODE_FAULT and c.faults == 1
+    assert c.enable() == 'enabled' and c.mode == MODE_ACTIVE
+    first = c.tick(late + 4000)                      # first cycle after enable: no PID step yet
+    assert not first.safe and first.pressure == 0.0 and c.pid.updates == 0
+
+
+def test_sample_trigger_check_confirms_too():
+    c = _loop(lockstep=True)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    late = _age(c)
+    assert not c.check_sensor(late)
+    assert c.mode == MODE_ACTIVE
+    assert c.check_sensor(late + 1000)
     assert c.mode == MODE_FAULT
 
 
-def test_sample_trigger_check_confirms_too(rclpy_context):
-    from rclpy.parameter import Parameter
+def test_lockstep_stamp_is_the_clock_when_the_caller_lags():
+    c = _loop(lockstep=True, stamp_is_clock=True)
+    c.imu_sample(5 * S, Q0, (0.0, 0.0, 0.0), rx_ns=4 * S)   # the caller's /clock still says 4 s
+    assert c.last_sample_rx == 5 * S
+    assert not c.check_sensor(5 * S) and not c.check_sensor(5 * S)
 
-    from free_control.controller_node import MODE_ACTIVE, MODE_FAULT, ControllerNode
-    c = ControllerNode(context=rclpy_context, parameter_overrides=[Parameter('trigger', value='sample')])
-    try:
-        c._on_imu(_imu_raw(1))
-        _age_last_sample(c, 5 * c.sensor_timeout)
-        c._check_sensor()
-        assert c.mode == MODE_ACTIVE
-        c._check_sensor()
-        assert c.mode == MODE_FAULT
-    finally:
-        c.destroy_node()
+
+@pytest.mark.parametrize('bad', [(float('nan'), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)])
+def test_bad_samples_do_not_count_as_alive(bad):
+    c = _loop()
+    assert not c.imu_sample(1 * S, bad, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    assert c.bad_samples == 1 and c.last_sample_rx is None and not c.check_sensor(100 * S)

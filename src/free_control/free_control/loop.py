@@ -1,0 +1,281 @@
+"""The FREE rotation control loop (thesis ch. 3): one implementation for every closed loop.
+
+Pure Python (no rclpy).  :class:`ControlLoop` is the controller's whole runtime: modes
+(waiting for the first sample → active → fault), the zero captured at the first sample,
+steps and timed trajectories (pending goals start at their stamp), the sensor-silence
+check, the winding sign σ, the first cycle, and PID + reference generation.  Users:
+
+* ``free_control.controller_node`` — a thin adapter: decodes messages, calls these methods,
+  encodes what they return;
+* :func:`free_control.tuning.verify_nonlinear` — the in-process nonlinear check;
+* ``free_bringup.synthbag.simulate_closed_loop`` — offline runs for tests and tools.
+
+So the three loops give the same commands sample for sample (``test_loop_equivalence``).
+
+Times are integer nanoseconds on the caller's clock (sample stamps in lockstep, the node
+clock on the rig), angles rad, pressures Pa (gauge).
+
+Winding handedness is explicit (σ = dφ/dP sign, :func:`free_control.rotation.plant_sign`):
+the PID works on the actuated coordinate u = σ·φ, so it always sees a plant whose
+rotation grows with pressure — no sign hacks in the gains.
+
+First cycle
+-----------
+The first control cycle after activation (and after a re-enable) has no previous cycle,
+hence no control period: it commands the static feed-forward only (clamped; 0 Pa with
+``feedforward_gain`` 0) and the PID starts integrating at the second cycle with the real
+period.  This is what the controller node has always done on the rig, and it is the only
+choice that does not invent a period: at activation the rig's previous command is
+unknown (the driver may have vented) and the time to the next sample is not known yet,
+so an integral step ``Ki e dt`` with a guessed dt (what the offline loops used to do
+with a PID update at k = 0) has no physical meaning, and a proportional kick before any
+rate measurement is exactly what derivative-on-measurement avoids.  In lockstep this makes
+the graph one sample "behind" an ideal sampled loop; the offline loops now share it.
+
+Trajectories
+------------
+A goal (``add_trajectory``) whose start lies in the future is queued and starts at that
+time (as joint_trajectory_controller does); start 0 means "now".  A new goal starts from
+the current reference, position and rate, so the reference never jumps.  One waypoint
+with ``time_from_start`` 0 is a step.
+
+Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
+checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
+resumes only after :meth:`ControlLoop.enable`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, List, Optional, Sequence, Tuple
+
+from free_control.pid import PidController, PidGains
+from free_control.rotation import RotationEstimator
+from free_control.trajectory import ReferenceGenerator
+
+STATE_NAMES = ('error', 'error_rate', 'p_term', 'i_term', 'd_term', 'feedforward',
+               'output_unclamped', 'output', 'saturated', 'mode')
+MODE_WAITING, MODE_ACTIVE, MODE_FAULT = 0.0, 1.0, 2.0
+
+Log = Callable[[str, str], None]      # (level: 'info' | 'warn' | 'error', message)
+
+
+def _no_log(level: str, msg: str) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """What one control cycle produces (the node publishes each field on its topic)."""
+
+    t_ns: int                 # stamp (the sample's in lockstep)
+    pressure: float           # pressure_cmd, Pa
+    phi: float                # rotation used for control, rad
+    phi_dot: float            # rad/s
+    phi_d: float              # reference, rad
+    phi_d_dot: float          # rad/s
+    state: Tuple[float, ...]  # controller/state, in STATE_NAMES order
+    safe: bool = False        # a FAULT output: only pressure_cmd and controller/state are meaningful
+
+
+class ControlLoop:
+    """The controller's runtime (see module docstring).
+
+    ``feedforward``: callable phi_d (rad) → static pressure (Pa), used when
+    ``gains.feedforward_gain`` > 0 (the node passes free_sim's ``pressure_for_rotation``).
+    ``lockstep``: the loop's "now" is the latest sample stamp (set-points and goals start
+    there), not the caller's clock.  ``stamp_is_clock``: in lockstep with sim time the
+    sample stamp is the clock, and may be ahead of the clock the caller has seen yet.
+    """
+
+    def __init__(self, gains: PidGains, sigma: float, feedforward: Optional[Callable[[float], float]] = None,
+                 sensor_timeout: float = 0.1, axis: Sequence[float] = (0.0, 0.0, 1.0),
+                 lockstep: bool = False, stamp_is_clock: bool = False, log: Optional[Log] = None):
+        if sigma not in (1, -1, 1.0, -1.0):
+            raise ValueError(f'sigma must be +1 or -1, got {sigma!r}')
+        self.sigma = float(sigma)
+        self.pid = PidController(gains)
+        self.reference = ReferenceGenerator()
+        self.estimator = RotationEstimator(axis=tuple(axis))
+        self.feedforward = feedforward
+        self.sensor_timeout = float(sensor_timeout)
+        self.lockstep = bool(lockstep)
+        self.stamp_is_clock = bool(stamp_is_clock)
+        self.log = _no_log if log is None else log
+        self.pending: List[Tuple[int, List[Tuple[float, float]]]] = []   # (start_ns, waypoints), by start
+        self.mode = MODE_WAITING
+        self.last_sample_ns: Optional[int] = None   # stamp of the latest sample
+        self.last_sample_rx: Optional[int] = None   # caller-clock time it arrived
+        self.phi = 0.0
+        self.phi_dot = 0.0
+        self.last_update_ns: Optional[int] = None
+        self.faults = 0
+        self.bad_samples = 0
+        self._silence_seen = False   # the previous sensor check already saw a silence
+
+    # ------------------------------------------------------------ configuration
+    def set_gains(self, gains: PidGains) -> None:
+        """Live gain change (bumpless: the integral is stored as a term). ValueError if invalid."""
+        self.pid.set_gains(gains)
+
+    def now_ns(self, clock_ns: int) -> int:
+        """The loop's time: the latest sample stamp in lockstep, else ``clock_ns``."""
+        if self.lockstep and self.last_sample_ns is not None:
+            return self.last_sample_ns
+        return int(clock_ns)
+
+    # ------------------------------------------------------------ commands
+    def set_setpoint(self, clock_ns: int, phi_d: float) -> bool:
+        """Step to ``phi_d`` (rad) now; a non-finite value is refused (logged, False)."""
+        if not math.isfinite(phi_d):
+            self.log('warn', 'non-finite rotation_setpoint ignored')
+            return False
+        self.reference.set_setpoint(self.now_ns(clock_ns) * 1e-9, float(phi_d))
+        return True
+
+    def add_trajectory(self, start_ns: int, waypoints: Sequence[Tuple[float, float]], clock_ns: int) -> None:
+        """Queue a goal: ``waypoints`` [(time_from_start s, phi rad)], starting at ``start_ns``
+        (0: now).  Goals due now start at once; a bad goal is refused with a logged reason."""
+        self.pending.append((int(start_ns), [(float(a), float(b)) for a, b in waypoints]))
+        self.pending.sort(key=lambda x: x[0])
+        self.activate_due(self.now_ns(clock_ns))
+
+    def activate_due(self, now_ns: int) -> None:
+        while self.pending and self.pending[0][0] <= now_ns:
+            start, waypoints = self.pending.pop(0)
+            t0 = start * 1e-9 if start > 0 else now_ns * 1e-9
+            try:
+                if len(waypoints) == 1 and waypoints[0][0] == 0.0:
+                    self.reference.set_setpoint(t0, waypoints[0][1])
+                else:
+                    self.reference.set_trajectory(t0, waypoints)
+            except ValueError as exc:
+                self.log('error', f'rotation_trajectory rejected: {exc}')
+
+    def enable(self) -> str:
+        """Leave FAULT (PID reset; active again if a sample was seen). Returns a status text."""
+        if self.mode == MODE_FAULT:
+            self.pid.reset()
+            self.mode = MODE_WAITING if self.last_sample_ns is None else MODE_ACTIVE
+            self.log('info', 're-enabled by request')
+        return 'enabled'
+
+    def fault(self, why: str) -> None:
+        """Enter FAULT (0 Pa until :meth:`enable`); logged once per fault."""
+        if self.mode != MODE_FAULT:
+            self.faults += 1
+            self.log('error', f'{why}: commanding 0 Pa until ~/enable')
+        self.mode = MODE_FAULT
+        self.pid.reset()
+        self.last_update_ns = None   # no PID step over the fault's length after enable
+
+    # ------------------------------------------------------------ sensing
+    def drop_sample(self, why: str) -> None:
+        """Count and log a sample that could not be used (e.g. undecodable)."""
+        self.bad_samples += 1
+        self.log('warn', f'{why} ({self.bad_samples})')
+
+    def imu_sample(self, t_ns: int, q_wxyz: Sequence[float], gyro: Sequence[float], rx_ns: int) -> bool:
+        """An IMU sample (orientation quaternion w, x, y, z; gyro rad/s), stamped ``t_ns`` and
+        received at ``rx_ns`` (caller clock).  Bad samples are dropped and counted (False)."""
+        if not all(math.isfinite(v) for v in tuple(q_wxyz) + tuple(gyro)) or math.fsum(v * v for v in q_wxyz) < 1e-6:
+            self.drop_sample('bad IMU sample dropped')
+            return False
+        try:   # the estimator zeroes itself on its first sample (activation)
+            phi, phi_dot = self.estimator.update(t_ns * 1e-9, q_wxyz, gyro)
+        except ValueError as exc:
+            self.drop_sample(f'IMU sample dropped: {exc}')
+            return False
+        self._accept(t_ns, phi, phi_dot, rx_ns)
+        return True
+
+    def rotation_sample(self, t_ns: int, angle: float, rate: float, rx_ns: Optional[int] = None) -> bool:
+        """A rotation sample (rad, rad/s about the FREE axis), e.g. a model's state; the same
+        zeroing and unwrapping as :meth:`imu_sample`.  ``rx_ns`` defaults to ``t_ns``."""
+        try:
+            phi, phi_dot = self.estimator.update_angle(t_ns * 1e-9, angle, rate)
+        except ValueError as exc:
+            self.drop_sample(f'rotation sample dropped: {exc}')
+            return False
+        self._accept(t_ns, phi, phi_dot, t_ns if rx_ns is None else rx_ns)
+        return True
+
+    def _accept(self, t_ns: int, phi: float, phi_dot: float, rx_ns: int) -> None:
+        self.phi, self.phi_dot = phi, phi_dot
+        self.last_sample_ns = int(t_ns)
+        # lockstep: the sample stamp *is* sim time, and the caller may see the clock a
+        # little behind the samples
+        self.last_sample_rx = max(int(rx_ns), int(t_ns)) if self.stamp_is_clock else int(rx_ns)
+        if self.mode == MODE_WAITING:
+            self.mode = MODE_ACTIVE
+            self.log('info', 'first IMU sample: rotation zero captured, control active')
+
+    def sensor_silent(self, clock_ns: int) -> bool:
+        """Sensor silent for more than ``sensor_timeout``, seen on two consecutive checks.
+
+        When this process itself was not scheduled for a while (a loaded machine), the
+        executor runs the overdue timer *before* the IMU samples that queued up meanwhile,
+        so the first check sees a silence that is really our own stall.  Those samples are
+        taken right after that callback: silence at the next check too is the sensor's.
+        Call once per check (timer tick)."""
+        if self.last_sample_rx is None:
+            return False
+        silent = (clock_ns - self.last_sample_rx) * 1e-9 > self.sensor_timeout
+        confirmed = silent and self._silence_seen
+        self._silence_seen = silent
+        return confirmed
+
+    def silence_report(self, clock_ns: int) -> str:
+        age = (clock_ns - (self.last_sample_rx or 0)) * 1e-9
+        return (f'IMU silent for more than {self.sensor_timeout:g} s (last sample {age:.3f} s ago, '
+                f'{self.bad_samples} bad samples so far)')
+
+    def check_sensor(self, clock_ns: int) -> bool:
+        """One sensor check; True when it tripped a fault now."""
+        if self.mode == MODE_ACTIVE and self.sensor_silent(clock_ns):
+            self.fault(self.silence_report(clock_ns))
+            return True
+        return False
+
+    # ------------------------------------------------------------ control
+    def tick(self, clock_ns: int) -> Optional[ControlOutput]:
+        """One period of the timer trigger: sensor check, then control with the newest
+        sample; in FAULT the safe output, before the first sample None."""
+        self.check_sensor(clock_ns)
+        if self.mode == MODE_FAULT:
+            return self.safe_output(clock_ns)
+        if self.mode != MODE_ACTIVE:
+            return None
+        return self.control(clock_ns)
+
+    def safe_output(self, t_ns: int) -> ControlOutput:
+        """0 Pa and a state with the mode, so a fault is visible every cycle."""
+        return ControlOutput(int(t_ns), 0.0, self.phi, self.phi_dot, math.nan, math.nan,
+                             (0.0,) * 9 + (self.mode,), safe=True)
+
+    def control(self, t_ns: int) -> Optional[ControlOutput]:
+        """One control cycle at ``t_ns`` with the latest sample (None unless active)."""
+        if self.mode != MODE_ACTIVE:
+            return None
+        t_ns = int(t_ns)
+        self.activate_due(t_ns)
+        phi_d, phi_d_dot, _ = self.reference.sample(t_ns * 1e-9)
+        dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
+        self.last_update_ns = t_ns
+        g = self.pid.gains
+        ff = 0.0
+        if g.feedforward_gain > 0.0 and self.feedforward is not None:
+            ff = float(self.feedforward(phi_d))
+        s = self.sigma
+        if dt > 0.0:
+            out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
+                                  measurement_rate=s * self.phi_dot, feedforward=ff)
+        else:   # first cycle (module docstring): no period yet, feed-forward only
+            out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
+        st = self.pid.state
+        return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
+            st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
+            st.output_unclamped, st.output, float(st.saturated), self.mode))
+
+
+__all__ = ['ControlLoop', 'ControlOutput', 'STATE_NAMES', 'MODE_WAITING', 'MODE_ACTIVE', 'MODE_FAULT']

@@ -1,0 +1,126 @@
+"""free_control.loop.ControlLoop: zeroing, clamp, handedness, first cycle, goals, faults."""
+import math
+
+import pytest
+
+from free_control.loop import MODE_ACTIVE, MODE_FAULT, MODE_WAITING, STATE_NAMES, ControlLoop
+from free_control.pid import PidGains
+
+S = 1_000_000_000
+MS2 = 2_000_000
+P_MAX = 10 * 6894.757293168
+
+
+def _q(phi):
+    return (math.cos(phi / 2), 0.0, 0.0, math.sin(phi / 2))
+
+
+class Log(list):
+    def __call__(self, level, msg):
+        self.append((level, msg))
+
+
+def _loop(sigma=1.0, log=None, **gains):
+    g = dict(kp=10342.0, ki=94803.0, output_max=P_MAX)
+    g.update(gains)
+    return ControlLoop(PidGains(**g), sigma, lockstep=True, log=log)
+
+
+def _run(loop, t0_ns, n, phi=0.0):
+    out = None
+    for k in range(n):
+        t = t0_ns + k * MS2
+        assert loop.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        out = loop.control(t)
+    return out
+
+
+def test_zero_captured_at_activation_and_command_clamped():
+    log = Log()
+    c = _loop(log=log)
+    assert c.mode == MODE_WAITING and c.control(S) is None      # nothing before the first sample
+    c.imu_sample(S, _q(0.3), (0.0, 0.0, 0.0), rx_ns=S)         # FREE already twisted 0.3 rad at start
+    assert c.mode == MODE_ACTIVE and c.phi == pytest.approx(0.0)
+    assert any('zero captured' in m for _, m in log)
+    c.set_setpoint(0, math.radians(90.0))
+    out = _run(c, S + MS2, 200, phi=0.3)
+    assert c.phi == pytest.approx(0.0)
+    assert 0.0 < out.pressure <= P_MAX and out.pressure == c.pid.state.output
+    assert out.phi_d == pytest.approx(math.radians(90.0)) and len(out.state) == len(STATE_NAMES)
+    assert out.state[-1] == MODE_ACTIVE
+
+
+def test_right_handed_free_is_driven_with_positive_pressure_towards_negative_rotation():
+    c = _loop(sigma=-1.0)
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)
+    c.set_setpoint(0, math.radians(-30.0))
+    c.control(S)
+    out = _run(c, S + MS2, 1)
+    assert out.pressure > 0.0 and c.pid.state.error > 0.0     # actuated coordinate: σ·(φ_d − φ) > 0
+
+
+def test_first_cycle_commands_feedforward_only_then_the_pid_runs_with_the_real_period():
+    c = ControlLoop(PidGains(kp=1000.0, ki=500.0, output_max=P_MAX, feedforward_gain=0.5), 1.0,
+                    feedforward=lambda phi_d: 40000.0 * phi_d, lockstep=True)
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)
+    c.set_setpoint(0, 0.2)
+    first = c.control(S)
+    assert first.pressure == pytest.approx(0.5 * 40000.0 * 0.2) and c.pid.updates == 0
+    c.imu_sample(S + 3 * MS2, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S + 3 * MS2)
+    second = c.control(S + 3 * MS2)
+    assert c.pid.updates == 1 and c.pid.state.dt == pytest.approx(3 * MS2 * 1e-9)
+    assert second.pressure == pytest.approx(1000.0 * 0.2 + 500.0 * 0.2 * 0.006 + 4000.0)
+
+
+def test_pending_goal_starts_at_its_stamp_and_a_zero_time_point_is_a_step():
+    c = _loop()
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)
+    c.add_trajectory(2 * S, [(1.0, 0.5)], clock_ns=0)           # cubic over 1 s from t = 2 s
+    c.add_trajectory(4 * S, [(0.0, -0.1)], clock_ns=0)          # step at t = 4 s
+    assert len(c.pending) == 2 and c.control(S).phi_d == 0.0
+    mid = c.control(2 * S + S // 2)
+    assert mid.phi_d == pytest.approx(0.25) and mid.phi_d_dot == pytest.approx(0.75)
+    assert c.control(3 * S).phi_d == pytest.approx(0.5) and len(c.pending) == 1
+    assert c.control(4 * S).phi_d == pytest.approx(-0.1) and not c.pending
+
+
+def test_goal_due_now_uses_the_sample_time_in_lockstep():
+    c = _loop()
+    c.imu_sample(7 * S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=0)
+    c.add_trajectory(0, [(0.0, 0.3)], clock_ns=123)             # start 0: now = the sample stamp
+    assert c.reference.command_time == pytest.approx(7.0) and c.control(7 * S).phi_d == pytest.approx(0.3)
+
+
+def test_bad_goal_and_bad_setpoint_are_refused_and_logged():
+    log = Log()
+    c = _loop(log=log)
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)
+    c.add_trajectory(0, [(1.0, 0.2), (0.5, 0.4)], clock_ns=S)   # times must increase
+    assert not c.set_setpoint(S, float('nan'))
+    assert c.control(S).phi_d == 0.0
+    assert [lvl for lvl, _ in log].count('error') == 1 and any('non-finite' in m for _, m in log)
+
+
+def test_disable_faults_and_enable_restarts_with_a_first_cycle():
+    c = _loop()
+    _run(c, S, 10)
+    c.fault('disabled by request')
+    assert c.mode == MODE_FAULT and c.control(S + 20 * MS2) is None
+    assert c.safe_output(0).pressure == 0.0 and c.faults == 1
+    c.enable()
+    assert c.mode == MODE_ACTIVE and c.last_update_ns is None
+
+
+def test_sigma_must_be_a_sign():
+    with pytest.raises(ValueError, match='sigma'):
+        ControlLoop(PidGains(kp=1.0), 0.5)
+
+
+def test_rotation_samples_are_zeroed_like_imu_samples():
+    a, b = _loop(), _loop()
+    a.imu_sample(S, _q(0.2), (0.0, 0.0, 0.1), rx_ns=S)
+    b.rotation_sample(S, 0.2, 0.1)
+    a.imu_sample(S + MS2, _q(0.25), (0.0, 0.0, 0.1), rx_ns=S + MS2)
+    b.rotation_sample(S + MS2, 0.25, 0.1)
+    assert a.phi == pytest.approx(b.phi, abs=1e-12) and a.phi == pytest.approx(0.05)
+    assert a.phi_dot == b.phi_dot == pytest.approx(0.1)
