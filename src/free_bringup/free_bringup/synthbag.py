@@ -194,41 +194,38 @@ def simulate_closed_loop(params='thesis_sec6_2_40deg', setpoints_deg=(50.0, 20.0
                          kind: str = 'steps', move_time: float = 1.5, kp: float = 10342.0, ki: float = 94803.0,
                          kd: float = 0.0, rate: float = 500.0, regulator: str = 'enfield_tr',
                          p_max: float = 10 * PSI, duration: float | None = None) -> dict:
-    """Offline lockstep-like run (no ROS): free_sim model + regulator, free_control PID.
+    """Offline lockstep-like run (no ROS): free_sim model + regulator, free_control's
+    ControlLoop (the controller node's runtime: same first cycle, goals and σ).
 
     Same sample order as the simulator node: at t_k the sensors are read, the controller
-    computes pressure_cmd(t_k), then regulator and model advance one period.  Returns
-    arrays t, p_cmd, p, phi, phi_dot, s, s_dot, ref, ref_rate (SI)."""
-    from free_control.pid import PidController, PidGains
+    computes pressure_cmd(t_k), then regulator and model advance one period.  Each set-point
+    is a goal stamped with its start (a step, or a cubic of ``move_time``), as the
+    experiment runner sends them.  Returns arrays t, p_cmd, p, phi, phi_dot, s, s_dot, ref,
+    ref_rate (SI)."""
+    from free_control.loop import ControlLoop
+    from free_control.pid import PidGains
     from free_sim.model import FreeModel, FreeParams, load_parameter_set
     from free_sim.regulator import RegulatorModel
     fp = params if isinstance(params, FreeParams) else load_parameter_set(params)
-    sign = fp.handedness
     model = FreeModel(fp)
     reg = RegulatorModel.from_profile(regulator)
-    pid = PidController(PidGains(kp=kp, ki=ki, kd=kd, output_max=p_max))
+    loop = ControlLoop(PidGains(kp=kp, ki=ki, kd=kd, output_max=p_max), fp.handedness, lockstep=True)
     sp = [math.radians(x) for x in setpoints_deg]
+    for i, target in enumerate(sp):
+        loop.add_trajectory(int(round(i * hold * 1e9)), [(0.0 if kind == 'steps' else move_time, target)], 0)
     duration = hold * len(sp) if duration is None else duration
-    dt = 1.0 / rate
+    dt_ns = int(round(1e9 / rate))
+    dt = dt_ns * 1e-9
     n = int(round(duration * rate))
     out = {k: np.empty(n) for k in ('t', 'p_cmd', 'p', 'phi', 'phi_dot', 's', 's_dot', 'ref', 'ref_rate')}
-    prev = 0.0
     for k in range(n):
-        t = k * dt
-        i = min(int(t / hold + 1e-9), len(sp) - 1)
-        if kind == 'steps':
-            r, rd = sp[i], 0.0
-        else:
-            start = sp[i - 1] if i > 0 else 0.0
-            r, rd = cubic_reference(start, sp[i], move_time, t - i * hold)
         s, phi, s_dot, phi_dot = (float(x) for x in model.state)
-        u = pid.update(sign * r, sign * phi, dt, setpoint_rate=sign * rd, measurement_rate=sign * phi_dot)
-        for key, v in (('t', t), ('p_cmd', u), ('p', reg.pressure), ('phi', phi), ('phi_dot', phi_dot),
-                       ('s', s), ('s_dot', s_dot), ('ref', r), ('ref_rate', rd)):
+        loop.rotation_sample(k * dt_ns, phi, phi_dot)
+        c = loop.control(k * dt_ns)
+        for key, v in (('t', k * dt), ('p_cmd', c.pressure), ('p', reg.pressure), ('phi', phi),
+                       ('phi_dot', phi_dot), ('s', s), ('s_dot', s_dot), ('ref', c.phi_d), ('ref_rate', c.phi_d_dot)):
             out[key][k] = v
-        model.step(reg.step(u, dt), dt)
-        prev = r
-    del prev
+        model.step(reg.step(c.pressure, dt), dt)
     return out
 
 

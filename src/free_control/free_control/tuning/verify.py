@@ -8,9 +8,10 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from free_control.pid import PSI, PidController, PidGains
+from free_control import step_metrics
+from free_control.loop import ControlLoop
+from free_control.pid import PSI, PidGains
 from free_control.rotation import plant_sign
-from free_control.trajectory import ReferenceGenerator
 from free_control.tuning.plant import resolve_params
 
 
@@ -66,7 +67,8 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
                      band: float = math.radians(1.0), model_dt: Optional[float] = None,
                      winding_handedness: Optional[str] = None) -> NonlinearResult:
     """Closed loop of free_sim's nonlinear FreeModel (Eqs. 2.1, 2.2, 2.17, 2.18) and
-    :class:`PidController` at a fixed control period ``dt`` (pressure held between
+    the controller's own loop (:class:`free_control.loop.ControlLoop`: same first cycle,
+    goals and σ as the controller node) at a fixed control period ``dt`` (pressure held between
     updates, FreeModel's RK4 substep ``model_dt``: default min(1e-4 s, a quarter of the
     fastest plant time constant)).
 
@@ -85,14 +87,17 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError('dt must be > 0')
+    dt_ns = max(1, int(round(dt * 1e9)))       # the loop runs on integer-ns stamps, like the graph
+    dt = dt_ns * 1e-9
     sched = _schedule(setpoints, hold_time)
     t_end = sched[-1][0] + float(hold_time)
     h = min(_model_dt(p), 1e-4) if model_dt is None else float(model_dt)
     if not (math.isfinite(h) and h > 0):
         raise ValueError('model_dt must be > 0')
     model = FreeModel(p, max_substep=h)
-    pid = PidController(gains)
-    ref = ReferenceGenerator(0.0, 0.0)
+    loop = ControlLoop(gains, sigma, lockstep=True)
+    for t0, target in sched:   # each change is a goal stamped with its start, as the experiment runner sends
+        loop.add_trajectory(int(round(t0 * 1e9)), [(float(trajectory_time or 0.0), target)], clock_ns=0)
     n = int(round(t_end / dt))
     T = np.arange(n + 1) * dt
     PHI = np.empty(n + 1)
@@ -100,27 +105,19 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     S = np.empty(n + 1)
     PR = np.empty(n + 1)
     sat = np.zeros(n + 1, dtype=bool)
-    k_sched = 0
     diverged = None
     for k in range(n + 1):
-        t = T[k]
-        while k_sched < len(sched) and t >= sched[k_sched][0] - 1e-12:
-            if trajectory_time:
-                ref.set_trajectory(t, [(float(trajectory_time), sched[k_sched][1])])
-            else:
-                ref.set_setpoint(t, sched[k_sched][1])
-            k_sched += 1
-        r = ref.sample(t)
         st = model.state
         phi, phi_dot = float(st[1]), float(st[3])
-        u = pid.update(sigma * r.phi, sigma * phi, dt, setpoint_rate=sigma * r.phi_dot,
-                       measurement_rate=sigma * phi_dot)
-        PHI[k], REF[k], S[k], PR[k], sat[k] = phi, r.phi, float(st[0]), u, pid.state.saturated
+        loop.rotation_sample(k * dt_ns, phi, phi_dot)
+        out = loop.control(k * dt_ns)
+        u = out.pressure
+        PHI[k], REF[k], S[k], PR[k], sat[k] = phi, out.phi_d, float(st[0]), u, bool(out.state[8])
         if k < n:
             try:
                 model.step(u, dt)
             except ValueError as exc:          # ModelDomainError: rotation ran away
-                diverged = f't = {t + dt:.4g} s: {exc}'
+                diverged = f't = {T[k] + dt:.4g} s: {exc}'
                 n = k
                 break
     T, PHI, REF, S, PR, sat = T[:n + 1], PHI[:n + 1], REF[:n + 1], S[:n + 1], PR[:n + 1], sat[:n + 1]
@@ -134,18 +131,18 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
                                      math.nan, math.nan))
             continue
         start = PHI[idx[0]]
-        direction = 1.0 if target >= start else -1.0
-        over = max(0.0, float(np.max(direction * (PHI[idx] - target))))
-        err = np.abs(PHI[idx] - target)
-        outside = np.nonzero(err > band)[0]
+        delta = float(target - start)
+        if delta != 0.0:   # rad past the target in the step's direction
+            over = step_metrics.overshoot((PHI[idx] - start) / delta) / 100.0 * abs(delta)
+        else:
+            over = max(0.0, float(np.max(PHI[idx] - target)))
+        k_settled = step_metrics.settling_index(np.abs(PHI[idx] - target), band)
         if diverged is not None and (j + 1 == len(sched) or sched[j + 1][0] > T[-1]):
             settle = None                      # the run stopped inside this step
-        elif outside.size == 0:
-            settle = 0.0
-        elif outside[-1] == idx.size - 1:
+        elif k_settled is None:
             settle = None
         else:
-            settle = float(T[idx[outside[-1] + 1]] - t0)
+            settle = max(0.0, float(T[idx[k_settled]] - t0))
         steps.append(StepMetrics(float(t0), float(start), float(target), float(PHI[idx[-1]] - target),
                                  over, settle, float(np.max(PR[idx])), float(np.mean(sat[idx]))))
     return NonlinearResult(T, PHI, REF, S, PR, steps, float(band), gains, diverged)
