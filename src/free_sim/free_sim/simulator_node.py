@@ -15,6 +15,10 @@ Clock modes
     depends on wall time, so two runs give identical data and a loaded machine only
     slows the run down.  With ``start_paused`` the first sample is published when
     ``sim/run`` (std_msgs/Bool, latched) becomes true; ``duration`` stops the run.
+
+The stepping itself (wait for the command t_k, step regulator and model, produce the
+sensor outputs, /clock decimation, run/pause, duration) is :class:`free_sim.lockstep.Stepper`
+(pure Python); this node decodes commands, calls it and encodes its samples.
 """
 import dataclasses
 import math
@@ -39,7 +43,8 @@ from free_common.node_main import run_node
 from free_common.params import declare
 from free_common.units import PSI
 from free_sim.imu_model import ImuModel, ImuNoise
-from free_sim.model import FreeModel, ModelDomainError, load_parameter_set
+from free_sim.lockstep import SensorSample, Stepper
+from free_sim.model import FreeModel, load_parameter_set
 from free_sim.regulator import RegulatorModel
 
 
@@ -110,24 +115,22 @@ class SimulatorNode(Node):
         self._frame = self.imu_frame_id.encode()
         self._enc_state = JointStateEncoder(b'', [contract.JOINT_EXTENSION, contract.JOINT_ROTATION])
         self._enc_ext = JointStateEncoder(b'', [contract.JOINT_EXTENSION])
-        self.model_faults = 0
 
         self.dt_ns = int(round(1e9 / self.step_rate))
         self.dt = self.dt_ns * 1e-9
-        self.k = 0
-        self.command = 0.0
-        self.rejected_commands = 0
-        self.stale_commands = 0
+        clock_every = 1
+        if self.clock_mode == 'lockstep' and self.clock_period > 0:
+            clock_every = max(1, int(round(self.clock_period / self.dt)))
+        self.stepper = Stepper(self.model, self.regulator, self.imu, self.dt_ns, self.p_max,
+                               clock_every=clock_every, duration_ns=int(round(self.duration * 1e9)),
+                               running=not self.start_paused, log=self._log)
         self.watchdog_trips = 0
-        self.running = not self.start_paused
-        self.finished = False
+        self._final_clock_sent = False
 
         if self.clock_mode == 'lockstep':
             self.pub_clock = self.create_publisher(
                 Clock, '/clock', contract.CLOCK_QOS)
-            self.waiting_for = None
             self.wait_started = None
-            self.clock_every = max(1, int(round(self.clock_period / self.dt))) if self.clock_period > 0 else 1
             self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
             self.loop.start_on_messages(self._cmd_sub, self._on_command)
         else:
@@ -144,9 +147,28 @@ class SimulatorNode(Node):
             f'regulator {self.regulator_profile!r}' + (' (paused until sim/run)' if not self.running else ''))
         if self.clock_mode == 'lockstep':
             if self.running:
-                self._publish_sample()
+                self._publish_sample(self.stepper.sample())
             else:  # give sim-time nodes a defined time while paused
                 self.pub_clock.publish(encode_clock(0, 0))
+
+    # ---------------------------------------------------------------- the stepper's state
+    k = property(lambda self: self.stepper.k)
+    command = property(lambda self: self.stepper.command_pa)
+    running = property(lambda self: self.stepper.running)
+    finished = property(lambda self: self.stepper.finished)
+    waiting_for = property(lambda self: self.stepper.waiting_for)
+    rejected_commands = property(lambda self: self.stepper.rejected_commands)
+    stale_commands = property(lambda self: self.stepper.stale_commands)
+    model_faults = property(lambda self: self.stepper.model_faults)
+
+    def _log(self, level: str, msg: str):
+        logger = self.get_logger()
+        if level == 'warn':
+            logger.warn(msg, throttle_duration_sec=1.0)
+        elif level == 'error':
+            logger.error(msg, throttle_duration_sec=1.0)
+        else:
+            logger.info(msg)
 
     # ---------------------------------------------------------------- common
     def _on_run(self, msg: Bool):
@@ -154,106 +176,65 @@ class SimulatorNode(Node):
             self._set_running(msg)
 
     def _set_running(self, msg: Bool):
-        if msg.data and not self.running:
-            self.running = True
-            self.get_logger().info('sim/run: starting')
-            if self.clock_mode == 'lockstep':
-                self._publish_sample()
-        elif not msg.data:
-            self.running = False
-
-    def _accept_command(self, p: float):
-        if not math.isfinite(p):
-            self.rejected_commands += 1
-            self.get_logger().warn(f'non-finite pressure_cmd rejected ({self.rejected_commands} so far)',
-                                   throttle_duration_sec=1.0)
-            return False
-        self.command = min(max(p, 0.0), self.p_max)
-        return True
-
-    def _publish_sample(self):
-        t_ns = self.k * self.dt_ns
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        if self.k % self.clock_every == 0:
-            self.pub_clock.publish(encode_clock(sec, nsec))
-        self._publish_sensors(sec, nsec, imu=True)
         if self.clock_mode == 'lockstep':
-            self.waiting_for = t_ns
-            self.wait_started = self.get_clock().now()
+            first = self.stepper.set_running(bool(msg.data))
+            if first is not None:
+                self._publish_sample(first)
+        elif msg.data and not self.stepper.running:
+            self.stepper.running = True
+            self.get_logger().info('sim/run: starting')
+        elif not msg.data:
+            self.stepper.running = False
 
-    def _publish_sensors(self, sec: int, nsec: int, imu: bool):
-        s, phi, s_dot, phi_dot = (float(x) for x in self.model.state)
-        if imu:  # first: in lockstep the controller's reply (the critical path) starts from it
-            s_dd, phi_dd = self.model.last_accelerations
-            x = self.imu.measure(phi, phi_dot, s_dd, phi_dd, self.dt if self.clock_mode == 'lockstep'
-                                 else self.dt * self.imu_every)
-            w, qx, qy, qz = x.orientation
+    def _publish_sample(self, x: SensorSample):
+        sec, nsec = divmod(x.t_ns, 1_000_000_000)
+        if x.clock:
+            self.pub_clock.publish(encode_clock(sec, nsec))
+        self._publish_sensors(sec, nsec, x)
+        self.wait_started = self.get_clock().now()
+
+    def _publish_sensors(self, sec: int, nsec: int, x: SensorSample):
+        if x.imu is not None:  # first: in lockstep the controller's reply (the critical path) starts from it
+            m = x.imu
+            w, qx, qy, qz = m.orientation
             self.pub_imu.publish(encode_imu(
-                sec, nsec, self._frame, (qx, qy, qz, w), x.orientation_covariance, x.angular_velocity,
-                x.angular_velocity_covariance, x.linear_acceleration, x.linear_acceleration_covariance))
-        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', self.regulator.pressure))
+                sec, nsec, self._frame, (qx, qy, qz, w), m.orientation_covariance, m.angular_velocity,
+                m.angular_velocity_covariance, m.linear_acceleration, m.linear_acceleration_covariance))
+        self.pub_pressure.publish(encode_fluid_pressure(sec, nsec, b'regulator', x.pressure))
         # effort carries radius r (m) and fiber angle γ (rad) of Eqs. (2.1)/(2.2)
         self.pub_state.publish(self._enc_state.encode(
-            sec, nsec, (s, phi), (s_dot, phi_dot), (self.model.current_radius, self.model.current_fiber_angle)))
-        self.pub_ext.publish(self._enc_ext.encode(sec, nsec, (s,), (s_dot,)))
-
-    def _advance(self):
-        p = self.regulator.step(self.command, self.dt)
-        try:
-            self.model.step(p, self.dt)
-        except ModelDomainError as exc:
-            # the lumped model has no equilibrium here (fibres unwinding, thesis Eq. 2.2
-            # singularity): behave like a burst FREE — vent, keep the node and the recording.
-            self.model_faults += 1
-            self.get_logger().error(f'FREE model left its domain at {p:.0f} Pa: {exc}; venting',
-                                    throttle_duration_sec=1.0)
-            self.regulator.reset(0.0)
-            self.command = 0.0
-            self.model.reset(state=[self.model.state[0], self.model.state[1], 0.0, 0.0], time=self.model.time)
-        self.k += 1
-
-    def _done(self) -> bool:
-        if self.duration > 0 and self.k * self.dt_ns >= int(round(self.duration * 1e9)):
-            if not self.finished:
-                self.finished = True
-                self.get_logger().info(f'duration {self.duration:g} s reached after {self.k} steps')
-            return True
-        return False
+            sec, nsec, (x.s, x.phi), (x.s_dot, x.phi_dot), (x.radius, x.fiber_angle)))
+        self.pub_ext.publish(self._enc_ext.encode(sec, nsec, (x.s,), (x.s_dot,)))
 
     # ---------------------------------------------------------------- lockstep
     def _on_command(self, raw: bytes):
         try:
             sec, nsec, p = decode_fluid_pressure(raw)
         except CdrError as exc:
-            self.rejected_commands += 1
+            self.stepper.rejected_commands += 1
             self.get_logger().warn(f'malformed pressure_cmd dropped: {exc}', throttle_duration_sec=1.0)
             return
         if self.clock_mode != 'lockstep':
-            if self._accept_command(p):
+            if self.stepper.accept(p):
                 self.last_command_time = self.get_clock().now()
             return
-        if self.waiting_for is None or not self.running:
-            return
-        if sec * 1_000_000_000 + nsec != self.waiting_for:
-            self.stale_commands += 1
-            return
-        self._accept_command(p)  # a rejected (NaN) command keeps the previous one
-        self.waiting_for = None
-        self._advance()
-        if self._done():  # final /clock = end time, so sim-time listeners see the end
-            self.pub_clock.publish(encode_clock(*divmod(self.k * self.dt_ns, 1_000_000_000)))
-            return
-        self._publish_sample()
+        nxt = self.stepper.command(sec * 1_000_000_000 + nsec, p)
+        if nxt is not None:
+            self._publish_sample(nxt)
+        elif self.stepper.finished and self.stepper.waiting_for is None and not self._final_clock_sent:
+            # final /clock = end time, so sim-time listeners see the end
+            self._final_clock_sent = True
+            self.pub_clock.publish(encode_clock(*divmod(self.stepper.t_ns, 1_000_000_000)))
 
     def _lockstep_watch(self):
         with self.loop.lock:
-            waiting_for, wait_started = self.waiting_for, self.wait_started
+            waiting_for, wait_started = self.stepper.waiting_for, self.wait_started
         if waiting_for is None or wait_started is None:
             return
         late = (self.get_clock().now() - wait_started).nanoseconds * 1e-9
         if late > self.lockstep_warn_after:
             self.get_logger().warn(
-                f'lockstep: no pressure_cmd for t={self.waiting_for * 1e-9:.3f} s after {late:.1f} s wall '
+                f'lockstep: no pressure_cmd for t={waiting_for * 1e-9:.3f} s after {late:.1f} s wall '
                 '(is the controller running in trigger:=sample mode?)', throttle_duration_sec=5.0)
 
     # ---------------------------------------------------------------- realtime
@@ -264,13 +245,13 @@ class SimulatorNode(Node):
         self._realtime_tick()
 
     def _realtime_tick(self):
-        if not self.running or self._done():
+        if not self.stepper.running or self.stepper.done():
             self.rt_origin_ns = None
             return
         now = self.get_clock().now()
-        if self.command_timeout > 0 and self.last_command_time is not None and self.command > 0.0:
+        if self.command_timeout > 0 and self.last_command_time is not None and self.stepper.command_pa > 0.0:
             if (now - self.last_command_time).nanoseconds * 1e-9 > self.command_timeout:
-                self.command = 0.0
+                self.stepper.command_pa = 0.0
                 self.watchdog_trips += 1
                 self.get_logger().warn('command watchdog: no pressure_cmd, venting to 0 Pa')
         # the physics follows the wall clock: a late tick (loaded machine) integrates the
@@ -286,11 +267,12 @@ class SimulatorNode(Node):
             steps = 1
         k_before = self.k
         for _ in range(max(1, steps)):
-            self._advance()
+            self.stepper.advance()
         if steps > 1:
             self.catch_ups += 1
         sec, nsec = divmod(now_ns, 1_000_000_000)
-        self._publish_sensors(sec, nsec, imu=(self.k // self.imu_every != k_before // self.imu_every))
+        imu = self.k // self.imu_every != k_before // self.imu_every
+        self._publish_sensors(sec, nsec, self.stepper.measure(imu=imu, imu_dt=self.dt * self.imu_every))
 
     def on_exit(self):
         """Process exit (free_common.node_main): stop the loop before the publishers are flushed."""
