@@ -2,10 +2,10 @@
 graph (simulator + controller + recorder processes over DDS, experiment machinery, report
 from the bag), next to free_control's in-process check (verify_nonlinear).
 
-With the ideal stand-ins (exact IMU, regulator without lag) both loops are the same
-sampled system up to the controller node's first sample (it has no dt yet and commands
-0 Pa, i.e. the graph runs one sample behind), so their metrics must agree to about a
-sample; with the default stand-ins (bno055, enfield_tr) they legitimately differ.
+With the ideal stand-ins (exact IMU, regulator without lag) both run the same loop
+(free_control.loop.ControlLoop, same first cycle), so their metrics must agree to about a
+sample (the bag's metrics are sampled at the recorded stamps); with the default stand-ins
+(bno055, enfield_tr) they legitimately differ.
 """
 import json
 import math
