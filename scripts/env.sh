@@ -74,6 +74,9 @@ _free_build() {
     return 0
   fi
   _free_log "colcon build (ros2_ws)"
+  # a clean build: colcon never removes a module that was moved or deleted in src/, and a
+  # stale copy in install/ would hide a broken import (5 ament_python packages: ~15 s)
+  rm -rf "$ws/build" "$ws/install"
   if ! (cd "$ws" && colcon build --event-handlers console_cohesion- status- summary- >"$ws/colcon-build.log" 2>&1); then
     cat "$ws/colcon-build.log" >&2
     _free_log "colcon build failed (log: ros2_ws/colcon-build.log)"; return 1

@@ -23,7 +23,7 @@ Why it is fast (vs. ``rosbags`` Reader + ``typestore.deserialize_cdr`` per messa
 Damaged bags (killed recorder, truncated or corrupt file, missing ``metadata.yaml``) are
 read as far as they go: the result carries ``warnings`` and ``truncated=True``; a bag with
 nothing readable raises :class:`BagError` with a clear message (never a traceback).
-``./free recover`` (free_bringup.bagtools) rewrites such a bag into a valid one.
+``./free recover`` (free_bringup.bag.tools) rewrites such a bag into a valid one.
 
 Column names: a struct path joined by dots (``fluid_pressure``, ``orientation.x``,
 ``orientation_covariance`` (n×9)); for sensor_msgs/JointState one column per joint name:
