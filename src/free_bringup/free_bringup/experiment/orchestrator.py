@@ -55,10 +55,19 @@ class Orchestrator:
         if not names:
             return
 
+        self.driver_commands = {}   # '<driver fq name>: channel <i>' -> commands the driver took
+
         def _on_diag(arr):
             for st in arr.status:
                 if st.name in names and st.level == DiagnosticStatus.ERROR and self.driver_error is None:
                     self.driver_error = f'{st.name}: {st.message}'
+                if ': channel ' in st.name and st.name.split(': channel ')[0] + ': driver' in names:
+                    for kv in st.values:
+                        if kv.key == 'commands':
+                            try:
+                                self.driver_commands[st.name] = int(kv.value)
+                            except ValueError:
+                                pass
         self.node.create_subscription(DiagnosticArray, '/diagnostics', _on_diag,
                                       QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -176,6 +185,27 @@ class Orchestrator:
         finally:
             for sub in subs:
                 self.node.destroy_subscription(sub)
+
+    def wait_commands_reach_driver(self, channel_status: str, runner: GraphRunner, timeout: float):
+        """Wait until the regulator driver's diagnostics show commands arriving on the channel
+        (``<driver>: channel <i>``, its ``commands`` counter rising).  Seeing the driver's
+        subscription in the graph is not enough: on a loaded machine the controller's writer
+        can match it seconds later, and a set-point sent before that would wind the integrator
+        up against a vented regulator (measured: 2.5 s of 10 psi commands lost, then a runaway)."""
+        deadline = time.monotonic() + timeout
+        first = None
+        while time.monotonic() < deadline:
+            self.check(runner)
+            n = self.driver_commands.get(channel_status)
+            if n is not None:
+                if first is None:
+                    first = n
+                elif n > first:
+                    return
+            self.spin(0.1)
+        raise ExperimentError(f'the regulator driver took no pressure_cmd within {timeout:.0f} s '
+                              f'({channel_status}: {self.driver_commands.get(channel_status)} commands); '
+                              f'see the controller and regulator logs in {runner.log_dir}')
 
     def start_sim(self):
         from std_msgs.msg import Bool

@@ -82,6 +82,10 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
             from sensor_msgs.msg import FluidPressure, Imu
             orch.wait_streaming([(f'{ns}/imu/data', Imu), (f'{ns}/pressure', FluidPressure)], runner,
                                 timeout=30.0)
+            # the controller publishes 0 Pa while idle: wait until those reach the driver
+            for reg in (s for s in specs if s.executable == 'regulator_driver' and not exp.open_loop):
+                orch.wait_commands_reach_driver(f'{reg.fq_name}: channel {int(cfg.get("channel", 0))}',
+                                                runner, timeout=30.0)
         if lockstep:
             t0_ns = 0
         else:
