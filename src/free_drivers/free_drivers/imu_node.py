@@ -2,7 +2,9 @@
 
 A reader thread owns the serial port: open (with back-off) → ``session.on_connect`` (the
 device's init handshake) → ``session.poll`` → samples, each stamped with the node clock
-*at reception* and published as ``sensor_msgs/Imu`` on ``imu/data`` (REP 145:
+at the sample's own ``host_time`` (the device clock mapped onto the host clock, or the
+time of the request that fetched it; reception time only when the session gives none)
+and published as ``sensor_msgs/Imu`` on ``imu/data`` (REP 145:
 ``frame_id`` parameter; covariances from parameters; −1 in element 0 of a field the
 device does not report).  Unplugged → the link logs once, nothing is published, the port
 is reopened with exponential back-off and the session re-initialised; partial input from
@@ -15,16 +17,22 @@ Parameters common to all IMU nodes: ``port``, ``baudrate``, ``frame_id``,
 sensor_msgs/Imu), ``reconnect_min``/``reconnect_max`` (s), ``data_timeout`` (s without a
 sample before diagnostics warn), ``reopen_after`` (s without a sample before the port is
 reopened; 0 = never), ``gyro_bias_duration`` (s at rest at start-up; 0 = off),
-``gyro_bias_max_std`` (rad/s), ``drift_axis`` ('' or x|y|z: also remove a constant
+``gyro_bias_max_std`` (rad/s), ``gyro_bias_max`` (rad/s, datasheet zero-rate offset),
+``rest_accel_max_std`` (m/s²), ``gyro_bias`` (rad/s, used until a window is accepted;
+a refused window keeps the previous bias; a new window runs after every reconnect),
+``relative_yaw_variance`` (rad², z-z orientation covariance when the device's heading
+is relative, e.g. no magnetometer; diagnostics ``heading`` says which), ``drift_axis`` ('' or x|y|z: also remove a constant
 orientation drift about that world axis), ``diagnostics_period`` (s).
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import Imu
 
 from free_common import contract
@@ -41,16 +49,20 @@ from free_common.diagnostics import (
 )
 from free_common.params import ParamHelper
 
-from .gyro_bias import RestCalibrator
+from .gyro_bias import DEFAULT_MAX_BIAS, RestCalibrator
 from .imu_types import axis_vector
 from .serial_link import SerialLink
 
 UNREPORTED = [-1.0] + [0.0] * 8
+# Yaw variance of a relative heading: uniform over (-π, π] → π²/3.  REP 145 leaves "no
+# absolute yaw" to the covariance; the diagnostics say it in words (``heading``).
+RELATIVE_YAW_VARIANCE = math.pi ** 2 / 3.0
 
 
 class SerialImuNode(Node):
     device = 'imu'
     default_port = '/dev/ttyUSB0'
+    zero_rate_offset_max = DEFAULT_MAX_BIAS    # rad/s, per device (datasheet), see gyro_bias
 
     def __init__(self, node_name: str, **kwargs):
         super().__init__(node_name, **kwargs)
@@ -78,6 +90,19 @@ class SerialImuNode(Node):
                    '(0: off; nothing is published meanwhile)', lo=0.0, hi=120.0, frozen=True)
         bias_std = d('gyro_bias_max_std', 0.02, 'largest gyro σ accepted as "at rest", rad/s',
                      lo=1e-5, hi=1.0, frozen=True)
+        bias_max = d('gyro_bias_max', float(self.zero_rate_offset_max),
+                     'largest |bias| accepted, rad/s (datasheet zero-rate offset; larger = rotating)',
+                     lo=1e-4, hi=1.0, frozen=True)
+        acc_std = d('rest_accel_max_std', 0.2, 'largest accel σ accepted as "at rest", m/s²',
+                    lo=1e-4, hi=10.0, frozen=True)
+        bias0 = list(d('gyro_bias', [0.0, 0.0, 0.0], 'gyro bias subtracted until a rest window is '
+                       'accepted (kept when one is refused), rad/s', frozen=True))
+        if len(bias0) != 3:
+            raise ValueError(f'gyro_bias needs 3 values, got {len(bias0)}')
+        self.relative_yaw_variance = d('relative_yaw_variance', RELATIVE_YAW_VARIANCE,
+                                       'orientation_covariance z-z element published when the '
+                                       'device heading is relative (no magnetometer), rad²',
+                                       lo=0.0, hi=1e6, frozen=True)
         drift = d('drift_axis', '', "also remove a constant orientation drift about this world axis "
                   "('' off, x, y, z)", choices=['', 'x', 'y', 'z'], frozen=True)
         diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.1, hi=60.0)
@@ -85,7 +110,9 @@ class SerialImuNode(Node):
         self.session = self.make_session(P)
         self.link = SerialLink(self.port, self.baudrate, backoff_min=rmin, backoff_max=max(rmin, rmax),
                                logger=self.dlog)
-        self.calib = RestCalibrator(bias_t, bias_std, axis_vector(drift) if drift else None)
+        self.calib = RestCalibrator(bias_t, bias_std, axis_vector(drift) if drift else None,
+                                    max_bias=bias_max, max_accel_std=acc_std,
+                                    initial_bias=tuple(float(b) for b in bias0))
         self.pub = self.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
         self.create_extra_publishers()
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
@@ -146,6 +173,8 @@ class SerialImuNode(Node):
                     self.link.fail(str(exc), log=False)
                 return
             self._connected_at = time.monotonic()
+            if self.link.reconnects and self.calib.duration > 0:
+                self.calib.reset()       # new rest window; a refused one keeps the old bias
             self._healthy = False
             self._stale_logged = False
         samples = self.session.poll(self.link)
@@ -153,19 +182,23 @@ class SerialImuNode(Node):
         if not samples:
             self._check_stale(tm)
             return
-        stamp = self.get_clock().now().to_msg()
+        now_ns = self.get_clock().now().nanoseconds
         if not self._healthy:
             self._healthy = True
             self.link.mark_healthy()
         self._last_sample = tm
         self._stale_logged = False
         for s in samples:
+            # the session's host time of the sample (device clock mapped to the host, or
+            # the request time); reception time only when the session has none
+            t_s = s.host_time if s.host_time is not None else tm
+            stamp = Time(nanoseconds=now_ns - int(round((tm - t_s) * 1e9))).to_msg()
             if self.calib.active:
-                if self.calib.add(tm, s):
+                if self.calib.add(t_s, s):
                     lvl = 'info' if self.calib.ok else 'warning'
                     getattr(self.get_logger(), lvl)(f'rest calibration: {self.calib.status()}')
                 continue
-            s = self.calib.apply(tm, s)
+            s = self.calib.apply(t_s, s)
             self.pub.publish(self._to_msg(s, stamp))
             self.publish_extras(s, stamp)
             self.rate.tick()
@@ -189,7 +222,11 @@ class SerialImuNode(Node):
             w, x, y, z = s.orientation
             m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z = \
                 float(w), float(x), float(y), float(z)
-            m.orientation_covariance = self.cov['orientation']
+            cov = self.cov['orientation']
+            if getattr(self.session, 'relative_heading', False):
+                cov = list(cov)
+                cov[8] = max(cov[8], self.relative_yaw_variance)
+            m.orientation_covariance = cov
         else:
             m.orientation_covariance = UNREPORTED
         if s.angular_velocity is not None:
@@ -218,6 +255,9 @@ class SerialImuNode(Node):
         vals.update({'init_failures': self.init_failures, 'last_init_error': self.last_init_error,
                      'driver_errors': self.poll_errors})
         vals.update(self.calib.status())
+        heading = getattr(self.session, 'heading_reference', None)
+        if heading:
+            vals['heading'] = heading
         try:
             vals.update(self.session.status())
         except Exception as exc:  # noqa: BLE001

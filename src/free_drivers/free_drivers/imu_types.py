@@ -21,6 +21,7 @@ class ImuSample:
     angular_velocity: Optional[Vec3] = None     # rad/s, sensor frame
     linear_acceleration: Optional[Vec3] = None  # m/s², sensor frame, gravity included
     device_time: Optional[float] = None         # s, the device's own clock if it sends one
+    host_time: Optional[float] = None           # s, time.monotonic() the sample was taken at
     extras: dict = field(default_factory=dict)  # device-specific values (e.g. setpoint)
 
 

@@ -24,6 +24,7 @@ from typing import Optional
 from free_common.units import DEG, STANDARD_GRAVITY
 
 from .counters import DropCounter
+from .device_clock import DeviceClock
 from .imu_types import ImuSample, quat_norm
 
 DATA_START, DATA_END = 0x01, 0x04
@@ -197,9 +198,18 @@ class Vmu931Session:
     A sample combines the latest quaternion with the latest gyro and accel frames whose
     device time is within ``pair_window`` ms of it (otherwise that field is unreported).
     Without the quaternion stream the sample is emitted on gyro frames.  ``max_rate``
-    decimates the 1 kHz device rate for publishing, by device time (counted as
-    ``decimated``, not a drop).
+    decimates the device rate (1 kHz, or 200 Hz in low-rate mode — the status frame's
+    low-rate byte) for publishing, on a fixed grid of device time: at most ``max_rate``
+    samples per second, evenly spaced (1 kHz → 200 Hz keeps every 5th frame), counted
+    as ``decimated`` (not a drop).  A repeated device timestamp is a ``duplicate``.
+
+    ``streams_configured`` is reported only when the status frame matches the wanted
+    streams **and** the frames that then arrive (over ``VERIFY_MS`` of device time) are
+    exactly those streams; a mismatch is logged once.  Stamps come from the device's
+    millisecond timestamps mapped to the host clock (:class:`DeviceClock`).
     """
+
+    VERIFY_MS = 200
 
     default_baud = 115200
 
@@ -221,9 +231,16 @@ class Vmu931Session:
         self.decimated = 0
         self.texts = 0
         self.last_text = ''
-        self.config_ok = False
+        self.config_ok = False        # the status frame says the wanted streams are on
+        self.frames_ok = False        # ... and the arriving frames agree
+        self.duplicates = 0
+        self.device_clock = DeviceClock()
         self._last = {}
-        self._last_emit = None
+        self._next_emit = None
+        self._last_trigger_t = None
+        self._seen = 0
+        self._seen_from = None
+        self._verify_logged = False
 
     # ---- configuration
     def _send(self, link, char: str) -> None:
@@ -247,8 +264,14 @@ class Vmu931Session:
     def on_connect(self, link) -> None:
         self.parser.reset()
         self._last.clear()
-        self._last_emit = None
+        self._next_emit = None
+        self._last_trigger_t = None
         self.config_ok = False
+        self.frames_ok = False
+        self._seen = 0
+        self._seen_from = None
+        self._verify_logged = False
+        self.device_clock.reset()
         st = self.request_status(link)
         if st is None:
             raise VmuConfigError('VMU931 sent no status frame (is this a VMU931?)')
@@ -278,9 +301,32 @@ class Vmu931Session:
         data = link.read()
         if not data:
             return []
-        return self.feed(data)
+        return self.feed(data, self.clock())
 
-    def feed(self, data: bytes) -> list:
+    def _verify(self, kind: str, t_ms: int) -> None:
+        if self.frames_ok or self._verify_logged:
+            return
+        bit = STREAM_NAMES.get({'a': 'accel', 'g': 'gyro', 'q': 'quat', 'c': 'mag', 'e': 'euler',
+                                'h': 'heading'}.get(kind, ''), 0)
+        if self._seen_from is None:
+            self._seen_from = t_ms
+        self._seen |= bit
+        if (t_ms - self._seen_from) % 2**32 < self.VERIFY_MS:
+            return
+        if self._seen == self.wanted and self.config_ok:
+            self.frames_ok = True
+            return
+        self._verify_logged = True
+        names = VmuStatus(0, 0, 0, self._seen).as_dict()['streams']
+        want = VmuStatus(0, 0, 0, self.wanted).as_dict()['streams']
+        said = VmuStatus(0, 0, 0, self.status_info.streams).as_dict()['streams'] \
+            if self.status_info is not None else 'nothing'
+        if self.logger is not None:
+            self.logger.warning(f'VMU931 frames arriving are {names}, wanted {want} (status frame said '
+                                f'{said}): streams not configured — check the device / reconnect')
+
+    def feed(self, data: bytes, rx_time: float | None = None) -> list:
+        rx = self.clock() if rx_time is None else rx_time
         out = []
         quat_streamed = bool(self.status_info is None or self.status_info.streams & STREAM_QUAT) \
             and bool(self.wanted & STREAM_QUAT)
@@ -292,19 +338,40 @@ class Vmu931Session:
                 self.status_info = val
                 continue
             self._last[kind] = val
+            self._verify(kind, val[0])
             trigger = 'q' if quat_streamed else 'g'
             if kind != trigger:
                 continue
             t_ms = val[0]
-            since = (t_ms - self._last_emit) % 2**32 if self._last_emit is not None else None
-            if since is not None and since < 0.8 * self.min_interval * 1000.0:   # 20 % jitter slack
+            if self._last_trigger_t is not None and t_ms == self._last_trigger_t:
+                self.duplicates += 1
+                continue
+            self._last_trigger_t = t_ms
+            host_t = self.device_clock.host_time(t_ms * 1e-3, rx)
+            if not self._due(t_ms):
                 self.decimated += 1
                 continue
             sample = self._sample(t_ms, need_orientation=trigger == 'q')
             if sample is not None:
-                self._last_emit = t_ms
+                sample.host_time = host_t
                 out.append(sample)
         return out
+
+    def _due(self, t_ms: int) -> bool:
+        """Fixed decimation grid in device time: at most ``max_rate`` per second, evenly."""
+        step = self.min_interval * 1000.0
+        if step <= 0.0:
+            return True
+        if self._next_emit is None:
+            self._next_emit = float(t_ms) + step
+            return True
+        ahead = ((t_ms - self._next_emit + 2**31) % 2**32) - 2**31      # ms, wrap-safe
+        if ahead < -1e-6:
+            return False
+        # next slot on the grid; after a gap (lost frames, reconnect) restart from here
+        self._next_emit = (self._next_emit + step) if ahead < step else float(t_ms) + step
+        self._next_emit %= 2**32
+        return True
 
     def _fresh(self, kind, t_ms):
         v = self._last.get(kind)
@@ -334,7 +401,9 @@ class Vmu931Session:
         return s
 
     def status(self) -> dict:
-        d = {'streams_configured': self.config_ok, 'decimated': self.decimated,
+        d = {'streams_configured': self.config_ok and self.frames_ok,
+             'status_streams_ok': self.config_ok, 'decimated': self.decimated,
+             'duplicates': self.duplicates, 'device_clock_resets': self.device_clock.resets,
              'device_texts': self.texts, 'last_device_text': self.last_text}
         if self.status_info is not None:
             d.update({f'device_{k}': v for k, v in self.status_info.as_dict().items()})

@@ -14,7 +14,7 @@ a process (see :mod:`free_drivers.emulators.cli`).
 from .arduino import ArduinoEmulator
 from .base import DeviceEmulator
 from .bno055 import Bno055Emulator
-from .motion import FollowMotion, SineMotion, StaticMotion
+from .motion import ConstantRateMotion, FollowMotion, SineMotion, StaticMotion
 from .pty_port import PtyPort
 from .razor import RazorEmulator
 from .vmu931 import Vmu931Emulator
@@ -23,4 +23,4 @@ EMULATORS = {'razor': RazorEmulator, 'bno055': Bno055Emulator, 'vmu931': Vmu931E
              'arduino': ArduinoEmulator}
 
 __all__ = ['PtyPort', 'DeviceEmulator', 'RazorEmulator', 'Bno055Emulator', 'Vmu931Emulator',
-           'ArduinoEmulator', 'StaticMotion', 'SineMotion', 'FollowMotion', 'EMULATORS']
+           'ArduinoEmulator', 'StaticMotion', 'ConstantRateMotion', 'SineMotion', 'FollowMotion', 'EMULATORS']

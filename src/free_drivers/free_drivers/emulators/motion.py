@@ -79,3 +79,14 @@ class FollowMotion(Motion):
     def angle(self, t):
         with self._lock:
             return self._phi, self._rate
+
+
+class ConstantRateMotion(Motion):
+    """Steady rotation φ = φ0 + ω·t (e.g. a FREE turning while a rest window runs)."""
+
+    def __init__(self, rate: float, angle: float = 0.0, **kw):
+        super().__init__(**kw)
+        self.rate, self.angle0 = float(rate), float(angle)
+
+    def angle(self, t):
+        return self.angle0 + self.rate * t, self.rate

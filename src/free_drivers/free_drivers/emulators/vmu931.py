@@ -27,20 +27,38 @@ _CHAR_STREAM = {v: k for k, v in STREAM_CHARS.items()}
 
 
 class Vmu931Emulator(DeviceEmulator):
-    """Streams the enabled frames every tick (``rate``: 200 Hz "low rate" by default — a
-    1 kHz Python emulator would eat a core of this 2-core bench).  ``varX`` toggles stream X,
-    ``vars`` answers a status frame, ``vart``/``varl`` answer text frames like a self-test /
+    """STAND-IN for a Variense VMU931 (frame layout: Variense "VMU931 User Guide" §
+    "Data frames" / ``vmu_utils.h``; status byte layout and stream bits as in
+    ``hardware-facts.md``).
+
+    Output rate ``rate``: 1000 Hz (the device's default output rate; 200 Hz is its
+    "low rate", reported in the status frame's low-rate byte).  Each enabled stream
+    sends one frame per device millisecond tick, with the device's own uint32 ms
+    timestamp (restarting at 0 on power-on, i.e. on every (re)plug); the frames of a
+    1 kHz stream go out in bursts of several ms (the emulator thread ticks at ≤ 200 Hz,
+    as a USB CDC device fills bulk packets) — byte-for-byte the same stream, without a
+    1 kHz Python thread on this 2-core bench.  ``varX`` toggles stream X, ``vars``
+    answers a status frame, ``vart``/``varl`` answer text frames like a self-test /
     calibration.  Faults: 'truncate' (half a frame), 'oversize' (wrong size byte),
-    'corrupt' (wrong end byte), 'nan' (NaN payload), 'text' (a stray text frame)."""
+    'corrupt' (wrong end byte), 'nan' (NaN payload), 'text' (a stray text frame),
+    'lost_toggle' (the next stream toggle shows in the status frame but the frames do not
+    change — an injected fault for a status that disagrees with the frames actually sent,
+    not a documented vendor behaviour)."""
 
     name = 'vmu931'
+    MAX_TICK_HZ = 200.0
 
-    def __init__(self, link_path=None, rate: float = 200.0, motion=None,
+    def __init__(self, link_path=None, rate: float = 1000.0, motion=None,
                  streams: int = STREAM_ACCEL | STREAM_GYRO | STREAM_EULER, seed: int = 1):
-        super().__init__(link_path, rate, motion, seed)
+        super().__init__(link_path, min(float(rate), self.MAX_TICK_HZ), motion, seed)
+        self.output_rate = float(rate)
         self.power_on_streams = int(streams)
         self.streams = int(streams)
+        self._reported = int(streams)     # what the status frame says (differs after 'lost_toggle')
         self.low_rate = 1 if rate <= 200 else 0
+        self.sent = {}                  # frames sent per type char
+        self._tick = 0                  # device sample ticks since power-on
+        self._power_on_t = None
         self._cmd = bytearray()
         self.commands = []
         self.command_gaps = []          # s between characters of each command (≥ 1 ms needed)
@@ -48,7 +66,10 @@ class Vmu931Emulator(DeviceEmulator):
 
     def on_plug(self) -> None:
         self.streams = self.power_on_streams   # settings persist in the device; keep them
+        self._reported = self.streams
         self._cmd.clear()
+        self._tick = 0
+        self._power_on_t = None
 
     def on_input(self, data: bytes) -> bytes:
         now = time.monotonic()
@@ -71,7 +92,9 @@ class Vmu931Emulator(DeviceEmulator):
             self._last_char_t = None           # gaps are measured within a command
             self.commands.append(c)
             if c in _CHAR_STREAM:
-                self.streams ^= _CHAR_STREAM[c]
+                self._reported ^= _CHAR_STREAM[c]
+                if not self.take_fault('lost_toggle'):
+                    self.streams ^= _CHAR_STREAM[c]
                 self.power_on_streams = self.streams
             elif c == 's':
                 out += self.status()
@@ -82,11 +105,24 @@ class Vmu931Emulator(DeviceEmulator):
         return out
 
     def status(self) -> bytes:
-        return status_frame(0x07, 0x01 | 0x80, self.low_rate, self.streams)
+        return status_frame(0x07, 0x01 | 0x80, self.low_rate, self._reported)
 
     def frame(self, t: float) -> bytes:
+        if self._power_on_t is None:
+            self._power_on_t = t
+        period = 1.0 / self.output_rate
+        out = []
+        while self._tick * period <= t - self._power_on_t:      # every device tick up to now
+            dev_t = self._tick * period
+            self._tick += 1
+            out.append(self._frames_at(self._power_on_t + dev_t, int(round(dev_t * 1000))))
+            if len(out) > 200:                                   # emulator thread starved
+                self._tick = int((t - self._power_on_t) / period) + 1
+                break
+        return b''.join(out)
+
+    def _frames_at(self, t: float, ts: int) -> bytes:
         q, gyro, accel = self.motion.state(t)
-        ts = int(t * 1000)
         frames = []
         if self.streams & STREAM_ACCEL:
             frames.append(vector_frame('a', ts, [a / STANDARD_GRAVITY for a in accel]))
@@ -117,4 +153,7 @@ class Vmu931Emulator(DeviceEmulator):
             frames[0] = data_frame(kind, struct.pack('>I', ts) + struct.pack(f'>{n}f', *([math.nan] * n)))
         if self.take_fault('text'):
             frames.append(text_frame('Hello from the emulator.'))
+        for f in frames:
+            k = chr(f[2]) if f and f[0] == 0x01 and len(f) > 2 else 'other'
+            self.sent[k] = self.sent.get(k, 0) + 1
         return b''.join(frames)

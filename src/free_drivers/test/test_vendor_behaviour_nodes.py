@@ -1,0 +1,95 @@
+"""Issue 11: real-device behaviours, over the installed driver executables on a pty.
+
+Each emulator models the vendor's own firmware / datasheet behaviour (see the emulator
+docstrings for the source); each test here failed on the drivers before issue 11.
+The machine is shared and loaded: waits are on conditions with generous timeouts, and
+timing checks use the drivers' header stamps (device clock / request time), with margins.
+"""
+import math
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import Imu
+
+from free_drivers.emulators import ConstantRateMotion, StaticMotion, Vmu931Emulator
+from free_drivers.vmu931 import STREAM_ACCEL, STREAM_GYRO, STREAM_QUAT
+
+pytestmark = pytest.mark.system
+WAIT = 40.0
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _params(port, **kw):
+    return {'port': port, 'frame_id': 'cap_imu', 'reconnect_min': 0.05, 'reconnect_max': 0.4,
+            'data_timeout': 0.5, 'diagnostics_period': 0.25} | kw
+
+
+def test_rest_calibration_refuses_a_steady_rotation(spawn, probe, diag, tmp_path):
+    """A constant 20 °/s has zero gyro variance: it must not become the "bias"."""
+    link = str(tmp_path / 'ttyVMU')
+    rate = math.radians(20.0)
+    emu = Vmu931Emulator(link, motion=ConstantRateMotion(rate),
+                         streams=STREAM_ACCEL | STREAM_GYRO | STREAM_QUAT)
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        diags = probe.collect(DiagnosticArray, '/diagnostics')
+        node = spawn('vmu931_imu', _params(link, gyro_bias_duration=1.0))
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'imu/data after the rest window')
+        w = imu[-1][1].angular_velocity
+        assert w.z == pytest.approx(rate, abs=math.radians(0.5))      # still turning at 20 °/s
+        probe.spin_until(lambda: 'not at rest' in diag(diags, 'vmu931').get('rest_calibration', ''),
+                         WAIT, 'refused rest window in diagnostics')
+        d = diag(diags, 'vmu931')
+        assert d['rest_calibration_rejections'] == '1'
+        assert 'previous bias kept' in d['rest_calibration']
+        assert 'not at rest' in node.log() and 'Traceback' not in node.log()
+    finally:
+        emu.stop()
+
+
+def test_vmu931_1khz_stream_is_published_at_most_max_rate_evenly(spawn, probe, diag, tmp_path):
+    link = str(tmp_path / 'ttyVMU')
+    emu = Vmu931Emulator(link, rate=1000.0, motion=StaticMotion(0.2),
+                         streams=STREAM_ACCEL | STREAM_GYRO | STREAM_QUAT)
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        diags = probe.collect(DiagnosticArray, '/diagnostics')
+        spawn('vmu931_imu', _params(link, max_rate=200.0))
+        probe.spin_until(lambda: len(imu) >= 700, WAIT * 2, '700 messages')
+        stamps = [_stamp(m) for _, m in imu[100:700]]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        # at most max_rate (the old driver let 20 % slack through: 250 Hz); device-clock
+        # stamps make this independent of how the host read the bursts
+        assert 190.0 <= rate <= 202.0, rate
+        assert min(gaps) > 0.0045, min(gaps)        # evenly: every 5th 1 ms frame
+        probe.spin_until(lambda: diag(diags, 'vmu931').get('streams_configured') == 'True', WAIT,
+                         'streams verified against the arriving frames')
+        d = diag(diags, 'vmu931')
+        assert d['device_output_rate_hz'] == '1000' and int(d['decimated']) > 0
+    finally:
+        emu.stop()
+
+
+def test_vmu931_status_that_disagrees_with_the_frames_is_not_configured(spawn, probe, diag, tmp_path):
+    link = str(tmp_path / 'ttyVMU')
+    # power-on streams lack the quaternion; the driver's 'varq' is lost on the wire but the
+    # status frame then reports the quaternion on: only the arriving frames tell the truth
+    emu = Vmu931Emulator(link, rate=200.0, motion=StaticMotion(0.2), streams=STREAM_ACCEL | STREAM_GYRO)
+    emu.inject('lost_toggle', 1)
+    emu.start()
+    try:
+        diags = probe.collect(DiagnosticArray, '/diagnostics')
+        node = spawn('vmu931_imu', _params(link))
+        probe.spin_until(lambda: 'frames arriving are' in node.log(), WAIT, 'mismatch warning')
+        probe.spin_until(lambda: diag(diags, 'vmu931').get('status_streams_ok') is not None, WAIT,
+                         'vmu931 diagnostics')
+        d = diag(diags, 'vmu931')
+        assert d['status_streams_ok'] == 'True' and d['streams_configured'] == 'False'
+    finally:
+        emu.stop()
