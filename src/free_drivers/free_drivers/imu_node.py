@@ -21,8 +21,8 @@ reopened; 0 = never), ``gyro_bias_duration`` (s at rest at start-up; 0 = off),
 ``rest_accel_max_std`` (m/s²), ``gyro_bias`` (rad/s, used until a window is accepted;
 a refused window keeps the previous bias; a new window runs after every reconnect),
 ``relative_yaw_variance`` (rad², z-z orientation covariance when the device's heading
-is relative, e.g. no magnetometer; diagnostics ``heading`` says which), ``drift_axis`` ('' or x|y|z: also remove a constant
-orientation drift about that world axis), ``diagnostics_period`` (s).
+is relative, e.g. no magnetometer; diagnostics ``heading`` says which), ``drift_axis``
+('' or x|y|z: also remove a constant orientation drift about that world axis), ``diagnostics_period`` (s).
 """
 from __future__ import annotations
 
