@@ -64,7 +64,7 @@ class EmulatorNode(Node):
         else:
             self.motion = StaticMotion(static_angle)
         kw = dict(link_path=link, motion=self.motion)
-        if rate > 0 and device != 'bno055':
+        if rate > 0 and device not in ('bno055', 'razor_ahrs'):
             kw['rate'] = rate
         if device == 'razor':
             kw['layout'] = parse_layout(layout) or ('time', 'accel', 'gyro', 'mag')

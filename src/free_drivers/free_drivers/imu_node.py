@@ -179,6 +179,12 @@ class SerialImuNode(Node):
             self._stale_logged = False
         samples = self.session.poll(self.link)
         tm = time.monotonic()
+        again = getattr(self.session, 'needs_reconnect', None)
+        reason = again() if again is not None else ''
+        if reason:
+            self.dlog.warning(f'{self.device}: {reason}')
+            self.link.fail(reason, log=False)
+            return
         if not samples:
             self._check_stale(tm)
             return
@@ -210,7 +216,10 @@ class SerialImuNode(Node):
         since = tm - (ref if ref is not None else tm)
         if since > self.data_timeout and not self._stale_logged:
             self._stale_logged = True
-            self.get_logger().warning(f'{self.device}: no valid sample for {since:.1f} s on {self.port}')
+            hint = getattr(self.session, 'silence_hint', None)
+            hint = hint() if hint is not None else ''
+            self.get_logger().warning(f'{self.device}: no valid sample for {since:.1f} s on {self.port}'
+                                      + (f' ({hint})' if hint else ''))
         if self.reopen_after > 0 and since > self.reopen_after:
             self.link.fail(f'no valid sample for {since:.1f} s')
 

@@ -37,15 +37,19 @@ def poll_until(sess, link, n, timeout=30.0):
 
 def test_cli_razor_unplug_replug(tmp_path, exe_path):
     link_path = str(tmp_path / 'ttyRazor')
-    proc = subprocess.Popen([exe_path('device_emulator'), 'razor', '--link', link_path, '--angle', '10',
+    proc = subprocess.Popen([exe_path('device_emulator'), 'razor', '--link', link_path, '--angle', '0',
                              '--layout', 'time,accel,gyro,mag,quat'],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert readline(proc) == f'ready {link_path}'
         link = SerialLink(link_path, 115200, backoff_min=0.02, backoff_max=0.05)
         assert link.try_open()
-        sess = RazorSession()
+        sess = RazorSession(layout='time,accel,gyro,mag,quat')
         sess.on_connect(link)
+        proc.stdin.write('angle 10\n')          # yaw relative to the power-on heading (0)
+        proc.stdin.flush()
+        assert readline(proc) == 'ok angle 10'
+        poll_until(sess, link, 5)
         got = poll_until(sess, link, 20)
         assert len(got) > 20 and got[-1].orientation[3] == pytest.approx(0.0872, abs=2e-4)
         for cmd in ('garbage 50', 'unplug'):

@@ -24,7 +24,8 @@ pytestmark = pytest.mark.system
 WAIT = 30.0      # s: generous, a condition ends the wait as soon as it holds
 
 DEVICES = {
-    # exe, emulator factory, faults to inject, orientation reported, rate reported
+    # exe, emulator factory, faults to inject, rate reported (the Razor M0's DMP heading is
+    # relative to its power-on yaw: see RELATIVE)
     'razor': ('razor_imu', lambda p, m: RazorEmulator(p, motion=m, rate=100.0,
                                                       layout=('time', 'accel', 'gyro', 'mag', 'quat')),
               ['corrupt', 'truncate', 'oversize'], True),
@@ -33,6 +34,13 @@ DEVICES = {
     'arduino': ('arduino_bridge', lambda p, m: ArduinoEmulator(p, motion=m, rate=30.0),
                 ['corrupt', 'truncate', 'oversize'], False),
 }
+
+
+RELATIVE = {'razor'}
+
+
+def _expect(device, angle, power_on_angle):
+    return angle - power_on_angle if device in RELATIVE else angle
 
 
 def _angle(msg: Imu) -> float:
@@ -64,7 +72,7 @@ def test_stream_garbage_unplug_replug(device, spawn, probe, diag, tmp_path):
         probe.spin_until(lambda: len(imu) >= 15, WAIT, f'{device} imu/data')
         m = imu[-1][1]
         assert m.header.frame_id == 'cap_imu'
-        assert _angle(m) == pytest.approx(0.3, abs=2e-3)
+        assert _angle(m) == pytest.approx(_expect(device, 0.3, 0.3), abs=2e-3)
         assert m.orientation_covariance[0] == pytest.approx(1e-4)
         if has_rate:
             assert m.angular_velocity_covariance[0] == 0.0 and m.linear_acceleration.z == \
@@ -79,7 +87,7 @@ def test_stream_garbage_unplug_replug(device, spawn, probe, diag, tmp_path):
         probe.spin_until(lambda: diag(diags, device).get('drops_total', '0') not in ('0', ''), WAIT,
                          'drops in diagnostics')
         probe.spin_until(lambda: len(imu) > n0 + 10, WAIT, 'stream after garbage')
-        assert all(_angle(x) == pytest.approx(0.3, abs=2e-3) for _, x in imu[n0:])
+        assert all(_angle(x) == pytest.approx(_expect(device, 0.3, 0.3), abs=2e-3) for _, x in imu[n0:])
         # unplug: nothing is published while the device is gone
         emu.unplug()
         t_unplug = time.time()
@@ -95,7 +103,7 @@ def test_stream_garbage_unplug_replug(device, spawn, probe, diag, tmp_path):
         t_replug = time.time()
         probe.spin_until(lambda: sum(1 for t, _ in imu if t > t_replug) >= 10, WAIT, 'stream after replug')
         fresh = [x for t, x in imu if t > t_replug]
-        assert all(_angle(x) == pytest.approx(0.6, abs=2e-3) for x in fresh)
+        assert all(_angle(x) == pytest.approx(_expect(device, 0.6, 0.6), abs=2e-3) for x in fresh)
         assert all(_stamp(x) > t_replug - 0.05 for x in fresh)
         probe.spin_until(lambda: diag(diags, device).get('reconnects') == '1', WAIT, 'reconnects=1')
         log = node.log()
@@ -133,17 +141,21 @@ def test_bno055_calibration_status_and_wrong_chip_recovery(spawn, probe, diag, t
         emu.stop()
 
 
-def test_razor_enables_quaternion_once(spawn, probe, tmp_path):
+def test_razor_stock_flash_settings_are_switched_to_the_wanted_groups(spawn, probe, tmp_path):
     link = str(tmp_path / 'ttyRazor')
-    emu = RazorEmulator(link, motion=StaticMotion(0.2))          # stock default: no quaternion
+    motion = StaticMotion(0.2)
+    emu = RazorEmulator(link, motion=motion)          # stock flash: time, accel, gyro, mag
     emu.start()
     try:
         imu = probe.collect(Imu, '/imu/data')
         spawn('razor_imu', _common_params(link))
-        probe.spin_until(lambda: any(m.orientation_covariance[0] != -1.0 for _, m in imu), WAIT,
-                         'orientation after the q toggle')
-        assert emu.toggles.count('q') == 1 and emu.layout[-1] == 'quat'
-        assert _angle(imu[-1][1]) == pytest.approx(0.2, abs=2e-3)
+        probe.spin_until(lambda: len(imu) >= 5, WAIT, 'orientation after the layout is set')
+        assert emu.layout == ('time', 'accel', 'gyro', 'quat')
+        assert _angle(imu[-1][1]) == pytest.approx(0.0, abs=2e-3)      # yaw 0 at power-on
+        motion.fixed = 0.5
+        n = len(imu)
+        probe.spin_until(lambda: len(imu) > n + 5, WAIT, 'more samples')
+        assert _angle(imu[-1][1]) == pytest.approx(0.3, abs=2e-3)      # turned by 0.3 rad
     finally:
         emu.stop()
 

@@ -1,29 +1,31 @@
 """Razor M0 stock-firmware CSV and Razor AHRS #YPR= parsing (no ROS)."""
 import math
+import time
 
 import pytest
 
 from free_common.units import DEG, STANDARD_GRAVITY
-from free_drivers.imu_types import quat_from_euler_zyx
+from free_drivers.imu_types import euler_zyx_from_quat
+from free_drivers.emulators import RazorEmulator, StaticMotion
 from free_drivers.line_framer import LineFramer
 from free_drivers.razor import (
+    DEFAULT_GROUPS,
     DEFAULT_LAYOUT,
     RazorCsvParser,
     RazorSession,
     YprParser,
-    infer_layouts,
     parse_layout,
     split_fields,
 )
+from free_drivers.serial_link import SerialLink
 
 DEFAULT_LINE = '123456, 0.01, -0.02, 1.00, 0.50, -0.25, 0.00, 22.50, -4.10, 40.30'
 QUAT_LINE = DEFAULT_LINE + ', 0.9888, 0.0000, 0.0000, 0.1494'
 
 
-def test_default_layout_and_si_units():
-    p = RazorCsvParser()
+def test_known_layout_and_si_units():
+    p = RazorCsvParser(DEFAULT_LAYOUT)
     s = p.parse_line(DEFAULT_LINE)
-    assert p.layout == DEFAULT_LAYOUT and not p.ambiguous
     assert s.device_time == pytest.approx(123.456)
     assert s.linear_acceleration == pytest.approx((0.01 * STANDARD_GRAVITY, -0.02 * STANDARD_GRAVITY,
                                                    STANDARD_GRAVITY))
@@ -32,50 +34,26 @@ def test_default_layout_and_si_units():
     assert s.extras['magnetic_field_T'] == pytest.approx((22.5e-6, -4.1e-6, 40.3e-6))
 
 
-def test_quaternion_layout_normalised():
-    p = RazorCsvParser()
-    s = p.parse_line(QUAT_LINE)
-    assert p.layout == DEFAULT_LAYOUT + ('quat',)
-    assert math.sqrt(sum(c * c for c in s.orientation)) == pytest.approx(1.0)
-    assert s.orientation[3] == pytest.approx(0.1494 / math.hypot(0.9888, 0.1494))
+def test_parser_needs_the_layout():
+    with pytest.raises(ValueError):
+        RazorCsvParser('auto')
 
 
-def test_decimals_disambiguate_equal_field_counts():
-    # 11 fields: time+accel+gyro+quat (4-decimal quaternion) vs time+accel+gyro+mag+heading
-    quat = '5, 0.01, 0.02, 1.00, 0.10, 0.20, 0.30, 0.7071, 0.0000, 0.0000, 0.7071'
-    head = '5, 0.01, 0.02, 1.00, 0.10, 0.20, 0.30, 0.70, 0.00, 0.00, 0.71'
-    assert RazorCsvParser().parse_line(quat) and infer_layouts(*split_fields(quat))[0] == \
-        ('time', 'accel', 'gyro', 'quat')
-    assert infer_layouts(*split_fields(head))[0] == ('time', 'accel', 'gyro', 'mag', 'heading')
+def test_same_field_count_other_layout_is_never_published_as_this_one():
+    # 11 fields: time+accel+mag+quat has the count of time+accel+gyro+quat; only the
+    # stated layout decides, a line of another count is dropped, never re-interpreted
+    p = RazorCsvParser('time,accel,gyro,quat')
+    assert p.parse_line(DEFAULT_LINE) is None and p.drops['field_count'] == 1
 
 
-def test_euler_and_heading_layout_keeps_firmware_angles_out_of_orientation():
-    line = '7, 0.9888, 0.0000, 0.0000, 0.1494, 0.00, 0.00, 17.19, 17.19'
-    p = RazorCsvParser()
-    s = p.parse_line(line)
-    assert p.layout == ('time', 'quat', 'euler', 'heading')
-    assert s.extras['firmware_euler_deg'] == (0.0, 0.0, 17.19)
-    assert s.orientation is not None
-
-
-def test_raw_mode_integers_are_not_mistaken_for_calculated_values():
+def test_raw_mode_integers_are_dropped_as_raw_mode():
     raw = '1000, 16384, -120, 300, 12, -5, 3, 150, -27, 269'
-    p = RazorCsvParser()
+    p = RazorCsvParser(DEFAULT_LAYOUT)
     assert p.parse_line(raw) is None
-    assert p.drops['unknown_layout'] == 1
+    assert p.drops['raw_mode'] == 1 and p.last_raw
 
 
-def test_learned_layout_misfits_are_dropped_then_relearned():
-    p = RazorCsvParser()
-    assert p.parse_line(DEFAULT_LINE)
-    bad = '123456, 0.01, -0.02, 99.00, 0.50, -0.25, 0.00, 22.50, -4.10, 40.30'  # 99 g
-    for _ in range(p.RELEARN_AFTER - 1):
-        assert p.parse_line(bad) is None
-    assert p.drops['implausible'] == p.RELEARN_AFTER - 1
-    assert p.parse_line(DEFAULT_LINE) is not None
-
-
-def test_fixed_layout_checks_field_count_and_plausibility():
+def test_fixed_layout_checks_field_count_and_quaternion_norm():
     p = RazorCsvParser('time,accel,gyro,mag,quat')
     assert p.parse_line(DEFAULT_LINE) is None and p.drops['field_count'] == 1
     assert p.parse_line(QUAT_LINE).orientation is not None
@@ -95,13 +73,13 @@ def test_fixed_layout_checks_field_count_and_plausibility():
     (',,,,', 'garbage'),
 ])
 def test_garbage_lines_counted(line, reason):
-    p = RazorCsvParser()
+    p = RazorCsvParser(DEFAULT_LAYOUT)
     assert p.parse_line(line) is None
     assert p.drops[reason] == 1
 
 
 def test_firmware_text_lines_are_messages_not_drops():
-    p = RazorCsvParser()
+    p = RazorCsvParser(DEFAULT_LAYOUT)
     assert p.parse_line('IMU rate set to 10 Hz') is None
     assert p.messages == 1 and p.last_message == 'IMU rate set to 10 Hz' and p.drops.total == 0
 
@@ -130,11 +108,14 @@ def test_line_framer_byte_by_byte_equals_bulk():
     assert bulk == single == [DEFAULT_LINE] * 3
 
 
-def test_ypr_parser():
+def test_ypr_parser_publishes_enu_flu():
+    # Razor AHRS: yaw clockwise from north (NED), pitch nose-up, roll right-wing-down (FRD)
     p = YprParser()
-    s = p.parse_line('#YPR=90.00,10.00,-5.00')
-    q = quat_from_euler_zyx(90 * DEG, 10 * DEG, -5 * DEG)
-    assert s.orientation == pytest.approx(q)
+    s = p.parse_line('#YPR=30.00,10.00,-5.00')
+    roll, pitch, yaw = euler_zyx_from_quat(s.orientation)
+    assert math.degrees(yaw) == pytest.approx(90.0 - 30.0, abs=1e-6)       # ENU: CCW from east
+    assert math.degrees(pitch) == pytest.approx(-10.0, abs=1e-6)           # FLU: nose-up is -y
+    assert math.degrees(roll) == pytest.approx(-5.0, abs=1e-6)
     assert s.angular_velocity is None and s.linear_acceleration is None
     assert p.parse_line('#YPR=1,2') is None and p.drops['field_count'] == 1
     assert p.parse_line('#YPR=999,0,0') is None and p.drops['implausible'] == 1
@@ -143,49 +124,44 @@ def test_ypr_parser():
     assert p.parse_line('#SYNCH00') is None and p.messages == 1
 
 
-class FakeLink:
-    def __init__(self, chunks=()):
-        self.chunks = list(chunks)
-        self.written = []
-        self.connected = True
-
-    def read(self):
-        return self.chunks.pop(0) if self.chunks else b''
-
-    def write(self, data, inter_char_delay=0.0):
-        self.written.append(bytes(data))
-        return True
-
-    def flush_input(self):
-        return 0
+def test_yprag_rates_and_accel_in_flu_si():
+    p = YprParser()
+    # at rest, level, turning clockwise seen from above at 0.5 rad/s (FRD z down: +0.5)
+    s = p.parse_line('#YPRAG=0.00,0.00,0.00,0.00,0.00,256.00,0.10,0.20,0.50')
+    assert s.linear_acceleration == pytest.approx((0.0, 0.0, STANDARD_GRAVITY))
+    assert s.angular_velocity == pytest.approx((0.10, -0.20, -0.50))
 
 
-def test_session_sends_q_once_when_quaternion_missing_and_gives_up():
-    t = [0.0]
-    lines = [b'\r\n'] + [(DEFAULT_LINE + '\r\n').encode()] * 30
-    link = FakeLink(lines)
-    s = RazorSession(clock=lambda: t[0])
-    s.on_connect(link)
-    for _ in range(31):
-        s.poll(link)
-    assert link.written == [b'q']
-    t[0] = 10.0
-    link.chunks = [(DEFAULT_LINE + '\r\n').encode()] * 20
-    for _ in range(20):
-        s.poll(link)
-    assert link.written == [b'q']            # gave up: no second toggle (it would undo the first)
-    assert s._toggle_gave_up
+@pytest.mark.parametrize('flash', [
+    ('time', 'accel', 'mag', 'quat'),              # 11 fields, like time+accel+gyro+quat
+    ('accel', 'gyro', 'mag', 'heading'),           # 10 fields, like the stock default
+    ('time',),
+])
+def test_session_finds_and_sets_the_layout_by_toggling(tmp_path, flash):
+    with RazorEmulator(str(tmp_path / 'tty'), motion=StaticMotion(0.0), layout=flash) as emu:
+        link = SerialLink(emu.path, 115200)
+        assert link.try_open()
+        sess = RazorSession(layout='auto')
+        sess.on_connect(link)
+        assert sess.layout == DEFAULT_GROUPS == emu.layout
+        got = []
+        end = time.monotonic() + 20
+        while len(got) < 5 and time.monotonic() < end:
+            got += sess.poll(link)
+        assert got and got[-1].angular_velocity == pytest.approx((0, 0, 0))
+        assert got[-1].orientation == pytest.approx((1, 0, 0, 0), abs=1e-3)
+        link.close()
 
 
-def test_session_does_not_toggle_when_quaternion_present_or_disabled():
-    link = FakeLink([b'\r\n'] + [(QUAT_LINE + '\r\n').encode()] * 20)
-    s = RazorSession()
-    s.on_connect(link)
-    out = [x for _ in range(21) for x in s.poll(link)]
-    assert len(out) == 20 and link.written == []
-    link2 = FakeLink([b'\r\n'] + [(DEFAULT_LINE + '\r\n').encode()] * 20)
-    s2 = RazorSession(enable_quaternion=False)
-    s2.on_connect(link2)
-    for _ in range(21):
-        s2.poll(link2)
-    assert link2.written == []
+def test_session_with_a_stated_layout_writes_nothing(tmp_path):
+    with RazorEmulator(str(tmp_path / 'tty'), layout=DEFAULT_GROUPS) as emu:
+        link = SerialLink(emu.path, 115200)
+        assert link.try_open()
+        sess = RazorSession(layout=','.join(DEFAULT_GROUPS))
+        sess.on_connect(link)
+        end = time.monotonic() + 20
+        got = []
+        while len(got) < 5 and time.monotonic() < end:
+            got += sess.poll(link)
+        assert len(got) >= 5 and emu.toggles == []
+        link.close()

@@ -11,7 +11,14 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
-from free_drivers.emulators import ConstantRateMotion, StaticMotion, Vmu931Emulator
+from free_drivers.emulators import (
+    ConstantRateMotion,
+    RazorAhrsEmulator,
+    RazorEmulator,
+    StaticMotion,
+    Vmu931Emulator,
+)
+from free_drivers.imu_types import euler_zyx_from_quat
 from free_drivers.vmu931 import STREAM_ACCEL, STREAM_GYRO, STREAM_QUAT
 
 pytestmark = pytest.mark.system
@@ -91,5 +98,101 @@ def test_vmu931_status_that_disagrees_with_the_frames_is_not_configured(spawn, p
                          'vmu931 diagnostics')
         d = diag(diags, 'vmu931')
         assert d['status_streams_ok'] == 'True' and d['streams_configured'] == 'False'
+    finally:
+        emu.stop()
+
+
+def _q(msg):
+    o = msg.orientation
+    return (o.w, o.x, o.y, o.z)
+
+
+@pytest.mark.parametrize('mode', ['ypr', 'yprag'])
+def test_razor_ahrs_ned_output_is_published_enu_flu(mode, spawn, probe, tmp_path):
+    """The FREE turns counter-clockwise seen from above (ENU yaw +) at 0.3 rad/s."""
+    link = str(tmp_path / 'ttyAHRS')
+    rate = 0.3
+    emu = RazorAhrsEmulator(link, motion=ConstantRateMotion(rate, angle=0.4), mode=mode)
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        spawn('razor_imu', _params(link, format='ypr'))
+        probe.spin_until(lambda: len(imu) >= 30, WAIT, 'imu/data')
+        (t0, m0), (t1, m1) = imu[5], imu[-1]
+        yaw0 = euler_zyx_from_quat(_q(m0))[2]
+        yaw1 = euler_zyx_from_quat(_q(m1))[2]
+        # ENU yaw grows with a CCW turn (the old driver published 90° − yaw, turning the other way)
+        dt = _stamp(m1) - _stamp(m0)
+        assert (yaw1 - yaw0) / dt == pytest.approx(rate, rel=0.25)
+        roll, pitch, _ = euler_zyx_from_quat(_q(m1))
+        assert abs(roll) < 0.01 and abs(pitch) < 0.01
+        if mode == 'yprag':
+            w, a = m1.angular_velocity, m1.linear_acceleration
+            assert w.z == pytest.approx(rate, abs=0.01) and abs(w.x) < 0.01 and abs(w.y) < 0.01
+            assert a.z == pytest.approx(9.81, abs=0.05)
+            assert m1.angular_velocity_covariance[0] != -1.0
+    finally:
+        emu.stop()
+
+
+def test_razor_m0_ambiguous_flash_layout_never_publishes_mag_as_gyro(spawn, probe, diag, tmp_path):
+    """time+accel+mag+quat has the field count of time+accel+gyro+quat: the old driver
+    published the magnetometer (22.5, -4.1, 40.3 µT) as angular velocity in °/s."""
+    link = str(tmp_path / 'ttyRazor')
+    emu = RazorEmulator(link, motion=StaticMotion(0.0), layout=('time', 'accel', 'mag', 'quat'))
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        diags = probe.collect(DiagnosticArray, '/diagnostics')
+        node = spawn('razor_imu', _params(link))
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'imu/data')
+        for _, m in imu:
+            w = m.angular_velocity
+            assert (w.x, w.y, w.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
+        assert emu.layout == ('time', 'accel', 'gyro', 'quat')
+        assert 'found by toggling' in node.log()
+        probe.spin_until(lambda: 'heading' in diag(diags, 'razor'), WAIT, 'razor diagnostics')
+        d = diag(diags, 'razor')
+        assert d['heading'].startswith('relative')
+        assert imu[-1][1].orientation_covariance[8] > 1.0       # yaw: relative, not absolute
+    finally:
+        emu.stop()
+
+
+def test_razor_m0_paused_and_raw_mode_are_recovered_and_said(spawn, probe, tmp_path):
+    link = str(tmp_path / 'ttyRazor')
+    emu = RazorEmulator(link, motion=StaticMotion(0.0), layout=('time', 'accel', 'gyro', 'quat'),
+                        calculated=False, logging=False)      # flash: raw mode, log paused
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        node = spawn('razor_imu', _params(link))
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'imu/data')
+        log = node.log()
+        assert 'paused' in log and 'raw mode' in log and 'Traceback' not in log
+        assert emu.logging and emu.calculated
+        a = imu[-1][1].linear_acceleration
+        assert a.z == pytest.approx(9.81, abs=0.05)
+    finally:
+        emu.stop()
+
+
+def test_razor_m0_host_stall_keeps_the_device_sample_spacing(spawn, probe, tmp_path):
+    link = str(tmp_path / 'ttyRazor')
+    emu = RazorEmulator(link, rate=100.0, motion=StaticMotion(0.0),
+                        layout=('time', 'accel', 'gyro', 'quat'))
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        spawn('razor_imu', _params(link, layout='time,accel,gyro,quat'))
+        probe.spin_until(lambda: len(imu) >= 20, WAIT, 'imu/data')
+        emu.inject('stall', 40)           # 0.4 s of samples arrive in one read
+        n = len(imu)
+        probe.spin_until(lambda: emu.faults_done['stall'] >= 40 and len(imu) > n + 60, WAIT,
+                         'samples after the stall')
+        stamps = [_stamp(m) for _, m in imu[5:]]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        # 100 Hz by the device clock: no two samples share a stamp, none bunch up
+        assert min(gaps) > 0.005, sorted(gaps)[:5]
     finally:
         emu.stop()

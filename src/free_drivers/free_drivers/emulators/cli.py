@@ -36,7 +36,7 @@ def build(args):
         motion = StaticMotion(math.radians(args.angle),
                               gyro_bias=tuple(math.radians(b) for b in args.gyro_bias))
     kw = dict(link_path=args.link, motion=motion, seed=args.seed)
-    if args.device != 'bno055' and args.rate:
+    if args.device not in ('bno055', 'razor_ahrs') and args.rate:
         kw['rate'] = args.rate
     if args.device == 'razor':
         kw['layout'] = parse_layout(args.layout) or ('time', 'accel', 'gyro', 'mag')
