@@ -385,8 +385,8 @@ class RazorSession:
         for _ in self._lines(link, self.QUIET_S):
             return self._stable_count(link)
         self._send(link, PAUSE_CHAR)          # undo: it was not paused
-        raise RazorInitError(f'Razor sends nothing on this port (not even after a space toggled '
-                             f'its pause): wrong port or baud, or all groups are off')
+        raise RazorInitError('Razor sends nothing on this port (not even after a space toggled '
+                             'its pause): wrong port or baud, or all groups are off')
 
     def _stable_count(self, link) -> int:
         last = None

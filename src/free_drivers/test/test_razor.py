@@ -5,8 +5,8 @@ import time
 import pytest
 
 from free_common.units import DEG, STANDARD_GRAVITY
-from free_drivers.imu_types import euler_zyx_from_quat
 from free_drivers.emulators import RazorEmulator, StaticMotion
+from free_drivers.imu_types import euler_zyx_from_quat
 from free_drivers.line_framer import LineFramer
 from free_drivers.razor import (
     DEFAULT_GROUPS,
@@ -15,7 +15,6 @@ from free_drivers.razor import (
     RazorSession,
     YprParser,
     parse_layout,
-    split_fields,
 )
 from free_drivers.serial_link import SerialLink
 

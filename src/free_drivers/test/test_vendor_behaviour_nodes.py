@@ -118,7 +118,7 @@ def test_razor_ahrs_ned_output_is_published_enu_flu(mode, spawn, probe, tmp_path
         imu = probe.collect(Imu, '/imu/data')
         spawn('razor_imu', _params(link, format='ypr'))
         probe.spin_until(lambda: len(imu) >= 30, WAIT, 'imu/data')
-        (t0, m0), (t1, m1) = imu[5], imu[-1]
+        m0, m1 = imu[5][1], imu[-1][1]
         yaw0 = euler_zyx_from_quat(_q(m0))[2]
         yaw1 = euler_zyx_from_quat(_q(m1))[2]
         # ENU yaw grows with a CCW turn (the old driver published 90° − yaw, turning the other way)

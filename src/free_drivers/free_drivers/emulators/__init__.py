@@ -20,8 +20,10 @@ from .razor import RazorEmulator
 from .razor_ahrs import RazorAhrsEmulator
 from .vmu931 import Vmu931Emulator
 
-EMULATORS = {'razor': RazorEmulator, 'razor_ahrs': RazorAhrsEmulator, 'bno055': Bno055Emulator, 'vmu931': Vmu931Emulator,
+EMULATORS = {'razor': RazorEmulator, 'razor_ahrs': RazorAhrsEmulator, 'bno055': Bno055Emulator,
+             'vmu931': Vmu931Emulator,
              'arduino': ArduinoEmulator}
 
-__all__ = ['PtyPort', 'DeviceEmulator', 'RazorEmulator', 'RazorAhrsEmulator', 'Bno055Emulator', 'Vmu931Emulator',
+__all__ = ['PtyPort', 'DeviceEmulator', 'RazorEmulator', 'RazorAhrsEmulator', 'Bno055Emulator',
+           'Vmu931Emulator',
            'ArduinoEmulator', 'StaticMotion', 'ConstantRateMotion', 'SineMotion', 'FollowMotion', 'EMULATORS']
