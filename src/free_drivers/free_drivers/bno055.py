@@ -73,7 +73,14 @@ UNIT_SEL = 0x3B
 OPR_MODE = 0x3D
 SYS_TRIGGER = 0x3F
 MODE_CONFIG = 0x00
+MODE_IMU = 0x08           # datasheet Table 3-5: accel + gyro fusion, no magnetometer (relative yaw)
 MODE_NDOF = 0x0C
+MODES = {'ndof': MODE_NDOF, 'imu': MODE_IMU}
+AXIS_MAP_CONFIG = 0x41    # datasheet §3.4 / Table 4-2: remapped X [1:0], Y [3:2], Z [5:4]; 0x24 = P1 default
+AXIS_MAP_SIGN = 0x42      # datasheet §3.4: bit 2 X, bit 1 Y, bit 0 Z sign; 0x00 default
+AXIS_MAP_CONFIG_DEFAULT = 0x24
+AXIS_MAP_SIGN_DEFAULT = 0x00
+FUSION_PERIOD_S = 0.01    # datasheet Table 3-14: fusion data output rate 100 Hz
 UNIT_SEL_SI = 0x00        # accel m/s², gyro dps, Euler degrees, temperature °C, Windows
 RESET_TRIGGER = 0x20      # SYS_TRIGGER reset: not acknowledged over UART, ~650 ms
 
@@ -205,6 +212,9 @@ class Bno055Client:
     :class:`Bno055StatusError` at once.
     """
 
+    OVERRUN_BACKOFF = (0.01, 0.16)     # s: first wait after EE 07, doubling to this
+    OVERRUN_GIVE_UP = 0.6              # s of continuous over-run (bursts last 100–400 ms)
+
     def __init__(self, link, timeout: float = 0.1, retries: int = 5,
                  drops: DropCounter | None = None, clock=time.monotonic, sleep=time.sleep):
         self.link = link
@@ -215,6 +225,7 @@ class Bno055Client:
         self.clock = clock
         self.sleep = sleep
         self.transactions = 0
+        self.overrun_waits = 0
 
     def _transact(self, request: bytes, what: str):
         """One request, one response (``('read', data)`` or ``('status', code)``) or None."""
@@ -245,7 +256,10 @@ class Bno055Client:
         what = what or f'read 0x{reg:02X}+{length}'
         req = read_request(reg, length)
         last = 'no response'
-        for _ in range(self.retries + 1):
+        overrun_since = None
+        wait = self.OVERRUN_BACKOFF[0]
+        attempt = 0
+        while attempt <= self.retries:
             resp = self._transact(req, what)
             if resp is None:
                 last = 'no response (timeout)'
@@ -256,14 +270,24 @@ class Bno055Client:
                     return val
                 self.drops.add('length_mismatch')
                 last = f'{len(val)} bytes instead of {length}'
+                attempt += 1
                 continue
             if val == BUS_OVER_RUN_ERROR:
+                # the chip's internal bus is busy (bursts of 100–400 ms): back off instead
+                # of hammering it; give up after OVERRUN_GIVE_UP s, not after N fast retries
                 self.drops.add('status_BUS_OVER_RUN_ERROR')
                 last = 'bus over-run (0x07)'
+                now = self.clock()
+                overrun_since = now if overrun_since is None else overrun_since
+                if now - overrun_since >= self.OVERRUN_GIVE_UP:
+                    break
+                self.overrun_waits += 1
+                self.sleep(wait)
+                wait = min(wait * 2.0, self.OVERRUN_BACKOFF[1])
                 continue
             self.drops.add('status_' + status_name(val))
             raise Bno055StatusError(val, what)
-        raise Bno055Error(f'{what}: gave up after {self.retries + 1} attempts ({last})')
+        raise Bno055Error(f'{what}: gave up ({last})')
 
     def write(self, reg: int, data, what: str = '') -> None:
         data = bytes([data]) if isinstance(data, int) else bytes(data)
@@ -294,8 +318,8 @@ class Bno055Client:
         return self.read(reg, 1, what)[0]
 
     def initialize(self, unit_sel: int = UNIT_SEL_SI, mode: int = MODE_NDOF,
-                   chip_id_attempts: int = 5) -> None:
-        """CHIP_ID check → CONFIG → UNIT_SEL → fusion mode, each write read back."""
+                   chip_id_attempts: int = 5, axis_map=(AXIS_MAP_CONFIG_DEFAULT, AXIS_MAP_SIGN_DEFAULT)) -> None:
+        """CHIP_ID check → CONFIG → UNIT_SEL → axis remap → fusion mode, each write read back."""
         self.write(PAGE_ID, 0x00, 'select register page 0')
         chip = None
         for k in range(chip_id_attempts):
@@ -315,6 +339,13 @@ class Bno055Client:
         got = self.read_u8(UNIT_SEL, 'read back UNIT_SEL')
         if got != unit_sel:
             raise Bno055Error(f'UNIT_SEL reads back 0x{got:02X} after writing 0x{unit_sel:02X}')
+        cfg, sign = axis_map
+        self.write(AXIS_MAP_CONFIG, cfg, 'AXIS_MAP_CONFIG')
+        self.write(AXIS_MAP_SIGN, sign, 'AXIS_MAP_SIGN')
+        got = tuple(self.read(AXIS_MAP_CONFIG, 2, 'read back AXIS_MAP_CONFIG/SIGN'))
+        if (got[0] & 0x3F, got[1] & 0x07) != (cfg, sign):
+            raise Bno055Error(f'axis remap reads back 0x{got[0]:02X}/0x{got[1]:02X} after writing '
+                              f'0x{cfg:02X}/0x{sign:02X}')
         self.write(OPR_MODE, mode, f'OPR_MODE ← 0x{mode:02X}')
         self.sleep(FUSION_SWITCH_S + 0.013)
         got = self.read_u8(OPR_MODE, 'read back OPR_MODE') & 0x0F
@@ -349,15 +380,73 @@ def decode_calib_stat(b: int) -> dict:
     return {'sys': (b >> 6) & 3, 'gyr': (b >> 4) & 3, 'acc': (b >> 2) & 3, 'mag': b & 3}
 
 
+def latency_timer_ms(port: str, sysfs: str = '/sys') -> Optional[int]:
+    """USB-serial adapter latency timer of ``port`` (ms), from sysfs, or None if it has none.
+
+    FTDI adapters (``ftdi_sio``) hold received bytes up to ``latency_timer`` ms (default 16)
+    before sending a USB packet: every BNO055 request/response then takes ≥ that long.
+    """
+    import os
+    try:
+        name = os.path.basename(os.path.realpath(port))
+    except OSError:
+        return None
+    for path in (f'{sysfs}/bus/usb-serial/devices/{name}/latency_timer',
+                 f'{sysfs}/class/tty/{name}/device/latency_timer'):
+        try:
+            with open(path) as f:
+                return int(f.read().strip())
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def latency_advice(port: str, rate: float, sysfs: str = '/sys') -> str:
+    """A warning when the adapter latency timer caps the poll ``rate`` (else '')."""
+    ms = latency_timer_ms(port, sysfs)
+    if ms is None or ms <= 1:
+        return ''
+    cap = 1000.0 / ms
+    if cap >= rate:
+        return ''
+    import os
+    name = os.path.basename(os.path.realpath(port))
+    return (f'the USB-serial latency_timer of {name} is {ms} ms: one BNO055 request/response takes '
+            f'≥ {ms} ms, so at most ~{cap:.0f} Hz instead of {rate:g} Hz. Fix: echo 1 | sudo tee '
+            f'/sys/bus/usb-serial/devices/{name}/latency_timer (or a udev rule '
+            f'ATTR{{latency_timer}}="1")')
+
+
 class Bno055Session:
-    """Init on connect, then one burst read per poll at ``rate`` Hz (+ status every second)."""
+    """Init on connect, then one burst read per poll at ``rate`` Hz (+ status every second).
+
+    Each sample is stamped with the time of its request (``host_time``), not of the reply.
+    The chip updates the fusion data every 10 ms (100 Hz); a block that is byte-identical
+    to the previous one and fetched less than 10 ms after it is the same fusion sample
+    again: dropped, counted as ``duplicates``.  EE 07 (bus over-run) is backed off in
+    :class:`Bno055Client`.  ``mode`` 'imu' (no magnetometer) has a **relative** heading.
+    """
 
     default_baud = 115200
 
     def __init__(self, rate: float = 100.0, timeout: float = 0.1, retries: int = 5,
-                 status_period: float = 1.0, logger=None, clock=time.monotonic, sleep=time.sleep):
+                 status_period: float = 1.0, logger=None, clock=time.monotonic, sleep=time.sleep,
+                 mode: str = 'ndof', axis_map=(AXIS_MAP_CONFIG_DEFAULT, AXIS_MAP_SIGN_DEFAULT),
+                 port: str = ''):
         if not 0.1 <= rate <= 200.0:
             raise ValueError(f'BNO055 poll rate {rate} Hz out of 0.1..200 (fusion output is 100 Hz)')
+        if mode not in MODES:
+            raise ValueError(f"BNO055 mode must be one of {sorted(MODES)}, got {mode!r}")
+        cfg, sign = int(axis_map[0]), int(axis_map[1])
+        if not (0 <= cfg <= 0x3F and len({cfg & 3, (cfg >> 2) & 3, (cfg >> 4) & 3}) == 3
+                and max(cfg & 3, (cfg >> 2) & 3, (cfg >> 4) & 3) <= 2):
+            raise ValueError(f'AXIS_MAP_CONFIG 0x{cfg:02X} must map X, Y, Z to distinct axes (§3.4)')
+        if not 0 <= sign <= 7:
+            raise ValueError(f'AXIS_MAP_SIGN 0x{sign:02X} out of 0..7 (§3.4)')
+        self.mode = mode
+        self.axis_map = (cfg, sign)
+        self.port = port
+        self.rate = float(rate)
         self.period = 1.0 / float(rate)
         self.timeout = timeout
         self.retries = retries
@@ -371,17 +460,38 @@ class Bno055Session:
         self.sys_status: Optional[int] = None
         self.sys_err: Optional[int] = None
         self.failed_polls = 0
+        self.duplicates = 0
+        self.latency_warning = ''
+        self._last_block = None
+        self._last_req = None
         self._next = 0.0
         self._next_status = 0.0
+
+    @property
+    def relative_heading(self) -> bool:
+        return self.mode == 'imu'
+
+    @property
+    def heading_reference(self) -> str:
+        if self.mode == 'imu':
+            return 'relative (IMU mode: no magnetometer, yaw 0 at the mode switch)'
+        return 'absolute (NDOF: magnetic north once the magnetometer is calibrated)'
 
     def on_connect(self, link) -> None:
         """Raises :class:`Bno055Error` if the chip does not come up (the node retries)."""
         self.client = Bno055Client(link, self.timeout, self.retries, self.drops, self.clock, self.sleep)
-        self.client.initialize()
+        self.client.initialize(mode=MODES[self.mode], axis_map=self.axis_map)
         self._next = self.clock()
         self._next_status = self._next
+        self._last_block = None
+        if self.port:
+            self.latency_warning = latency_advice(self.port, self.rate)
+            if self.latency_warning:
+                self._warn(self.latency_warning)
         if self.logger is not None:
-            self.logger.info('BNO055: CHIP_ID 0xA0, UNIT_SEL 0x00 (m/s², dps), NDOF fusion mode')
+            self.logger.info(f'BNO055: CHIP_ID 0xA0, UNIT_SEL 0x00 (m/s², dps), axis map '
+                             f'0x{self.axis_map[0]:02X}/0x{self.axis_map[1]:02X}, '
+                             f'{self.mode.upper()} fusion mode')
 
     def poll(self, link) -> list:
         now = self.clock()
@@ -390,6 +500,7 @@ class Bno055Session:
             return []
         self._next = max(self._next + self.period, now)
         out = []
+        t_req = self.clock()
         try:
             block = self.client.read(DATA_BLOCK_START, DATA_BLOCK_LEN, 'read data block')
         except Bno055Error as exc:   # e.g. READ_FAIL: counted, the next cycle tries again
@@ -398,13 +509,20 @@ class Bno055Session:
             self.failed_polls += 1
             self._warn(str(exc))
         else:
-            s = decode_data_block(block)
-            n = quat_norm(s.orientation)
-            if not math.isfinite(n) or abs(n - 1.0) > 0.05:
-                self.drops.add('invalid_quaternion')   # e.g. all zero before fusion settles
+            dup = (block == self._last_block and self._last_req is not None
+                   and t_req - self._last_req < FUSION_PERIOD_S)
+            if dup:
+                self.duplicates += 1
             else:
-                s.orientation = tuple(c / n for c in s.orientation)
-                out.append(s)
+                self._last_block, self._last_req = block, t_req
+                s = decode_data_block(block)
+                n = quat_norm(s.orientation)
+                if not math.isfinite(n) or abs(n - 1.0) > 0.05:
+                    self.drops.add('invalid_quaternion')   # e.g. all zero before fusion settles
+                else:
+                    s.orientation = tuple(c / n for c in s.orientation)
+                    s.host_time = t_req
+                    out.append(s)
         if self.clock() >= self._next_status:
             self._next_status = self.clock() + self.status_period
             try:
@@ -421,7 +539,10 @@ class Bno055Session:
             self.logger.warning(msg)
 
     def status(self) -> dict:
-        d = {'failed_polls': self.failed_polls}
+        d = {'failed_polls': self.failed_polls, 'duplicates': self.duplicates, 'mode': self.mode,
+             'axis_map': f'0x{self.axis_map[0]:02X}/0x{self.axis_map[1]:02X}'}
+        if self.latency_warning:
+            d['latency_warning'] = self.latency_warning
         if self.calibration is not None:
             d.update({f'calibration_{k}': v for k, v in self.calibration.items()})
         if self.sys_status is not None:
@@ -429,5 +550,5 @@ class Bno055Session:
             d['sys_err'] = self.sys_err
         if self.client is not None:
             d['transactions'] = self.client.transactions
+            d['overrun_waits'] = self.client.overrun_waits
         return d
-

@@ -107,10 +107,11 @@ def test_read_retries_over_run_then_succeeds():
 
 
 def test_over_run_beyond_retries_gives_up():
-    c = client([B.status_response(7)] * 5, retries=2)
+    c = client([B.status_response(7)] * 500, retries=2)
     with pytest.raises(B.Bno055Error, match='over-run'):
         c.read(B.CHIP_ID, 1)
-    assert len(c.link.requests) == 3
+    # EE 07 is waited out with back-off for OVERRUN_GIVE_UP s (not N instant retries)
+    assert c.overrun_waits >= 3 and len(c.link.requests) == c.overrun_waits + 1
 
 
 @pytest.mark.parametrize('code', [2, 3, 4, 5, 6, 8, 9, 10])
@@ -143,12 +144,13 @@ def test_write_expects_write_success():
 
 def test_initialize_sequence_and_checks():
     ok = [B.status_response(1), B.read_response(b'\xa0'), B.status_response(1), B.status_response(1),
-          B.read_response(b'\x00'), B.status_response(1), B.read_response(b'\x0c')]
+          B.read_response(b'\x00'), B.status_response(1), B.status_response(1),
+          B.read_response(b'\x24\x00'), B.status_response(1), B.read_response(b'\x0c')]
     c = client(ok)
     c.initialize()
     assert c.link.requests == [bytes.fromhex(h) for h in (
         'AA 00 07 01 00', 'AA 01 00 01', 'AA 00 3D 01 00', 'AA 00 3B 01 00', 'AA 01 3B 01',
-        'AA 00 3D 01 0C', 'AA 01 3D 01')]
+        'AA 00 41 01 24', 'AA 00 42 01 00', 'AA 01 41 02', 'AA 00 3D 01 0C', 'AA 01 3D 01')]
     wrong = client([B.status_response(1), B.read_response(b'\x55')])
     with pytest.raises(B.Bno055Error, match='CHIP_ID is 0x55'):
         wrong.initialize()
@@ -260,3 +262,18 @@ def test_wrong_chip_id_fails_initialisation(tmp_path):
         with pytest.raises(B.Bno055Error, match='CHIP_ID is 0x42'):
             B.Bno055Session(timeout=0.5).on_connect(link)
         link.close()
+
+
+def test_latency_timer_warning_names_the_cap_and_the_fix(tmp_path):
+    from free_drivers.bno055 import latency_advice, latency_timer_ms
+    dev = tmp_path / 'sys' / 'bus' / 'usb-serial' / 'devices' / 'ttyUSB7'
+    dev.mkdir(parents=True)
+    (dev / 'latency_timer').write_text('16\n')
+    port = tmp_path / 'ttyUSB7'
+    port.write_text('')
+    assert latency_timer_ms(str(port), str(tmp_path / 'sys')) == 16
+    msg = latency_advice(str(port), 100.0, str(tmp_path / 'sys'))
+    assert '16 ms' in msg and '~62 Hz' in msg and 'latency_timer' in msg and 'echo 1' in msg
+    (dev / 'latency_timer').write_text('1\n')
+    assert latency_advice(str(port), 100.0, str(tmp_path / 'sys')) == ''
+    assert latency_timer_ms(str(tmp_path / 'ttyACM0'), str(tmp_path / 'sys')) is None

@@ -196,3 +196,31 @@ def test_razor_m0_host_stall_keeps_the_device_sample_spacing(spawn, probe, tmp_p
         assert min(gaps) > 0.005, sorted(gaps)[:5]
     finally:
         emu.stop()
+
+
+def test_bno055_overrun_bursts_are_backed_off_and_duplicates_dropped(spawn, probe, diag, tmp_path):
+    from free_drivers.emulators import Bno055Emulator, SineMotion
+    link = str(tmp_path / 'ttyBNO')
+    emu = Bno055Emulator(link, motion=SineMotion(0.3, 0.5))
+    emu.start()
+    try:
+        imu = probe.collect(Imu, '/imu/data')
+        diags = probe.collect(DiagnosticArray, '/diagnostics')
+        spawn('bno055_imu', _params(link, rate=200.0, axis_map_config=0x21, axis_map_sign=0x04))
+        probe.spin_until(lambda: len(imu) >= 50, WAIT, 'imu/data')
+        assert emu.regs[0x41] == 0x21 and emu.regs[0x42] == 0x04        # remap written in CONFIG
+        emu.inject('overrun_burst', 3)
+        probe.spin_until(lambda: emu.faults_done['overrun_burst'] >= 3, WAIT, 'three EE 07 bursts')
+        n = len(imu)
+        probe.spin_until(lambda: len(imu) > n + 50, WAIT, 'stream after the bursts')
+        # the old driver re-sent at ~600 requests/s through a burst; back-off keeps it far lower
+        assert emu.burst_requests / emu.burst_seconds < 100.0, (emu.burst_requests, emu.burst_seconds)
+        # polled at 200 Hz, the chip's 100 Hz fusion samples come twice: never published twice
+        ms = [m for _, m in imu]
+        dups = [(a, b) for a, b in zip(ms, ms[1:])
+                if _q(a) == _q(b) and _stamp(b) - _stamp(a) < 0.0095]
+        assert dups == []
+        probe.spin_until(lambda: int(diag(diags, 'bno055').get('duplicates', '0')) > 0, WAIT,
+                         'duplicates counted')
+    finally:
+        emu.stop()

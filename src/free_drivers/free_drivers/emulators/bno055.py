@@ -21,7 +21,13 @@ class Bno055Emulator(DeviceEmulator):
     are only written in CONFIG mode (acknowledged but ignored otherwise: the driver reads
     them back).  SYS_TRIGGER 0x20 resets (no answer, 650 ms of silence).
 
-    Faults (``inject``): 'overrun' (answer EE 07), 'read_fail' (EE 02), 'write_fail'
+    Fusion data change only every 10 ms (datasheet Table 3-14: 100 Hz fusion output): a
+    faster poll reads the same sample again.  AXIS_MAP_CONFIG/SIGN (0x41/0x42, §3.4) are
+    stored (CONFIG mode only) and read back; the remap is not applied to the data.
+
+    Faults (``inject``): 'overrun' (answer EE 07), 'overrun_burst' (every request answered
+    EE 07 for 100–400 ms, the chip's internal bus being busy; requests in bursts are
+    counted in ``burst_requests``, burst time in ``burst_seconds``), 'read_fail' (EE 02), 'write_fail'
     (EE 03), 'silent' (no answer), 'truncate' (half an answer), 'oversize' (read answer
     with 4 extra bytes), 'garbage' via :meth:`inject_garbage`.  ``chip_id`` other than 0xA0
     emulates a wrong device."""
@@ -37,6 +43,9 @@ class Bno055Emulator(DeviceEmulator):
         self._rx = bytearray()
         self._rx_t = 0.0
         self.requests = []            # (op, reg, len) of every well-formed request
+        self.burst_requests = 0
+        self.burst_seconds = 0.0
+        self._burst_until = 0.0
         self.reset_registers()
 
     def reset_registers(self) -> None:
@@ -50,6 +59,7 @@ class Bno055Emulator(DeviceEmulator):
         self.regs = r
         self._fusion_since = None
         self._booting_until = 0.0
+        self._slot = None
 
     def on_plug(self) -> None:
         self.reset_registers()
@@ -65,6 +75,10 @@ class Bno055Emulator(DeviceEmulator):
             r[B.CALIB_STAT] = 0
             r[B.SYS_STATUS] = 0
             return
+        slot = int((time.monotonic() - self._fusion_since) / 0.01)
+        if slot == self._slot:
+            return                            # same 10 ms fusion sample as last read
+        self._slot = slot
         q, gyro, accel = self.motion.state()
         roll, pitch, yaw = (math.degrees(a) for a in euler_zyx_from_quat(q))
         block = B.encode_data_block(accel, (22.5, -4.1, 40.3), [math.degrees(w) for w in gyro],
@@ -76,6 +90,14 @@ class Bno055Emulator(DeviceEmulator):
         r[B.SYS_ERR] = 0
 
     def _answer_fault(self, kind: str, normal: bytes) -> bytes:
+        now = time.monotonic()
+        if now >= self._burst_until and self.take_fault('overrun_burst'):
+            d = self.rng.uniform(0.1, 0.4)
+            self._burst_until = now + d
+            self.burst_seconds += d
+        if now < self._burst_until:
+            self.burst_requests += 1
+            return B.status_response(B.BUS_OVER_RUN_ERROR)
         if self.take_fault('silent'):
             return b''
         if self.take_fault('overrun'):
