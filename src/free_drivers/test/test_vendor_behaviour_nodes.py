@@ -74,7 +74,10 @@ def test_vmu931_1khz_stream_is_published_at_most_max_rate_evenly(spawn, probe, d
         # at most max_rate (the old driver let 20 % slack through: 250 Hz); device-clock
         # stamps make this independent of how the host read the bursts
         assert 190.0 <= rate <= 202.0, rate
-        assert min(gaps) > 0.0045, min(gaps)        # evenly: every 5th 1 ms frame
+        # evenly: every 5th 1 ms frame.  A stamp may shift by the transport-latency jitter
+        # when the device-clock offset estimate steps down, so allow a few outliers
+        even = sum(1 for g in gaps if abs(g - 0.005) < 0.0003)
+        assert even >= 0.95 * len(gaps), sorted(gaps)[:10]
         probe.spin_until(lambda: diag(diags, 'vmu931').get('streams_configured') == 'True', WAIT,
                          'streams verified against the arriving frames')
         d = diag(diags, 'vmu931')
