@@ -195,8 +195,12 @@ def test_razor_m0_host_stall_keeps_the_device_sample_spacing(spawn, probe, tmp_p
                          'samples after the stall')
         stamps = [_stamp(m) for _, m in imu[5:]]
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]
-        # 100 Hz by the device clock: no two samples share a stamp, none bunch up
-        assert min(gaps) > 0.005, sorted(gaps)[:5]
+        # 100 Hz by the device clock: the 40 stalled samples keep their 10 ms spacing (stamped on
+        # reception they would share one stamp: ~40 gaps of ~0).  A few short gaps are allowed
+        # where the latency envelope (DeviceClock's offset) steps down on a loaded host.
+        short = [g for g in gaps if g < 0.002]
+        assert len(short) <= 3, (len(short), sorted(gaps)[:8])
+        assert 0.009 < sorted(gaps)[len(gaps) // 2] < 0.011
     finally:
         emu.stop()
 
