@@ -58,8 +58,8 @@ imu:
   #   driver: vmu931,  parameters: {port: /dev/ttyACM0, streams: [accel, gyro, quat]}
   #   driver: arduino, parameters: {port: /dev/ttyACM0, baudrate: 9600, axis: z}
 
-controller:               # free_control controller parameters (its defaults otherwise)
-  sensor_timeout: 0.25    # 25 periods of a 100 Hz IMU (>= 10 periods, issue 10)
+controller: {}            # free_control controller parameters (its defaults otherwise);
+                          # sensor_timeout defaults to 25 periods of the IMU's rate (0.25 s at 100 Hz)
 
 module:                  # free_drivers/module_commander (`module` graph)
   free_channels: [0, 1, 2, 3]    # bench channel of FREE 1..4

@@ -1,7 +1,11 @@
 # Simulation graph for one channel (/free0): simulator + controller + recorder.
 # Any value can be overridden on the command line: --set controller.kp=20000
 channel: 0
-clock_mode: lockstep        # lockstep (sim owns /clock, reproducible) | realtime (wall clock)
+# realtime (wall clock): a launched graph runs and records at once.
+# lockstep (sim owns /clock, reproducible; experiments use it): starts paused until
+# sim/run (std_msgs/Bool, transient local) is true — ./free experiment publishes it.
+clock_mode: realtime
+paused: false               # realtime: true waits for sim/run before the first step
 record: true
 simulator:
   params_set: thesis_sec6_2_40deg
@@ -19,6 +23,6 @@ controller:
   rate: 500.0
   anti_windup: conditional
   derivative_mode: measurement
-  sensor_timeout: 0.1
+  # sensor_timeout: default 25 IMU periods (free_common.contract.sensor_timeout_for)
 recorder:
   storage: mcap

@@ -48,3 +48,21 @@ def channel_namespace(channel: int) -> str:
     if not 0 <= int(channel) <= 15:
         raise ValueError(f'channel {channel} out of range 0..15')
     return f'/free{int(channel)}'
+
+
+# Sensor-silence timeouts (controller ``sensor_timeout``): SENSOR_TIMEOUT_PERIODS periods of
+# the IMU, never below SENSOR_TIMEOUT_MIN.  10 periods of a 100 Hz IMU (0.1 s) tripped
+# "IMU silent" on a loaded 2-core machine; 25 periods leave room for scheduler stalls and
+# a garbage-collection pause while a really dead sensor is still caught within 0.25 s.
+SENSOR_TIMEOUT_PERIODS = 25
+SENSOR_TIMEOUT_MIN = 0.25   # s: scheduler stalls of 0.1-0.2 s happen at any IMU rate
+DEFAULT_IMU_RATE = 100.0    # Hz: the slowest IMU default on the bench (BNO055 NDOF, emulators)
+
+
+def sensor_timeout_for(imu_rate_hz: float) -> float:
+    """Default sensor-silence timeout for an IMU publishing at ``imu_rate_hz``, s."""
+    rate = float(imu_rate_hz) if imu_rate_hz and imu_rate_hz > 0 else DEFAULT_IMU_RATE
+    return max(SENSOR_TIMEOUT_MIN, SENSOR_TIMEOUT_PERIODS / rate)
+
+
+DEFAULT_SENSOR_TIMEOUT = sensor_timeout_for(DEFAULT_IMU_RATE)   # 0.25 s

@@ -1,14 +1,77 @@
 """Declaring ROS parameters with descriptors and ranges in one line each (every node).
 
 :func:`declare` sets the descriptor (description, numeric range enforced by rclpy itself,
-``read_only``, allowed choices); :class:`ParamHelper` adds a set-parameters check that
-refuses bad choices and start-up-only parameters on later sets too.
+``read_only``, allowed choices).  :class:`ParamHelper` adds a set-parameters check that
+refuses bad choices on later sets too.
+
+The node rule (docs/DESIGN.md): a declared parameter is either applied live by the node
+(its ``on_set_parameters`` callback) or declared ``read_only`` — then the real parameter
+service refuses every later set with ``Trying to set a read-only parameter: NAME.``
+(``ros2 param set`` prints it), and ``ros2 param describe`` shows "Read only: True".
+A start-up parameter is therefore never reported as changed while nothing changes.
+
+Integer literals for double parameters are accepted and converted, both as start-up
+overrides (``-p kp:=100``, ``--set controller.kp=20000``, params files with ``kp: 100``)
+and on later sets (``ros2 param set … kp 100``): :func:`coerce_integers` installs a
+pre-set-parameters callback that turns an INTEGER (array) value into a DOUBLE (array)
+for parameters declared as DOUBLE (array).
 """
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.parameter import Parameter
+
+_DOUBLE_OF = {Parameter.Type.INTEGER: (ParameterType.PARAMETER_DOUBLE, Parameter.Type.DOUBLE, float),
+              Parameter.Type.INTEGER_ARRAY: (ParameterType.PARAMETER_DOUBLE_ARRAY, Parameter.Type.DOUBLE_ARRAY,
+                                             lambda v: [float(x) for x in v])}
+
+
+def _as_double(node, param: Parameter) -> Parameter:
+    """``param`` with an INTEGER (array) value converted when ``node`` declared it DOUBLE (array)."""
+    conv = _DOUBLE_OF.get(param.type_)
+    if conv is None or not node.has_parameter(param.name):
+        return param
+    want, ptype, fn = conv
+    if node.describe_parameter(param.name).type != want:
+        return param
+    return Parameter(param.name, ptype, fn(param.value))
+
+
+def coerce_integers(node) -> None:
+    """Install (once per node) the pre-set callback that accepts integers for doubles."""
+    if getattr(node, '_free_coerce_integers', False):
+        return
+    node._free_coerce_integers = True
+    node.add_pre_set_parameters_callback(lambda params: [_as_double(node, p) for p in params])
+
+
+def _coerce_override(node, name, default) -> None:
+    """A start-up override ``name:=100`` of a double parameter becomes 100.0 (rclpy would
+    raise "expecting type 'DOUBLE'").  Overrides are not public API in rclpy 7.1
+    (``Node._parameter_overrides``, checked by free_common/test/test_rclpy_private_api.py)."""
+    overrides = getattr(node, '_parameter_overrides', None)
+    if not overrides or name not in overrides:
+        return
+    value = overrides[name].value
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(value))
+    elif (isinstance(default, (list, tuple)) and default and all(isinstance(x, float) for x in default)
+          and isinstance(value, (list, tuple)) and value
+          and all(isinstance(x, int) and not isinstance(x, bool) for x in value)):
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in value])
 
 
 def declare(node, name, default, description, *, lo=None, hi=None, read_only=False, choices=None):
-    """Declare ``name`` with a descriptor; numeric ranges are enforced by rclpy itself."""
+    """Declare ``name`` with a descriptor; numeric ranges are enforced by rclpy itself.
+
+    ``read_only``: fixed at start-up — the parameter service refuses later sets with a reason.
+    """
+    coerce_integers(node)
+    _coerce_override(node, name, default)
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices:
         desc.additional_constraints = 'one of: ' + ', '.join(map(str, choices))
@@ -27,12 +90,16 @@ def declare(node, name, default, description, *, lo=None, hi=None, read_only=Fal
 
 
 class ParamHelper:
-    """Declare parameters with descriptors/ranges; refuse bad choices on later sets too."""
+    """Declare parameters with descriptors/ranges; refuse bad choices on later sets too.
+
+    ``frozen=True`` (fixed at start-up) declares the parameter ``read_only``.
+    """
 
     def __init__(self, node):
         self.node = node
         self.choices: dict = {}
-        self.frozen: set = set()        # names that cannot change after start
+        self.frozen: set = set()        # names that cannot change after start (read_only)
+        coerce_integers(node)
         node.add_on_set_parameters_callback(self._on_set)
 
     def declare(self, name, default, description, *, lo=None, hi=None, choices=None,
@@ -40,14 +107,14 @@ class ParamHelper:
         if choices:   # before declaring: an override outside the choices is refused by _on_set
             self.choices[name] = list(choices)
         value = declare(self.node, name, default, description, lo=lo, hi=hi,
-                        read_only=read_only, choices=choices)
-        if frozen:
+                        read_only=read_only or frozen, choices=choices)
+        if frozen or read_only:
             self.frozen.add(name)
         return value
 
     def _on_set(self, params):
         for p in params:
-            if p.name in self.frozen:
+            if p.name in self.frozen:   # not reached through the services (read_only refuses first)
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} is fixed at start-up (restart the node)')
             ch = self.choices.get(p.name)

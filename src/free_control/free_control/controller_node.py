@@ -29,6 +29,7 @@ current reference, position and rate, so the reference never jumps.  A point wit
 Safety: sensor silent longer than ``sensor_timeout`` → command 0 Pa, state FAULT, logged;
 control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 """
+import functools
 import sys
 
 from rcl_interfaces.msg import SetParametersResult
@@ -40,6 +41,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from free_common import contract
 from free_common.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
+from free_common.contract import DEFAULT_SENSOR_TIMEOUT
 from free_common.hot_loop import HotLoop
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
@@ -76,17 +78,23 @@ class ControllerNode(Node):
         d(self, 'i_max', 10.0 * PSI, 'integral-term clamp high (integral_clamp mode), Pa', lo=-1e7, hi=1e7)
         d(self, 'feedforward_gain', 0.0, 'scale of the static model feed-forward (0: off, 1: full)',
           lo=0.0, hi=2.0)
-        self.params_set = d(self, 'params_set', 'thesis_sec6_2_40deg',
-                            'FREE parameter set (feed-forward, auto direction)')
-        self.params_file = d(self, 'params_file', '', 'YAML with parameter sets (empty: package default)')
-        handedness = d(self, 'winding_handedness', 'auto',
-                       "fiber winding handedness: 'left' (Γ<0, turns positive under pressure), 'right', "
-                       "or 'auto' (from the parameter set's signed Γ)", choices=['auto', 'left', 'right'])
-        self.trigger = d(self, 'trigger', 'timer', 'timer (rig, realtime) or sample (lockstep)',
-                         choices=['timer', 'sample'])
-        self.rate = d(self, 'rate', 500.0, 'control rate in timer mode, Hz', lo=1.0, hi=10000.0)
-        self.sensor_timeout = d(self, 'sensor_timeout', 0.1, 'IMU silence that trips a fault, s', lo=0.001, hi=60.0)
-        axis = d(self, 'rotation_axis', [0.0, 0.0, 1.0], 'FREE axis in the IMU frame')
+        # read_only: fixed at start-up (the parameter service refuses later sets with a reason);
+        # the gains and sensor_timeout are applied live (_on_set_parameters)
+        ro = functools.partial(declare, self, read_only=True)
+        self.params_set = ro('params_set', 'thesis_sec6_2_40deg',
+                             'FREE parameter set (feed-forward, auto direction)')
+        self.params_file = ro('params_file', '', 'YAML with parameter sets (empty: package default)')
+        handedness = ro('winding_handedness', 'auto',
+                        "fiber winding handedness: 'left' (Γ<0, turns positive under pressure), 'right', "
+                        "or 'auto' (from the parameter set's signed Γ)", choices=['auto', 'left', 'right'])
+        self.trigger = ro('trigger', 'timer', 'timer (rig, realtime) or sample (lockstep)',
+                          choices=['timer', 'sample'])
+        self.rate = ro('rate', 500.0, 'control rate in timer mode, Hz', lo=1.0, hi=10000.0)
+        self.sensor_timeout = d(self, 'sensor_timeout', DEFAULT_SENSOR_TIMEOUT,
+                                'IMU silence that trips a fault, s (default: 25 periods of a 100 Hz IMU; '
+                                'the graphs derive it from their IMU rate, free_common.contract.sensor_timeout_for)',
+                                lo=0.001, hi=60.0)
+        axis = ro('rotation_axis', [0.0, 0.0, 1.0], 'FREE axis in the IMU frame')
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.
@@ -106,8 +114,8 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(JointState, contract.CONTROLLER_STATE, q)
         # hot path: raw CDR (free_common.cdr) — rclpy's Imu deserialisation alone costs ~90 µs —
         # taken by the control loop's own thread (free_common.hot_loop), not by the executor
-        prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
-                       '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
+        prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
+                  '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'control_loop', priority=prio)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
@@ -175,19 +183,23 @@ class ControllerNode(Node):
             return self._set_parameters(params)
 
     def _set_parameters(self, params):
+        """Live: the gains and ``sensor_timeout``.  The start-up parameters are read_only, so
+        the parameter service refuses them (a whole atomic batch with one of them) before this."""
         changed = {p.name: p.value for p in params if p.name in _GAIN_PARAMS}
-        if not changed:
-            names = {p.name for p in params}
-            if names & {'params_set', 'params_file', 'winding_handedness', 'trigger', 'rate', 'rotation_axis',
-                         'loop_priority'}:
-                return SetParametersResult(successful=False, reason='read-only after start; restart the node')
-            return SetParametersResult(successful=True)
-        try:
-            gains = self._gains_from(self._param_values(changed))
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.control_loop.set_gains(gains)
-        self.get_logger().info('gains updated: ' + ', '.join(f'{k}={v}' for k, v in changed.items()))
+        timeout = {p.name: p.value for p in params if p.name == 'sensor_timeout'}
+        gains = None
+        if changed:
+            try:
+                gains = self._gains_from(self._param_values(changed))
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        if gains is not None:
+            self.control_loop.set_gains(gains)
+        if timeout:
+            self.sensor_timeout = self.control_loop.sensor_timeout = float(timeout['sensor_timeout'])
+        changed.update(timeout)
+        if changed:
+            self.get_logger().info('parameters applied: ' + ', '.join(f'{k}={v}' for k, v in changed.items()))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ commands

@@ -41,10 +41,10 @@ class PressureScheduleNode(Node):
     def __init__(self, **kwargs):
         super().__init__('pressure_schedule', **kwargs)
         self.trigger = declare(self, 'trigger', 'timer', 'timer (realtime, rig) or sample (lockstep)',
-                               choices=['timer', 'sample'])
-        self.rate = declare(self, 'rate', 100.0, 'command rate in timer mode, Hz', lo=1.0, hi=10000.0)
+                               choices=['timer', 'sample'], read_only=True)
+        self.rate = declare(self, 'rate', 100.0, 'command rate in timer mode, Hz', lo=1.0, hi=10000.0, read_only=True)
         p_max = declare(self, 'p_max', 10.0 * PSI, 'command clamp (the driver clamps too), Pa',
-                        lo=0.0, hi=145.0 * PSI)
+                        lo=0.0, hi=145.0 * PSI, read_only=True)
         self.scheduler = PressureScheduler(p_max=p_max)
         self.rejected_programs = 0
         self.bad_samples = 0

@@ -24,6 +24,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
@@ -68,8 +69,8 @@ class SerialImuNode(Node):
             if len(v) != 9:
                 raise ValueError(f'{key}_covariance needs 9 values, got {len(v)}')
             self.cov[key] = [float(x) for x in v]
-        rmin = d('reconnect_min', 0.2, 'first reconnect back-off, s', lo=0.01, hi=60.0)
-        rmax = d('reconnect_max', 5.0, 'largest reconnect back-off, s', lo=0.01, hi=600.0)
+        rmin = d('reconnect_min', 0.2, 'first reconnect back-off, s', lo=0.01, hi=60.0, frozen=True)
+        rmax = d('reconnect_max', 5.0, 'largest reconnect back-off, s', lo=0.01, hi=600.0, frozen=True)
         self.data_timeout = d('data_timeout', 1.0, 'no sample for this long → diagnostics WARN, s',
                               lo=0.05, hi=600.0)
         self.reopen_after = d('reopen_after', 5.0, 'no sample for this long while open → reopen the '
@@ -80,7 +81,9 @@ class SerialImuNode(Node):
                      lo=1e-5, hi=1.0, frozen=True)
         drift = d('drift_axis', '', "also remove a constant orientation drift about this world axis "
                   "('' off, x, y, z)", choices=['', 'x', 'y', 'z'], frozen=True)
-        diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.1, hi=60.0)
+        diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.1, hi=60.0, frozen=True)
+        # live: frame_id, the covariances, data_timeout, reopen_after; the rest is frozen (read_only)
+        self.add_on_set_parameters_callback(self._on_set_live)
         self.dlog = DedupLogger(self.get_logger())
         self.session = self.make_session(P)
         self.link = SerialLink(self.port, self.baudrate, backoff_min=rmin, backoff_max=max(rmin, rmax),
@@ -104,6 +107,27 @@ class SerialImuNode(Node):
         self.get_logger().info(f'{self.device} driver on {self.port} @ {self.baudrate} baud → '
                                f'{self.resolve_topic_name(contract.IMU)} (frame {self.frame_id!r})'
                                + (f'; gyro bias from {bias_t:g} s at rest' if bias_t > 0 else ''))
+
+    _COV_PARAMS = {f'{k}_covariance': k for k in ('orientation', 'angular_velocity', 'linear_acceleration')}
+
+    def _on_set_live(self, params):
+        """Apply the live parameters (the reader thread picks them up with its next sample)."""
+        cov = {}
+        for p in params:
+            if p.name in self._COV_PARAMS:
+                if len(p.value) != 9:
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} needs 9 values, got {len(p.value)}')
+                cov[self._COV_PARAMS[p.name]] = [float(x) for x in p.value]
+        for p in params:
+            if p.name == 'frame_id':
+                self.frame_id = str(p.value)
+            elif p.name == 'data_timeout':
+                self.data_timeout = float(p.value)
+            elif p.name == 'reopen_after':
+                self.reopen_after = float(p.value)
+        self.cov = dict(self.cov, **cov)
+        return SetParametersResult(successful=True)
 
     # ---- subclass hooks
     def declare_device_params(self, P) -> int:

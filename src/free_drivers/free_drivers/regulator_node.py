@@ -81,44 +81,46 @@ class RegulatorNode(LifecycleNode):
 
     # ------------------------------------------------------------------ parameters
     def _declare(self):
+        """Live: p_max, v_max, command_timeout (_on_set_runtime), frame_id, max_daq_errors (read
+        every cycle).  Everything read at configure is frozen (read_only: refused with a reason)."""
         d = self.P.declare
         d('channels', [0], 'bench channels driven by this node (0-3); /free<i>/… topics', frozen=True)
         d('backend', 'nidaqmx', "'nidaqmx' (NI USB-6001) or 'simulated' (stand-in, no hardware)",
-          choices=list(BACKENDS))
+          choices=list(BACKENDS), frozen=True)
         d('rig_run', False, 'the config is a real rig run: refuse the simulated backend unless '
-          'allow_simulated_backend is true')
-        d('allow_simulated_backend', False, 'explicitly allow the simulated backend in a rig_run config')
-        d('ao_channels', list(RIG_AO), 'AO physical channel per bench channel number (index = channel)')
-        d('ai_channels', list(RIG_AI), "AI (RSE) feedback channel per bench channel number ('' = none)")
+          'allow_simulated_backend is true', frozen=True)
+        d('allow_simulated_backend', False, 'explicitly allow the simulated backend in a rig_run config', frozen=True)
+        d('ao_channels', list(RIG_AO), 'AO physical channel per bench channel number (index = channel)', frozen=True)
+        d('ai_channels', list(RIG_AI), "AI (RSE) feedback channel per bench channel number ('' = none)", frozen=True)
         d('full_scale_pa', DEFAULT_FULL_SCALE_PA, 'command pressure at volts_full_scale, Pa '
-          '(thesis: 145 psi; datasheet unconfirmed)', lo=1.0, hi=2e6)
+          '(thesis: 145 psi; datasheet unconfirmed)', lo=1.0, hi=2e6, frozen=True)
         d('volts_full_scale', DEFAULT_VOLTS_FULL_SCALE, 'command volts at full_scale_pa, V',
-          lo=0.1, hi=AO_MAX_VOLTS)
+          lo=0.1, hi=AO_MAX_VOLTS, frozen=True)
         d('feedback_full_scale_pa', 0.0, 'feedback pressure at feedback_volts_full_scale, Pa '
-          '(0: same as full_scale_pa)', lo=0.0, hi=2e6)
+          '(0: same as full_scale_pa)', lo=0.0, hi=2e6, frozen=True)
         d('feedback_volts_full_scale', 0.0, 'feedback volts at feedback_full_scale_pa, V '
-          '(0: same as volts_full_scale)', lo=0.0, hi=10.0)
+          '(0: same as volts_full_scale)', lo=0.0, hi=10.0, frozen=True)
         d('p_max', DEFAULT_P_MAX, 'commanded pressure clamp, Pa (default 10 psi)', lo=0.0, hi=145.0 * PSI)
         d('v_max', DEFAULT_V_MAX, 'commanded voltage clamp, V (independent of the Pa clamp)',
           lo=0.0, hi=AO_MAX_VOLTS)
         d('command_timeout', 0.25, 'no accepted pressure_cmd for this long → vent to 0 Pa, s',
           lo=0.02, hi=60.0)
-        d('rate', 100.0, 'output / feedback loop rate, Hz', lo=1.0, hi=1000.0)
+        d('rate', 100.0, 'output / feedback loop rate, Hz', lo=1.0, hi=1000.0, frozen=True)
         d('smoother_half_width', 0, 'feedback rectangular moving average half-width, samples '
-          '(0 off; the LabVIEW VI used 12)', lo=0, hi=500)
-        d('ai_min_volts', -10.0, 'AI task range low, V', lo=-10.0, hi=10.0)
-        d('ai_max_volts', 10.0, 'AI task range high, V', lo=-10.0, hi=10.0)
+          '(0 off; the LabVIEW VI used 12)', lo=0, hi=500, frozen=True)
+        d('ai_min_volts', -10.0, 'AI task range low, V', lo=-10.0, hi=10.0, frozen=True)
+        d('ai_max_volts', 10.0, 'AI task range high, V', lo=-10.0, hi=10.0, frozen=True)
         d('max_daq_errors', 10, 'consecutive DAQ errors before venting and deactivating', lo=1, hi=10000)
         d('frame_id', 'regulator', 'frame_id of the pressure messages')
         d('autostart', False, 'configure and activate at start-up', frozen=True)
         d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.1, hi=60.0, frozen=True)
         d('sim_profile', 'enfield_tr', "simulated regulator profile ('enfield_tr', 'ideal')",
-          choices=['enfield_tr', 'ideal'])
-        d('sim_ao_bits', 12, 'simulated AO resolution over ±10 V, bits (unconfirmed)', lo=0, hi=24)
-        d('sim_ai_bits', 14, 'simulated AI resolution over ±10 V, bits (unconfirmed)', lo=0, hi=24)
-        d('sim_ai_noise_volts', 0.0, 'simulated feedback noise σ, V', lo=0.0, hi=1.0)
-        d('sim_seed', 0, 'simulated noise seed', lo=0, hi=2**31 - 1)
-        d('sim_volts_log', '', 'simulated backend: append every changed AO value to this file')
+          choices=['enfield_tr', 'ideal'], frozen=True)
+        d('sim_ao_bits', 12, 'simulated AO resolution over ±10 V, bits (unconfirmed)', lo=0, hi=24, frozen=True)
+        d('sim_ai_bits', 14, 'simulated AI resolution over ±10 V, bits (unconfirmed)', lo=0, hi=24, frozen=True)
+        d('sim_ai_noise_volts', 0.0, 'simulated feedback noise σ, V', lo=0.0, hi=1.0, frozen=True)
+        d('sim_seed', 0, 'simulated noise seed', lo=0, hi=2**31 - 1, frozen=True)
+        d('sim_volts_log', '', 'simulated backend: append every changed AO value to this file', frozen=True)
 
     def _p(self, name):
         return self.get_parameter(name).value

@@ -21,9 +21,11 @@ sensor outputs, /clock decimation, run/pause, duration) is :class:`free_sim.lock
 (pure Python); this node decodes commands, calls it and encodes its samples.
 """
 import dataclasses
+import functools
 import math
 import sys
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -52,29 +54,32 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
-        self.params_set = declare(self, 'params_set', 'thesis_sec6_2_40deg',
+        # read_only: fixed at start-up (the parameter service refuses later sets with a reason);
+        # the others are applied live by _on_set_parameters
+        ro = functools.partial(declare, self, read_only=True)
+        self.params_set = ro('params_set', 'thesis_sec6_2_40deg',
                                   'FREE parameter set name (free_sim/config/free_params.yaml)')
-        self.params_file = declare(self, 'params_file', '', 'YAML with parameter sets (empty: package default)')
-        self.clock_mode = declare(self, 'clock_mode', 'realtime', 'realtime or lockstep',
+        self.params_file = ro('params_file', '', 'YAML with parameter sets (empty: package default)')
+        self.clock_mode = ro('clock_mode', 'realtime', 'realtime or lockstep',
                                   choices=['realtime', 'lockstep'])
-        self.step_rate = declare(self, 'step_rate', 500.0, 'physics/sample rate, Hz', lo=1.0, hi=20000.0)
-        self.imu_rate = declare(self, 'imu_rate', 100.0,
+        self.step_rate = ro('step_rate', 500.0, 'physics/sample rate, Hz', lo=1.0, hi=20000.0)
+        self.imu_rate = ro('imu_rate', 100.0,
                                 'IMU publish rate in realtime mode, Hz (lockstep: one sample per step)',
                                 lo=1.0, hi=20000.0)
-        self.imu_profile = declare(self, 'imu_profile', 'bno055', 'IMU stand-in profile',
+        self.imu_profile = ro('imu_profile', 'bno055', 'IMU stand-in profile',
                                    choices=['ideal', 'bno055', 'razor', 'vmu931'])
-        self.imu_seed = declare(self, 'imu_seed', 1, 'seed of the IMU noise generator', lo=0, hi=2**31 - 1)
-        self.imu_frame_id = declare(self, 'imu_frame_id', 'free_cap_imu', 'frame_id of imu/data')
-        self.regulator_profile = declare(self, 'regulator_profile', 'enfield_tr', 'regulator stand-in',
+        self.imu_seed = ro('imu_seed', 1, 'seed of the IMU noise generator', lo=0, hi=2**31 - 1)
+        self.imu_frame_id = ro('imu_frame_id', 'free_cap_imu', 'frame_id of imu/data')
+        self.regulator_profile = ro('regulator_profile', 'enfield_tr', 'regulator stand-in',
                                          choices=['ideal', 'enfield_tr'])
         self.p_max = declare(self, 'p_max', 10.0 * PSI, 'pressure clamp like the rig driver, Pa',
                              lo=0.0, hi=145.0 * PSI)
         self.command_timeout = declare(self, 'command_timeout', 0.25,
                                        'realtime: vent when no command for this long, s', lo=0.0, hi=60.0)
-        self.start_paused = declare(self, 'start_paused', False, 'wait for sim/run before the first step')
-        self.duration = declare(self, 'duration', 0.0, 'stop stepping after this much sim time (0: never), s',
+        self.start_paused = ro('start_paused', False, 'wait for sim/run before the first step')
+        self.duration = ro('duration', 0.0, 'stop stepping after this much sim time (0: never), s',
                                 lo=0.0, hi=1e7)
-        self.clock_period = declare(self, 'clock_period', 0.01,
+        self.clock_period = ro('clock_period', 0.01,
                                     'lockstep: publish /clock at most every this much sim time, s '
                                     '(messages carry exact stamps; /clock only drives timers)', lo=0.0, hi=1.0)
         self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
@@ -82,17 +87,17 @@ class SimulatorNode(Node):
 
         # Overrides of the stand-ins' profiles (negative: keep the profile's value).
         reg_over = {k: v for k, v in (
-            ('time_constant', declare(self, 'regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0)),
-            ('ramp_rate', declare(self, 'regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9)),
-            ('quantum', declare(self, 'regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5)),
+            ('time_constant', ro('regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0)),
+            ('ramp_rate', ro('regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9)),
+            ('quantum', ro('regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5)),
         ) if v >= 0.0}
         imu_over = {k: v for k, v in (
-            ('gyro_noise', declare(self, 'imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0)),
-            ('orientation_noise', declare(self, 'imu_orientation_noise', -1.0, 'heading noise, rad', lo=-1.0, hi=1.0)),
-            ('accel_noise', declare(self, 'imu_accel_noise', -1.0, 'accelerometer noise, m/s²', lo=-1.0, hi=100.0)),
-            ('gyro_bias_initial', declare(self, 'imu_gyro_bias', -1.0,
+            ('gyro_noise', ro('imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0)),
+            ('orientation_noise', ro('imu_orientation_noise', -1.0, 'heading noise, rad', lo=-1.0, hi=1.0)),
+            ('accel_noise', ro('imu_accel_noise', -1.0, 'accelerometer noise, m/s²', lo=-1.0, hi=100.0)),
+            ('gyro_bias_initial', ro('imu_gyro_bias', -1.0,
                                           'initial z-gyro bias, rad/s (the heading drifts by it)', lo=-1.0, hi=10.0)),
-            ('gyro_bias_random_walk', declare(self, 'imu_gyro_bias_random_walk', -1.0,
+            ('gyro_bias_random_walk', ro('imu_gyro_bias_random_walk', -1.0,
                                               'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
         ) if v >= 0.0}
 
@@ -108,7 +113,7 @@ class SimulatorNode(Node):
         self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
         # hot path: raw CDR in and out (free_common.cdr; rclpy message objects cost 40-90 µs each),
         # run by the loop's own thread (free_common.hot_loop), not by the executor
-        prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
+        prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                        '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'sim_loop', priority=prio)
         self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q)
@@ -141,6 +146,7 @@ class SimulatorNode(Node):
             self.loop.start_periodic(self.dt, self._realtime_loop_tick)
         self.create_subscription(
             Bool, 'sim/run', self._on_run, contract.COMMAND_LATCHED_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
             f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
@@ -169,6 +175,25 @@ class SimulatorNode(Node):
             logger.error(msg, throttle_duration_sec=1.0)
         else:
             logger.info(msg)
+
+    # ---------------------------------------------------------------- parameters
+    LIVE_PARAMS = ('p_max', 'command_timeout', 'lockstep_warn_after')
+
+    def _on_set_parameters(self, params):
+        """Apply the live parameters (:data:`LIVE_PARAMS`); every other one is read-only
+        (refused by the parameter service before this is called)."""
+        vals = {p.name: p.value for p in params if p.name in self.LIVE_PARAMS}
+        if vals:
+            with self.loop.lock:
+                if 'p_max' in vals:
+                    self.p_max = self.stepper.p_max = float(vals['p_max'])
+                    self.stepper.command_pa = min(self.stepper.command_pa, self.p_max)
+                if 'command_timeout' in vals:
+                    self.command_timeout = float(vals['command_timeout'])
+                if 'lockstep_warn_after' in vals:
+                    self.lockstep_warn_after = float(vals['lockstep_warn_after'])
+            self.get_logger().info('parameters applied: ' + ', '.join(f'{k}={v:g}' for k, v in vals.items()))
+        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- common
     def _on_run(self, msg: Bool):

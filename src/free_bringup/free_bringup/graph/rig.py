@@ -39,7 +39,7 @@ import re
 import tempfile
 import uuid
 
-from free_common.contract import channel_namespace
+from free_common.contract import DEFAULT_IMU_RATE, channel_namespace, sensor_timeout_for
 
 from .spec import NodeSpec, merged, recorder_spec
 
@@ -63,6 +63,18 @@ def _regulator(cfg: dict, channels) -> NodeSpec:
 def _auto_port() -> str:
     d = os.path.join(tempfile.gettempdir(), f'free_bench-{os.getuid()}')
     return os.path.join(d, f'ttyIMU-{os.getpid()}-{uuid.uuid4().hex[:8]}')
+
+
+def imu_rate(cfg: dict) -> float:
+    """Publish rate of the graph's IMU, Hz: its driver's ``rate`` / ``max_rate``, else the
+    emulator's ``rate``, else :data:`~free_common.contract.DEFAULT_IMU_RATE`."""
+    imu = dict(cfg.get('imu') or {})
+    params = dict(imu.get('parameters') or {})
+    emu = imu.get('emulator') if isinstance(imu.get('emulator'), dict) else {}
+    for v in (params.get('rate'), params.get('max_rate'), emu.get('rate')):
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0:
+            return float(v)
+    return DEFAULT_IMU_RATE
 
 
 def _imu(cfg: dict, namespace: str) -> list:
@@ -122,7 +134,9 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
     specs = [_regulator(cfg, [ch])]
     specs += _imu(cfg, ns)
     # the rig runs on wall time: the controller computes on its own timer at ``rate``
-    ctl = merged({'trigger': 'timer'}, merged(_common(cfg), cfg.get('controller')))
+    # sensor_timeout (unless the config sets it): 25 periods of the IMU (sensor_timeout_for)
+    ctl = merged({'trigger': 'timer', 'sensor_timeout': sensor_timeout_for(imu_rate(cfg))},
+                 merged(_common(cfg), cfg.get('controller')))
     specs.append(NodeSpec('free_control', 'controller', 'controller', ns, ctl))
     specs += _recorder(cfg, [f'{ns}/{t}' for t in RIG_TOPICS] + [DIAGNOSTICS],
                        [f'{ns}/{t}' for t in RIG_OPTIONAL])

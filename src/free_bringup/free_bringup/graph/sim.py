@@ -2,7 +2,7 @@
 controller; a timed pressure program), each with the recorder.  No rclpy import."""
 from __future__ import annotations
 
-from free_common.contract import channel_namespace
+from free_common.contract import channel_namespace, sensor_timeout_for
 
 from .spec import NodeSpec, merged, recorder_spec
 
@@ -16,10 +16,16 @@ def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
     + recorder of ``topics`` (unless ``record`` is false), in the channel's namespace."""
     ns = channel_namespace(int(cfg.get('channel', 0)))
     lockstep = cfg.get('clock_mode', 'lockstep') == 'lockstep'
+    # lockstep always starts paused (its first sample must wait for the controller; the
+    # experiment runner publishes sim/run); realtime runs at once unless ``paused`` is true
     sim = merged({'clock_mode': 'lockstep' if lockstep else 'realtime',
-                  'start_paused': lockstep}, cfg.get('simulator'))
+                  'start_paused': lockstep or bool(cfg.get('paused', False))}, cfg.get('simulator'))
+    # the IMU rate: one sample per step in lockstep, imu_rate in realtime (node defaults 500 / 100 Hz)
+    imu_rate = sim.get('step_rate', 500.0) if lockstep else sim.get('imu_rate', 100.0)
     cmd = merged({'use_sim_time': lockstep, 'trigger': 'sample' if lockstep else 'timer'},
                  cfg.get(commander))
+    if commander == 'controller':
+        cmd.setdefault('sensor_timeout', sensor_timeout_for(imu_rate))
     specs = [NodeSpec('free_sim', 'simulator', 'simulator', ns, sim),
              NodeSpec('free_control', commander, commander, ns, cmd)]
     if cfg.get('record', True):
@@ -31,8 +37,10 @@ def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
 def sim_graph(cfg: dict) -> list[NodeSpec]:
     """Simulator + controller (+ recorder unless ``record`` is false) for one channel.
 
-    ``cfg`` keys: ``channel``, ``clock_mode`` ('lockstep' | 'realtime'), ``record``,
-    and per-node parameter dicts ``simulator``, ``controller``, ``recorder``.
+    ``cfg`` keys: ``channel``, ``clock_mode`` ('lockstep' | 'realtime'), ``paused``
+    (realtime: wait for ``sim/run``; lockstep always does), ``record``, and per-node
+    parameter dicts ``simulator``, ``controller``, ``recorder``.  The controller's
+    ``sensor_timeout`` defaults to 25 IMU periods (:func:`free_common.contract.sensor_timeout_for`).
     In lockstep the simulator owns ``/clock``, every other node uses sim time and the
     controller computes once per sample.
     """

@@ -12,6 +12,7 @@
 * The output directory is checked for writability and free space at start, so a full
   disk is a clear error before the experiment, not after it.
 """
+import functools
 import importlib
 import os
 import re
@@ -87,23 +88,25 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        bag_path = declare(self, 'bag_path', '', 'output bag directory (must not exist)')
-        storage = declare(self, 'storage', 'mcap', 'storage plugin', choices=['mcap', 'sqlite3'])
-        self.topics = list(declare(self, 'topics', [''], 'topics to record (absolute names)'))
+        # every parameter is fixed at start-up (read_only: the parameter service refuses later sets)
+        ro = functools.partial(declare, self)
+        bag_path = ro('bag_path', '', 'output bag directory (must not exist)')
+        storage = ro('storage', 'mcap', 'storage plugin', choices=['mcap', 'sqlite3'])
+        self.topics = list(ro('topics', [''], 'topics to record (absolute names)'))
         self.topics = [t for t in self.topics if t]
-        regex = declare(self, 'regex', '', 'also record topics matching this regular expression')
-        metadata_json = declare(self, 'metadata_json', '{}', 'run metadata (JSON) stored as custom_data')
-        self.log_time = declare(self, 'log_time', 'header', 'log time source', choices=['header', 'receive'])
-        flush_period = declare(self, 'flush_period', 0.5, 'flush to disk at least this often, s (wall)',
+        regex = ro('regex', '', 'also record topics matching this regular expression')
+        metadata_json = ro('metadata_json', '{}', 'run metadata (JSON) stored as custom_data')
+        self.log_time = ro('log_time', 'header', 'log time source', choices=['header', 'receive'])
+        flush_period = ro('flush_period', 0.5, 'flush to disk at least this often, s (wall)',
                                lo=0.05, hi=60.0)
-        min_free_mb = declare(self, 'min_free_mb', 50.0, 'refuse to start below this free space, MB',
+        min_free_mb = ro('min_free_mb', 50.0, 'refuse to start below this free space, MB',
                               lo=0.0, hi=1e7)
-        fsync = declare(self, 'fsync', False, 'fsync at every flush (power-cut safety; may stall)')
-        self.drain_quiet = declare(self, 'drain_quiet', 0.5, 'on stop: close after this long without messages, s',
+        fsync = ro('fsync', False, 'fsync at every flush (power-cut safety; may stall)')
+        self.drain_quiet = ro('drain_quiet', 0.5, 'on stop: close after this long without messages, s',
                                    lo=0.0, hi=60.0)
-        self.drain_max = declare(self, 'drain_max', 4.0, 'on stop: close after at most this long, s '
+        self.drain_max = ro('drain_max', 4.0, 'on stop: close after at most this long, s '
                                  '(keep below the launcher grace period, 5 s)', lo=0.0, hi=600.0)
-        discovery_period = declare(self, 'discovery_period', 0.2, 'graph scan period for new topics, s',
+        discovery_period = ro('discovery_period', 0.2, 'graph scan period for new topics, s',
                                    lo=0.01, hi=60.0)
         if not bag_path:
             raise RecorderError('parameter bag_path is required')
