@@ -89,7 +89,7 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
         # every parameter is fixed at start-up (read_only: the parameter service refuses later sets)
-        ro = functools.partial(declare, self)
+        ro = functools.partial(declare, self, read_only=True)
         bag_path = ro('bag_path', '', 'output bag directory (must not exist)')
         storage = ro('storage', 'mcap', 'storage plugin', choices=['mcap', 'sqlite3'])
         self.topics = list(ro('topics', [''], 'topics to record (absolute names)'))
