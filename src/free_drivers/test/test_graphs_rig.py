@@ -36,7 +36,8 @@ def test_rig_graph_bucknell():
     assert (imu.package, imu.namespace) == ('free_drivers', '/free0')
     assert imu.parameters['port'] == '/dev/ttyUSB0'
     assert (ctl.package, ctl.executable, ctl.namespace) == ('free_control', 'controller', '/free0')
-    assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', **(c.get('controller') or {})}
+    assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', 'sensor_timeout': 0.25,
+                              **(c.get('controller') or {})}
     assert (rec.package, rec.executable) == ('free_bringup', 'recorder')
     # the recorder gets the graph's topics (always published) + a regex for the optional ones
     assert set(rec.parameters['topics']) == {f'/free0/{t}' for t in (
@@ -142,10 +143,25 @@ def test_default_rig_config_is_the_hardware_and_stand_ins_are_asked_for_by_name(
         c = load_config(None, graph)
         assert c['rig_run'] is True and c['regulator']['backend'] == 'nidaqmx'
         assert 'emulator' not in c['imu']
-    assert load_config(None, 'sim')['clock_mode'] == 'lockstep'
+    # a launched sim graph runs (realtime) and records at once; lockstep is for experiments
+    assert load_config(None, 'sim')['clock_mode'] == 'realtime' and not load_config(None, 'sim')['paused']
     for name in ('rig_simulated', 'rig_simulated.yaml'):
         c = load_config(name, 'rig')
         assert c['rig_run'] is False and c['regulator']['backend'] == 'simulated'
     assert resolve_config(str(CONFIG / 'rig_simulated.yaml'), 'rig') == str(CONFIG / 'rig_simulated.yaml')
     with pytest.raises(LaunchError, match='shipped: .*rig_simulated'):
         resolve_config('rig_simulatd', 'rig')
+
+
+@pytest.mark.parametrize('imu,expected', [({'parameters': {'rate': 100.0}}, 0.25),
+                                          ({'parameters': {'rate': 10.0}}, 2.5),
+                                          ({'driver': 'vmu931', 'parameters': {'max_rate': 1000.0}}, 0.25),
+                                          ({'parameters': {}, 'emulator': {'rate': 4.0}}, 6.25)])
+def test_controller_sensor_timeout_is_derived_from_the_imu_rate(imu, expected):
+    """0.1 s against a 100 Hz IMU tripped "IMU silent" on a loaded machine: 25 periods, >= 0.25 s."""
+    from free_bringup.graph.rig import rig_graph
+    ctl = [s for s in rig_graph({'imu': dict(imu, parameters=dict(imu['parameters'], port='/dev/x'))})
+           if s.executable == 'controller'][0]
+    assert ctl.parameters['sensor_timeout'] == pytest.approx(expected)
+    given = rig_graph({'imu': {'parameters': {'port': '/dev/x'}}, 'controller': {'sensor_timeout': 0.7}})
+    assert [s for s in given if s.executable == 'controller'][0].parameters['sensor_timeout'] == 0.7
