@@ -10,6 +10,8 @@ COMMANDS = {
     # name: (module:function, one-line help)
     'experiment': ('free_bringup.experiment.runner:main', 'run a named experiment (sim or rig), record a bag, report'),
     'launch': ('free_bringup.graph.launcher:main', 'start a node graph (sim, rig, module) as separate processes'),
+    'run': ('free_bringup.graph.launcher:run_main', 'run one node: ./free run PKG EXECUTABLE [--ros-args ...] '
+            '(like ros2 run)'),
     'report': ('free_bringup.analysis.report:main', 're-derive metrics.json and plots from a run directory or bag'),
     'compare': ('free_bringup.analysis.compare:main', 'overlay two runs, normalised RMSD (thesis Eq. 6.3)'),
     'validate': ('free_bringup.analysis.validate:main', "open-loop model validation against a bag's measured pressure"),

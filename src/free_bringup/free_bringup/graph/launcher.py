@@ -11,7 +11,12 @@ going safe: e.g. the regulator venting after a controller crash), then stops the
 and exits non-zero.  The run directory is checked (writable, disk space) before any
 node starts.
 
-    ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR]
+    ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR] [--paused]
+
+The sim graph runs at once (realtime, sim.yaml) and records into a fresh run directory
+``runs/<graph>-<time>``; ``--paused`` waits for ``sim/run`` (std_msgs/Bool, transient
+local) before the first step.  Exit code: 0 after Ctrl-C / SIGTERM, 1 when a required node
+died, 2 when the graph could not be started (config, run directory, executable).
 """
 from __future__ import annotations
 
@@ -50,6 +55,30 @@ def find_executable(package: str, executable: str) -> str:
     if not os.access(path, os.X_OK):
         raise LaunchError(f'executable {executable!r} not found in package {package!r} ({path})')
     return path
+
+
+def run_main(argv=None) -> int:
+    """``./free run PKG EXECUTABLE [args ...]``: the ``ros2 run`` of wheel-only installs.
+
+    The executable is found through the ament index exactly like ``ros2 run`` does
+    (``<prefix>/lib/<package>/<executable>``) and replaces this process, so signals, the exit
+    code and ``--ros-args ...`` behave as with ``ros2 run``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) < 2 or argv[0] in ('-h', '--help'):
+        helped = bool(argv) and argv[0] in ('-h', '--help')
+        print('usage: ./free run PACKAGE EXECUTABLE [--ros-args -r __ns:=/free0 -p kp:=100 ...]\n'
+              '(like `ros2 run`; executables are found through the ament index)',
+              file=sys.stdout if helped else sys.stderr)
+        return 0 if helped else 2
+    try:
+        path = find_executable(argv[0], argv[1])
+    except LaunchError as exc:
+        print(f'run: {exc}', file=sys.stderr)
+        return 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(path, [path] + argv[2:])
+    return 127   # not reached
 
 
 def params_file_for(spec: NodeSpec, directory: Path) -> Path:
@@ -224,6 +253,25 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
     return cfg
 
 
+def default_run_dir(graph: str, base: str | os.PathLike = 'runs') -> Path:
+    """A fresh run directory ``<base>/<graph>-<time>`` (absolute) — the default of
+    ``./free launch`` and of the ``launch/*.launch.py`` files (``out:=`` unset)."""
+    return (Path(base) / f'{graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+
+
+def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
+         record: bool = True) -> tuple[dict, Path, list[NodeSpec]]:
+    """The graph config, run directory and node specs of one launch — the single planner of
+    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``)."""
+    cfg = apply_overrides(load_config(config, graph), sets or [])
+    run_dir = Path(out).resolve() if out else default_run_dir(graph)
+    if not record:
+        cfg['record'] = False
+    elif cfg.get('record', True):
+        cfg.setdefault('recorder', {}).setdefault('bag_path', str(run_dir / 'bag'))
+    return cfg, run_dir, GRAPHS[graph](cfg)
+
+
 def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0) -> int:
     """Watch the graph until SIGINT/SIGTERM (exit 0) or a required node dies (exit 1).
 
@@ -263,6 +311,8 @@ def main(argv=None) -> int:
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE')
     ap.add_argument('--out', help='run directory (default runs/<graph>-<time>)')
     ap.add_argument('--no-record', action='store_true')
+    ap.add_argument('--paused', action='store_true',
+                    help='sim: wait for sim/run (std_msgs/Bool, transient local) before the first step')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal instead of log files')
     ap.add_argument('--failure-grace', type=float, default=3.0, metavar='S',
                     help='after a required node dies, keep the rest running this long (s) before '
@@ -270,13 +320,8 @@ def main(argv=None) -> int:
                          'before the publishers exit and take their unacknowledged samples with them)')
     a = ap.parse_args(argv)
     try:
-        cfg = apply_overrides(load_config(a.config, a.graph), a.set)
-        out = Path(a.out or Path('runs') / f'{a.graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
-        if a.no_record:
-            cfg['record'] = False
-        else:
-            cfg.setdefault('recorder', {}).setdefault('bag_path', str(out / 'bag'))
-        specs = GRAPHS[a.graph](cfg)
+        sets = list(a.set) + (['paused=true'] if a.paused else [])
+        cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
         preflight(out, cfg)
         runner = GraphRunner(specs, out / 'logs', echo=a.echo)
         runner.start()
