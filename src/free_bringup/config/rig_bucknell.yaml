@@ -59,7 +59,7 @@ imu:
   #   driver: arduino, parameters: {port: /dev/ttyACM0, baudrate: 9600, axis: z}
 
 controller: {}            # free_control controller parameters (its defaults otherwise);
-                          # sensor_timeout defaults to 25 periods of the IMU's rate (0.25 s at 100 Hz)
+                          # sensor_timeout defaults to 25 periods of the IMU's rate (>= 0.5 s)
 
 module:                  # free_drivers/module_commander (`module` graph)
   free_channels: [0, 1, 2, 3]    # bench channel of FREE 1..4

@@ -35,7 +35,7 @@ imu:
     params_set: thesis_sec6_2_40deg
     model_rate: 500.0
 
-controller: {}           # sensor_timeout: 25 periods of the IMU rate by default (0.25 s at 100 Hz)
+controller: {}           # sensor_timeout: 25 periods of the IMU rate by default (>= 0.5 s)
 
 module:
   free_channels: [0, 1, 2, 3]

@@ -52,10 +52,11 @@ def channel_namespace(channel: int) -> str:
 
 # Sensor-silence timeouts (controller ``sensor_timeout``): SENSOR_TIMEOUT_PERIODS periods of
 # the IMU, never below SENSOR_TIMEOUT_MIN.  10 periods of a 100 Hz IMU (0.1 s) tripped
-# "IMU silent" on a loaded 2-core machine; 25 periods leave room for scheduler stalls and
-# a garbage-collection pause while a really dead sensor is still caught within 0.25 s.
+# "IMU silent" on a loaded 2-core machine, and so did 0.25 s while a launched graph was
+# starting (a 0.35 s stall of the simulator); a dead sensor is still caught within 0.5 s
+# at 50 Hz and faster (the regulator driver's command watchdog vents independently).
 SENSOR_TIMEOUT_PERIODS = 25
-SENSOR_TIMEOUT_MIN = 0.25   # s: scheduler stalls of 0.1-0.2 s happen at any IMU rate
+SENSOR_TIMEOUT_MIN = 0.5    # s: start-up and scheduler stalls of 0.1-0.4 s were seen at any IMU rate
 DEFAULT_IMU_RATE = 100.0    # Hz: the slowest IMU default on the bench (BNO055 NDOF, emulators)
 
 
@@ -65,4 +66,4 @@ def sensor_timeout_for(imu_rate_hz: float) -> float:
     return max(SENSOR_TIMEOUT_MIN, SENSOR_TIMEOUT_PERIODS / rate)
 
 
-DEFAULT_SENSOR_TIMEOUT = sensor_timeout_for(DEFAULT_IMU_RATE)   # 0.25 s
+DEFAULT_SENSOR_TIMEOUT = sensor_timeout_for(DEFAULT_IMU_RATE)   # 0.5 s

@@ -91,8 +91,8 @@ class ControllerNode(Node):
                           choices=['timer', 'sample'])
         self.rate = ro('rate', 500.0, 'control rate in timer mode, Hz', lo=1.0, hi=10000.0)
         self.sensor_timeout = d(self, 'sensor_timeout', DEFAULT_SENSOR_TIMEOUT,
-                                'IMU silence that trips a fault, s (default: 25 periods of a 100 Hz IMU; '
-                                'the graphs derive it from their IMU rate, free_common.contract.sensor_timeout_for)',
+                                'IMU silence that trips a fault, s (default 0.5; '
+                                'the graphs derive it from their IMU rate: free_common.contract.sensor_timeout_for)',
                                 lo=0.001, hi=60.0)
         axis = ro('rotation_axis', [0.0, 0.0, 1.0], 'FREE axis in the IMU frame')
 

@@ -40,7 +40,7 @@ def test_out_of_range_or_read_only_parameters_are_refused(node, name, value):
 
 def test_node_configures_the_loop_from_its_parameters(node):
     loop = node.control_loop
-    assert loop.lockstep and loop.sigma == 1.0 and loop.sensor_timeout == pytest.approx(0.25)
+    assert loop.lockstep and loop.sigma == 1.0 and loop.sensor_timeout == pytest.approx(0.5)
     assert loop.pid.gains.kp == 10342.0 and loop.pid.gains.output_max == pytest.approx(10 * 6894.757, rel=1e-6)
 
 

@@ -36,7 +36,7 @@ def test_rig_graph_bucknell():
     assert (imu.package, imu.namespace) == ('free_drivers', '/free0')
     assert imu.parameters['port'] == '/dev/ttyUSB0'
     assert (ctl.package, ctl.executable, ctl.namespace) == ('free_control', 'controller', '/free0')
-    assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', 'sensor_timeout': 0.25,
+    assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', 'sensor_timeout': 0.5,
                               **(c.get('controller') or {})}
     assert (rec.package, rec.executable) == ('free_bringup', 'recorder')
     # the recorder gets the graph's topics (always published) + a regex for the optional ones
@@ -153,12 +153,12 @@ def test_default_rig_config_is_the_hardware_and_stand_ins_are_asked_for_by_name(
         resolve_config('rig_simulatd', 'rig')
 
 
-@pytest.mark.parametrize('imu,expected', [({'parameters': {'rate': 100.0}}, 0.25),
+@pytest.mark.parametrize('imu,expected', [({'parameters': {'rate': 100.0}}, 0.5),
                                           ({'parameters': {'rate': 10.0}}, 2.5),
-                                          ({'driver': 'vmu931', 'parameters': {'max_rate': 1000.0}}, 0.25),
+                                          ({'driver': 'vmu931', 'parameters': {'max_rate': 1000.0}}, 0.5),
                                           ({'parameters': {}, 'emulator': {'rate': 4.0}}, 6.25)])
 def test_controller_sensor_timeout_is_derived_from_the_imu_rate(imu, expected):
-    """0.1 s against a 100 Hz IMU tripped "IMU silent" on a loaded machine: 25 periods, >= 0.25 s."""
+    """0.1 s against a 100 Hz IMU tripped "IMU silent" on a loaded machine: 25 periods, >= 0.5 s."""
     from free_bringup.graph.rig import rig_graph
     ctl = [s for s in rig_graph({'imu': dict(imu, parameters=dict(imu['parameters'], port='/dev/x'))})
            if s.executable == 'controller'][0]
