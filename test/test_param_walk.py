@@ -290,7 +290,8 @@ def test_integer_overrides_for_double_parameters_are_converted(rclpy_context):
     """`-p kp:=100`, `--set controller.kp=20000`, `rotation_axis:=[0,0,1]` used to abort start-up."""
     from free_control.controller_node import ControllerNode
     n = ControllerNode(context=rclpy_context, parameter_overrides=[
-        Parameter('kp', Parameter.Type.INTEGER, 100), Parameter('rotation_axis', Parameter.Type.INTEGER_ARRAY, [0, 0, 1]),
+        Parameter('kp', Parameter.Type.INTEGER, 100),
+        Parameter('rotation_axis', Parameter.Type.INTEGER_ARRAY, [0, 0, 1]),
         Parameter('sensor_timeout', Parameter.Type.INTEGER, 2)])
     try:
         assert n.get_parameter('kp').type_ == Parameter.Type.DOUBLE and n.control_loop.pid.gains.kp == 100.0
