@@ -360,7 +360,8 @@ def test_recorder_sigkill_bag_recoverable(ros_domain, probe, tmp_path, storage):
 # ----------------------------------------------------------------- 3. IMU silent
 def test_imu_silent_controller_faults_and_resumes_only_on_enable(ros_domain, probe, tmp_path):
     cfg = realtime_sim_cfg(record=False)
-    sensor_timeout = cfg['controller']['sensor_timeout']
+    # the graph's default when the config does not set it (25 IMU periods, >= 0.5 s)
+    sensor_timeout = [s for s in sim_graph(cfg) if s.executable == 'controller'][0].parameters['sensor_timeout']
     cmds = probe.collect(FluidPressure, f'{NS}/pressure_cmd')
     states = probe.collect(JointState, f'{NS}/controller/state')
     imu = probe.collect(Imu, f'{NS}/imu/data', raw=True)
