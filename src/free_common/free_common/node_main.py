@@ -29,6 +29,71 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 FLUSH_TIMEOUT = 3.0   # s; below the launcher's SIGINT grace (5 s)
+PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
+PARENT_POLL = 0.2                # s between parent-pid checks
+_PR_SET_PDEATHSIG = 1
+
+
+def set_parent_death_signal(sig: int = signal.SIGTERM) -> bool:
+    """``prctl(PR_SET_PDEATHSIG, sig)``: the kernel sends ``sig`` to this process when the
+    thread that forked it exits (Linux only; False elsewhere or on failure)."""
+    if not sys.platform.startswith('linux'):
+        return False
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+class ParentWatch:
+    """A node never outlives its launcher (design: node rules).
+
+    The launcher puts its pid into ``FREE_PARENT_PID``.  Two mechanisms, either suffices:
+
+    * ``PR_SET_PDEATHSIG`` = SIGTERM (the kernel signals us when the launcher's forking
+      thread exits, also on SIGKILL) — the ordinary shutdown path then runs (0 V, bag closed);
+    * a daemon thread polling ``os.getppid()`` every :data:`PARENT_POLL` s: when we have been
+      re-parented (the launcher is gone, e.g. PDEATHSIG lost because the forking thread was
+      not the one that died first, or the launcher died between fork and prctl) it calls
+      ``on_orphan`` once.
+
+    Without ``FREE_PARENT_PID`` (a node started by hand or by ``ros2 launch``) nothing is armed."""
+
+    def __init__(self, name: str, on_orphan, environ=None):
+        env = os.environ if environ is None else environ
+        self.name = name
+        self.on_orphan = on_orphan
+        self.fired = threading.Event()
+        try:
+            self.parent = int(env.get(PARENT_ENV, '') or 0)
+        except ValueError:
+            self.parent = 0
+        self.armed = self.parent > 0
+        self.pdeathsig = False
+        if not self.armed:
+            return
+        self.pdeathsig = set_parent_death_signal(signal.SIGTERM)
+        if os.getppid() != self.parent:   # the launcher died before the prctl took effect
+            self._orphaned()
+            return
+        threading.Thread(target=self._watch, name='parent_watch', daemon=True).start()
+
+    def _watch(self):
+        while not self.fired.is_set():
+            if os.getppid() != self.parent:
+                self._orphaned()
+                return
+            time.sleep(PARENT_POLL)
+
+    def _orphaned(self):
+        if self.fired.is_set():
+            return
+        self.fired.set()
+        print(f'{self.name}: launcher (pid {self.parent}) is gone: shutting down',
+              file=sys.stderr, flush=True)
+        self.on_orphan()
 
 
 class ExecutorChoiceError(ValueError):
@@ -87,6 +152,12 @@ class ShutdownSignals:
                 print(f'{self.name}: shutting down, signal {signal.Signals(signum).name} ignored',
                       file=sys.stderr, flush=True)
             return
+        self.trigger()
+
+    def trigger(self):
+        """First stop request (a signal, or the launcher gone): set the event, run ``on_first``."""
+        if self.event.is_set():
+            return
         self.event.set()
         for cb in list(self.on_first):
             cb()
@@ -111,6 +182,7 @@ def run_node(factory, name: str, args=None,
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals(name)
+    ParentWatch(name, signals.trigger)
     node = None
     rc = 0
     try:

@@ -27,8 +27,8 @@ from pathlib import Path
 import yaml
 
 from free_bringup.graph import registry
-from free_bringup.graph.launcher import GraphRunner, LaunchError
-from free_bringup.graph.preflight import RunDirError, preflight
+from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
+from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
 from free_common import contract
 from free_common.units import PSI
@@ -76,6 +76,11 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         orch.watch_recorder(rec.fq_name)
     runner = GraphRunner(specs, out / 'logs', echo=echo)
     try:
+        # another bench on this domain (same node names / command topic): refuse, do not deadlock
+        from free_bringup.graph.liveness import find_other_bench
+        other = find_other_bench(orch.node, specs, spin=orch.spin)
+        if other:
+            raise ExperimentError(other)
         runner.start()
         orch.wait_wired(expected, runner, timeout=60.0)
         if graph != 'sim':   # the devices (or stand-ins) first: IMU streaming, regulator feedback
@@ -145,6 +150,18 @@ def main(argv=None) -> int:
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
     a = ap.parse_args(argv)
+    # SIGINT, SIGTERM, SIGHUP: leave the run, stop the graph in order (controller first,
+    # regulator vents, recorder closes the bag last); further signals wait for that
+    with FrontEndSignals(raising=True):
+        try:
+            return _main(a)
+        except Interrupted as exc:
+            print(f'experiment interrupted ({exc}): graph stopped', file=sys.stderr, flush=True)
+            return 128 + exc.signum
+
+
+def _main(a) -> int:
+    out = None
     try:
         table = load_experiments()
         if a.list or not a.name:
@@ -157,7 +174,10 @@ def main(argv=None) -> int:
         cfg = build_config(exp, a)
         if a.storage:
             cfg.setdefault('recorder', {})['storage'] = a.storage
-        out = Path(a.out or Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+        if a.out:
+            out = Path(a.out).resolve()
+        else:   # exclusive create: two runs started in the same second get two directories
+            out = unique_run_dir(Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
@@ -166,7 +186,7 @@ def main(argv=None) -> int:
             print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '
                   f'{sw["hold"]:g} s holds, {sw["repeats"]} cycle(s) = {exp.duration:g} s', flush=True)
         run_experiment(exp, cfg, out, graph=a.graph, echo=a.echo)
-    except (ExperimentError, LaunchError, ValueError, OSError, yaml.YAMLError) as exc:
+    except (ExperimentError, LaunchError, RunDirError, ValueError, OSError, yaml.YAMLError) as exc:
         print(f'experiment failed: {exc}', file=sys.stderr)
         return 1
     timing = json.loads((out / 'timing.json').read_text())

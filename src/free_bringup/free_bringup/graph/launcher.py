@@ -21,17 +21,107 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import yaml
 
-from free_bringup.graph.preflight import RunDirError, preflight
+from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec
 
-# Nodes stopped only after all others have exited (package, executable).
+# Shutdown order (design: controller first, regulator vents, recorder closes the bag last):
+# the commanders stop first (no new pressure commands), then every other node (the drivers
+# write 0 V on exit), then the recorders, which record until the others are gone.
+STOP_FIRST = {('free_control', 'controller'), ('free_control', 'pressure_schedule'),
+              ('free_drivers', 'module_commander'), ('free_bringup', 'player')}
 STOP_LAST = {('free_bringup', 'recorder')}
+FRONT_END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A front end (launcher, experiment runner) got SIGINT, SIGTERM or SIGHUP."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _say(msg: str) -> None:
+    try:   # after SIGHUP the terminal may be gone: never fail on the message
+        print(msg, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+class FrontEndSignals:
+    """SIGINT, SIGTERM and SIGHUP of a front end: the first one stops the graph (in order),
+    later ones are noted and ignored until it is stopped — a second Ctrl-C never orphans a
+    node.  ``raising``: the first signal raises :class:`Interrupted` in the main thread
+    (to leave a wait); otherwise it only sets :attr:`signum`.  Main thread only."""
+
+    def __init__(self, raising: bool = False):
+        self.raising = raising
+        self.signum: int | None = None
+        self._old = {}
+
+    def __enter__(self):
+        self._old = {s: signal.signal(s, self._handler) for s in FRONT_END_SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def _handler(self, signum, frame):
+        if self.signum is not None:
+            _say(f'stopping the graph, {signal.Signals(signum).name} ignored (wait for it to finish)')
+            return
+        self.signum = signum
+        if self.raising:
+            raise Interrupted(signum)
+
+
+class _Shielded:
+    """While the graph is being stopped, front-end signals are noted and ignored (the stop
+    must complete: regulator vented, bag closed); no-op outside the main thread."""
+
+    def __enter__(self):
+        self._old = {}
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._handler) for s in FRONT_END_SIGNALS}
+        return self
+
+    @staticmethod
+    def _handler(signum, frame):
+        _say(f'stopping the graph, {signal.Signals(signum).name} ignored (wait for it to finish)')
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _make_child_setup():
+    """``preexec_fn`` of every node: ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` in the child before
+    exec (it survives exec), so a node dies with the launcher's forking thread even before
+    its own :class:`free_common.node_main.ParentWatch` runs.  The libc function is looked
+    up here, in the parent: the child only calls it."""
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        import ctypes
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    term = int(signal.SIGTERM)
+
+    def setup():
+        prctl(1, term, 0, 0, 0)   # PR_SET_PDEATHSIG
+    return setup
+
+
+_child_setup = _make_child_setup()
 
 
 class LaunchError(RuntimeError):
@@ -110,8 +200,14 @@ class GraphRunner:
             log_path = self.log_dir / f'{spec.fq_name.strip("/").replace("/", "__")}.log'
             out = None if self.echo else open(log_path, 'wb')
             env = dict(self.env, **spec.env)
+            # the node stops when this process dies (free_common.node_main.ParentWatch:
+            # PR_SET_PDEATHSIG on the forking thread + a parent-pid watch)
+            env['FREE_PARENT_PID'] = str(os.getpid())
+            # own session: a terminal's Ctrl-C / hang-up reaches only the launcher, which stops
+            # the graph in order; PDEATHSIG from the fork on (also while the node imports)
             popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+                                     preexec_fn=_child_setup)
             if out:
                 out.close()
             self.procs.append(NodeProcess(spec, popen, log_path))
@@ -128,33 +224,56 @@ class GraphRunner:
                 return p
         return None
 
+    # head start of each stop stage (s): the next group gets its SIGINT when this one has
+    # exited or after this long — by then the commanders' loops have stopped (no new
+    # commands), and the recorder's drain still takes everything the others flush
+    STAGE_GAPS = (0.5, 1.0)
+
     def stop(self, grace: float = 5.0) -> dict:
         """Stop the graph; returns {fq_name: returncode}.
 
-        SIGINT, then SIGTERM, then SIGKILL; first every node except the recorders
-        (:data:`STOP_LAST`), then the recorders, which record until the others are gone.
+        In order: the commanders (:data:`STOP_FIRST`), then every other node (drivers vent),
+        then the recorders (:data:`STOP_LAST`), which record until the others are gone
+        (their drain waits for quiet).  Each stage gets SIGINT once the previous one has
+        exited, or after its head start (:attr:`STAGE_GAPS`); then SIGTERM and SIGKILL for
+        whatever is left ``grace`` s after the last SIGINT.  Front-end signals arriving
+        meanwhile are ignored, so the stop always completes.
         """
-        first = [p for p in self.procs if (p.spec.package, p.spec.executable) not in STOP_LAST]
-        last = [p for p in self.procs if (p.spec.package, p.spec.executable) in STOP_LAST]
-        for group in (first, last):
-            self._stop_group(group, grace)
+        def key(p):
+            return (p.spec.package, p.spec.executable)
+        first = [p for p in self.procs if key(p) in STOP_FIRST]
+        middle = [p for p in self.procs if key(p) not in STOP_FIRST | STOP_LAST]
+        last = [p for p in self.procs if key(p) in STOP_LAST]
+        with _Shielded():
+            signalled = []
+            for group, gap in zip((first, middle, last), self.STAGE_GAPS + (0.0,)):
+                alive = [p for p in group if p.popen.poll() is None]
+                self._signal(alive, signal.SIGINT)
+                signalled += alive
+                self._wait(alive, gap)
+            alive = [p for p in signalled if p.popen.poll() is None]
+            for sig, wait in ((None, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+                if sig is not None:
+                    self._signal(alive, sig)
+                self._wait(alive, wait)
+                alive = [p for p in alive if p.popen.poll() is None]
+                if not alive:
+                    break
         return {p.spec.fq_name: p.popen.returncode for p in self.procs}
 
     @staticmethod
-    def _stop_group(procs, grace: float):
-        alive = [p for p in procs if p.popen.poll() is None]
-        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            for p in alive:
-                try:
-                    p.popen.send_signal(sig)
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + wait
-            while time.monotonic() < deadline and any(p.popen.poll() is None for p in alive):
-                time.sleep(0.02)
-            alive = [p for p in alive if p.popen.poll() is None]
-            if not alive:
-                break
+    def _signal(procs, sig):
+        for p in procs:
+            try:
+                p.popen.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    @staticmethod
+    def _wait(procs, seconds: float):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs):
+            time.sleep(0.02)
 
 
 def describe_death(p: NodeProcess) -> str:
@@ -224,35 +343,38 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
     return cfg
 
 
-def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0) -> int:
-    """Watch the graph until SIGINT/SIGTERM (exit 0) or a required node dies (exit 1).
+def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0,
+                      signals: FrontEndSignals | None = None) -> int:
+    """Watch the graph until SIGINT/SIGTERM/SIGHUP (exit 0) or a required node dies (exit 1).
 
     After a death the other nodes keep running for ``failure_grace`` s (a signal ends
     that early), so their watchdogs act and the recorder records it; then all stop.
+    ``signals``: the caller's :class:`FrontEndSignals` (else installed here).
     """
-    stop = {'sig': None}
-
-    def _handler(signum, frame):
-        stop['sig'] = signum
-    old = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    own = signals is None
+    sigs = FrontEndSignals() if own else signals
+    if own:
+        sigs.__enter__()
+    sigs.raising = False
     try:
-        while stop['sig'] is None:
+        while sigs.signum is None:
             dead = runner.dead_required()
             if dead is not None:
                 print(describe_death(dead), file=sys.stderr, flush=True)
                 end = time.monotonic() + max(0.0, failure_grace)
                 if failure_grace > 0:
                     print(f'stopping the graph in {failure_grace:g} s', file=sys.stderr, flush=True)
-                while stop['sig'] is None and time.monotonic() < end:
+                while sigs.signum is None and time.monotonic() < end:
                     time.sleep(0.05)
                 runner.stop()
                 return 1
             time.sleep(0.1)
+        _say(f'{signal.Signals(sigs.signum).name}: stopping the graph')
         runner.stop()
         return 0
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        if own:
+            sigs.__exit__()
 
 
 def main(argv=None) -> int:
@@ -268,23 +390,68 @@ def main(argv=None) -> int:
                     help='after a required node dies, keep the rest running this long (s) before '
                          'stopping them (default 3: watchdogs act, and a lagging recorder catches up '
                          'before the publishers exit and take their unacknowledged samples with them)')
+    ap.add_argument('--startup-timeout', type=float, default=15.0, metavar='S',
+                    help='drivers must be up this long after start: managed nodes active, IMU '
+                         'drivers streaming (default 15)')
+    ap.add_argument('--allow-degraded', action='store_true',
+                    help='keep the graph running (and say so) when a driver did not come up')
     a = ap.parse_args(argv)
+    with FrontEndSignals(raising=True) as sigs:
+        try:
+            return _launch(a, sigs)
+        except Interrupted as exc:
+            _say(f'launch: {exc}: stopped')
+            return 128 + exc.signum
+
+
+def _launch(a, sigs: FrontEndSignals) -> int:
+    from free_bringup.graph.liveness import GraphProbe, check_came_up, find_other_bench
+    runner = None
+    probe = None
     try:
-        cfg = apply_overrides(load_config(a.config, a.graph), a.set)
-        out = Path(a.out or Path('runs') / f'{a.graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
-        if a.no_record:
-            cfg['record'] = False
-        else:
-            cfg.setdefault('recorder', {}).setdefault('bag_path', str(out / 'bag'))
-        specs = GRAPHS[a.graph](cfg)
-        preflight(out, cfg)
-        runner = GraphRunner(specs, out / 'logs', echo=a.echo)
-        runner.start()
-    except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
-        print(f'launch: {exc}', file=sys.stderr)
-        return 2
-    print(f'{a.graph} graph running ({len(specs)} nodes), logs in {out / "logs"}; Ctrl-C to stop', flush=True)
-    return run_until_stopped(runner, a.failure_grace)
+        try:
+            cfg = apply_overrides(load_config(a.config, a.graph), a.set)
+            if a.out:
+                out = Path(a.out).resolve()
+            else:   # exclusive create: two launches in the same second get two directories
+                out = unique_run_dir(Path('runs') / f'{a.graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+            if a.no_record:
+                cfg['record'] = False
+            else:
+                cfg.setdefault('recorder', {}).setdefault('bag_path', str(out / 'bag'))
+            specs = GRAPHS[a.graph](cfg)
+            preflight(out, cfg)
+            probe = GraphProbe()
+            other = find_other_bench(probe.node, specs, spin=probe.spin)
+            if other:
+                raise LaunchError(other)
+            runner = GraphRunner(specs, out / 'logs', echo=a.echo)
+            runner.start()
+        except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
+            print(f'launch: {exc}', file=sys.stderr)
+            return 2
+        problems = check_came_up(probe, runner, a.startup_timeout)
+        dead = runner.dead_required()
+        if dead is None and problems:
+            for msg in problems:
+                _say(f'launch: {msg}')
+            if not a.allow_degraded:
+                _say(f'launch: {a.graph} graph did not come up; stopping it (--allow-degraded keeps it running)')
+                runner.stop()
+                return 1
+            print(f'{a.graph} graph running DEGRADED ({len(problems)} driver(s) not up, see above), '
+                  f'logs in {out / "logs"}; Ctrl-C to stop', flush=True)
+        elif dead is None:
+            print(f'{a.graph} graph running ({len(specs)} nodes), logs in {out / "logs"}; Ctrl-C to stop',
+                  flush=True)
+        probe.close()
+        probe = None
+        return run_until_stopped(runner, a.failure_grace, sigs)
+    finally:
+        if runner is not None:
+            runner.stop()   # no-op when already stopped; after an Interrupted: the ordered stop
+        if probe is not None:
+            probe.close()
 
 
 if __name__ == '__main__':

@@ -75,3 +75,24 @@ def preflight(out: Path, cfg: dict, expected_messages: int = 0) -> None:
     if estimate > need:
         need, why = estimate, f'twice the estimated bag size of {expected_messages} messages'
     check_free_space(bag.parent, int(need), why)
+
+
+def unique_run_dir(base: Path, max_suffix: int = 1000) -> Path:
+    """Create a *new* run directory ``base`` (exclusive create) or, if it exists already
+    (another run started in the same second), ``base-2``, ``base-3``, ...; returns it.
+    Two runs never share a default run directory (logs, run.yaml, bag)."""
+    base = Path(base)
+    try:
+        base.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunDirError(f'cannot create run directory {base}: {exc.strerror}') from exc
+    for k in range(1, max_suffix + 1):
+        cand = base if k == 1 else base.with_name(f'{base.name}-{k}')
+        try:
+            cand.mkdir()
+            return cand
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise RunDirError(f'cannot create run directory {cand}: {exc.strerror}') from exc
+    raise RunDirError(f'no free run directory name after {base}-{max_suffix}')

@@ -1,0 +1,185 @@
+"""What the front ends check over ROS before and after they start a graph (uses rclpy).
+
+* :func:`find_other_bench` — before any node starts: another bench already runs on this
+  ROS domain with the same node names or publishes on the same command topic.  Two
+  experiments on one domain deadlock the lockstep and mix their bags, so the second one
+  refuses with a clear message (use another ``ROS_DOMAIN_ID`` or channel).
+* :func:`check_came_up` — after the graph started: every managed (lifecycle, ``autostart``)
+  node reached *active* (``get_state``), every IMU driver streams ``imu/data``.  A rig
+  graph whose regulator driver stayed unconfigured (no NI-DAQmx, no device) or whose IMU
+  never streams must say so on the console, not only in its log.
+
+A :class:`GraphProbe` is one in-process rclpy node in a private context.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+from free_common import contract
+
+from .spec import NodeSpec
+
+IMU_EXECUTABLES = {'razor_imu', 'bno055_imu', 'vmu931_imu', 'arduino_bridge'}
+# publishers that command a pressure (another bench driving "our" FREE)
+COMMANDERS = {'controller', 'pressure_schedule', 'module_commander', 'free_player'}
+
+
+def command_topics(specs: list[NodeSpec]) -> set[str]:
+    """The ``pressure_cmd`` topics the graph's nodes publish or take."""
+    out = set()
+    for s in specs:
+        if s.executable == 'regulator_driver':
+            out |= {f'{contract.channel_namespace(int(c))}/{contract.PRESSURE_CMD}'
+                    for c in s.parameters.get('channels', [0])}
+        elif s.namespace and s.executable in ('simulator', 'controller', 'pressure_schedule'):
+            out.add(f'{s.namespace.rstrip("/")}/{contract.PRESSURE_CMD}')
+        elif s.executable == 'module_commander':
+            out |= {f'{contract.channel_namespace(int(c))}/{contract.PRESSURE_CMD}'
+                    for c in s.parameters.get('free_channels', [0, 1, 2, 3])}
+    return out
+
+
+class GraphProbe:
+    """A private rclpy context + node for the front end's graph checks."""
+
+    def __init__(self, name: str = 'free_launch'):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        # the nodes get LOCALHOST from the launcher; the probe must see what they see
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node(f'{name}_{os.getpid()}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def close(self):
+        try:
+            self.node.destroy_node()
+        finally:
+            self.rclpy.try_shutdown(context=self.context)
+
+
+def _fq(ns: str, name: str) -> str:
+    ns = ns.rstrip('/')
+    return f'{ns}/{name}'
+
+
+def find_other_bench(node, specs: list[NodeSpec], settle: float = 2.0, spin=None) -> str | None:
+    """A sentence naming what of another bench is on this domain, or None.
+
+    Waits up to ``settle`` s for discovery (returns at once on a hit).  ``node``: an rclpy
+    node of the front end (it is ignored itself); ``spin(seconds)`` spins it meanwhile."""
+    names = {s.fq_name for s in specs}
+    cmd_topics = sorted(command_topics(specs))
+    own = node.get_fully_qualified_name()
+    end = time.monotonic() + settle
+    while True:
+        live = {_fq(ns, n) for n, ns in node.get_node_names_and_namespaces()} - {own}
+        same = sorted(names & live)
+        if same:
+            return (f'another bench is running on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: '
+                    f'node(s) {", ".join(same)} already exist; stop it, or use another ROS_DOMAIN_ID '
+                    '(or channel) for this run')
+        for t in cmd_topics:
+            pubs = [i for i in node.get_publishers_info_by_topic(t) if _fq(i.node_namespace, i.node_name) != own]
+            if pubs:
+                who = ', '.join(sorted({_fq(i.node_namespace, i.node_name) for i in pubs}))
+                return (f'another bench is running on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: '
+                        f'{who} already publishes {t}; stop it, or use another ROS_DOMAIN_ID '
+                        '(or channel) for this run')
+        if time.monotonic() >= end:
+            return None
+        if spin is not None:
+            spin(0.1)
+        else:
+            time.sleep(0.1)
+
+
+def _lifecycle_state(probe: GraphProbe, fq_name: str, timeout: float) -> str | None:
+    """The lifecycle state label of ``fq_name`` (None: no answer within ``timeout``)."""
+    from lifecycle_msgs.srv import GetState
+    cli = probe.node.create_client(GetState, f'{fq_name}/get_state')
+    try:
+        end = time.monotonic() + timeout
+        while not cli.service_is_ready():
+            if time.monotonic() >= end:
+                return None
+            probe.spin(0.05)
+        fut = cli.call_async(GetState.Request())
+        while not fut.done():
+            if time.monotonic() >= end:
+                return None
+            probe.spin(0.05)
+        return fut.result().current_state.label
+    finally:
+        probe.node.destroy_client(cli)
+
+
+def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=None) -> list[str]:
+    """Problems (one sentence each) of the drivers of ``runner``'s graph; [] when all are up.
+
+    A managed node (``autostart``) must report *active* on ``get_state`` (its start-up
+    configure/activate runs before its services answer); an IMU driver must publish
+    ``imu/data`` within ``timeout`` s of the call.  A required node dying meanwhile ends
+    the wait (the caller reports the death); ``should_stop()`` true ends it too."""
+    from sensor_msgs.msg import Imu
+    end = time.monotonic() + timeout
+    problems = []
+    seen = {}
+    subs = []
+    imus = [p for p in runner.procs if p.spec.executable in IMU_EXECUTABLES]
+    for p in imus:
+        topic = f'{p.spec.namespace.rstrip("/")}/{contract.IMU}'
+        seen[p.spec.fq_name] = False
+        subs.append(probe.node.create_subscription(
+            Imu, topic, lambda _m, n=p.spec.fq_name: seen.__setitem__(n, True), contract.BENCH_QOS, raw=True))
+
+    def stop_waiting():
+        return runner.dead_required() is not None or (should_stop is not None and should_stop())
+    try:
+        for p in runner.procs:
+            if not p.spec.parameters.get('autostart'):
+                continue
+            state = None
+            while state is None and not stop_waiting() and time.monotonic() < end:
+                state = _lifecycle_state(probe, p.spec.fq_name, min(1.0, max(0.05, end - time.monotonic())))
+            if stop_waiting():
+                return problems
+            if state != 'active':
+                why = _last_error(p)
+                problems.append(f'{p.spec.fq_name} ({p.spec.executable}) did not become active '
+                                f'(state: {state or "no answer"})' + (f': {why}' if why else '')
+                                + f' — see {p.log_path}')
+        while not all(seen.values()) and not stop_waiting() and time.monotonic() < end:
+            probe.spin(0.1)
+        if stop_waiting():
+            return problems
+        for name, ok in seen.items():
+            if not ok:
+                p = next(q for q in imus if q.spec.fq_name == name)
+                why = _last_error(p)
+                problems.append(f'{name} ({p.spec.executable}) published no imu/data within {timeout:g} s'
+                                + (f': {why}' if why else '') + f' — see {p.log_path}')
+        return problems
+    finally:
+        for s in subs:
+            probe.node.destroy_subscription(s)
+
+
+def _last_error(p) -> str:
+    """The last ERROR/WARN line of a node's log, shortened (the reason, in one line)."""
+    for ln in reversed(p.tail(40).splitlines()):
+        if '[ERROR]' in ln or '[WARN]' in ln:
+            msg = ln.split(']: ', 1)[-1].strip()
+            return msg[:300]
+    return ''
