@@ -139,14 +139,30 @@ def test_graph_stops_when_its_front_end_dies(ros_domain, tmp_path, front, graph,
                         'pressure commanded to the regulator')
         pids = graph_pids(str(out))
         assert len(pids) == n_nodes, (pids, fe.text())
+        if probe_ctx is not None:   # an operator still publishing would keep the recorder draining
+            probe_ctx()
+            probe_ctx = None
         t_sig = time.monotonic()
         _deliver(fe.p, how)
-        while graph_pids(str(out)) and time.monotonic() - t_sig < 30.0:
+        exit_times = {}
+        names = {}
+        for q in pids:
+            try:
+                names[q] = open(f'/proc/{q}/cmdline').read().split('__node:=')[1].split('\0')[0]
+            except (OSError, IndexError):
+                names[q] = str(q)
+        while time.monotonic() - t_sig < 30.0:
+            now = graph_pids(str(out))
+            for q in pids:
+                if q not in now and names[q] not in exit_times:
+                    exit_times[names[q]] = round(time.monotonic() - t_sig, 2)
+            if not now:
+                break
             time.sleep(0.05)
         gone_after = time.monotonic() - t_sig
         left = graph_pids(str(out))
         assert not left, f'{len(left)} node(s) of the graph still running 30 s after {how}\n' + fe.text()
-        assert gone_after <= GONE_WITHIN, f'graph gone only {gone_after:.2f} s after {how}'
+        assert gone_after <= GONE_WITHIN, f'graph gone only {gone_after:.2f} s after {how}: {exit_times}'
         if how != 'SIGKILL':
             fe.p.wait(10)   # the front end stopped the graph and exited itself
         if how.startswith('INT2'):

@@ -39,7 +39,7 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from free_common import contract
-from free_common.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
+from free_common.cdr import CdrError, JointStateEncoder, decode_fluid_pressure, decode_imu, encode_fluid_pressure
 from free_common.hot_loop import HotLoop
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
@@ -87,6 +87,12 @@ class ControllerNode(Node):
         self.rate = d(self, 'rate', 500.0, 'control rate in timer mode, Hz', lo=1.0, hi=10000.0)
         self.sensor_timeout = d(self, 'sensor_timeout', 0.1, 'IMU silence that trips a fault, s', lo=0.001, hi=60.0)
         axis = d(self, 'rotation_axis', [0.0, 0.0, 1.0], 'FREE axis in the IMU frame')
+        long_factor = d(self, 'long_period_factor', 25.0, 'a control period longer than this many nominal '
+                        'periods and 0.1 s (a stopped process) is not integrated over', lo=1.5, hi=1000.0)
+        sat_tol = d(self, 'saturation_tolerance', 0.5 * PSI, 'driver-side saturation: command above the '
+                    'measured pressure by more than this (Pa; 0: off) ...', lo=0.0, hi=145.0 * PSI)
+        sat_time = d(self, 'saturation_time', 0.25, '... for this long (s) holds the integrator at the '
+                     'driver limit (anti-windup on the measured pressure)', lo=0.01, hi=60.0)
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.
@@ -97,7 +103,9 @@ class ControllerNode(Node):
             self._gains_from(self._param_values()), self.sigma,
             feedforward=lambda phi_d: pressure_for_rotation(self.free_params, phi_d),
             sensor_timeout=self.sensor_timeout, axis=tuple(axis), lockstep=self.trigger == 'sample',
-            stamp_is_clock=self.trigger == 'sample' and use_sim_time, log=self._log)
+            stamp_is_clock=self.trigger == 'sample' and use_sim_time, log=self._log,
+            nominal_period=1.0 / self.rate if self.trigger == 'timer' else None,
+            long_period_factor=long_factor, saturation_tolerance=sat_tol, saturation_time=sat_time)
 
         q = contract.BENCH_QOS
         self.pub_cmd = self.create_publisher(FluidPressure, contract.PRESSURE_CMD, q)
@@ -110,6 +118,8 @@ class ControllerNode(Node):
                        '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'control_loop', priority=prio)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
+        # measured pressure (regulator feedback / simulator): driver-side saturation
+        self._p_sub = self.loop.subscription(FluidPressure, contract.PRESSURE, q)
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
         self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
@@ -179,7 +189,7 @@ class ControllerNode(Node):
         if not changed:
             names = {p.name for p in params}
             if names & {'params_set', 'params_file', 'winding_handedness', 'trigger', 'rate', 'rotation_axis',
-                         'loop_priority'}:
+                         'loop_priority', 'long_period_factor', 'saturation_tolerance', 'saturation_time'}:
                 return SetParametersResult(successful=False, reason='read-only after start; restart the node')
             return SetParametersResult(successful=True)
         try:
@@ -227,6 +237,14 @@ class ControllerNode(Node):
         return response
 
     # ------------------------------------------------------------ sensing
+    def _on_pressure(self, raw: bytes):
+        try:
+            _sec, _nsec, p = decode_fluid_pressure(raw)
+        except CdrError as exc:
+            self.control_loop.drop_sample(f'malformed pressure message dropped: {exc}')
+            return
+        self.control_loop.pressure_feedback(self._clock_ns(), p)
+
     def _on_imu(self, raw: bytes):
         try:
             sec, nsec, q, gyro = decode_imu(raw)
@@ -235,6 +253,7 @@ class ControllerNode(Node):
             return
         t_ns = sec * 1_000_000_000 + nsec
         if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
+            HotLoop.take_all(self._p_sub, self._on_pressure)
             self._publish(self.control_loop.control(t_ns))
 
     def _check_sensor(self):
@@ -247,6 +266,7 @@ class ControllerNode(Node):
         """One control period (timer trigger): the samples received since the last tick, then
         control with the newest.  Taking them here, not via the executor, also means that a
         stall of this process cannot look like a silent sensor."""
+        HotLoop.take_all(self._p_sub, self._on_pressure)
         HotLoop.take_all(self._imu_sub, self._on_imu)
         self._publish(self.control_loop.tick(self._clock_ns()))
 

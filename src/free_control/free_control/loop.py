@@ -39,6 +39,28 @@ time (as joint_trajectory_controller does); start 0 means "now".  A new goal sta
 the current reference, position and rate, so the reference never jumps.  One waypoint
 with ``time_from_start`` 0 is a step.
 
+Long control periods
+--------------------
+A control period much longer than nominal (``long_period_factor`` x ``nominal_period``,
+at least :data:`LONG_PERIOD_MIN`; the ordinary scheduling delays of a loaded machine are
+shorter and integrated with their real length:
+the process was stopped — SIGSTOP, a debugger, a swapped-out machine — or starved) is
+not integrated over: the integrator would add ``Ki e dt`` for the whole gap at once and
+overshoot (issue 9: 0.985 rad against 0.873 after a 1 s stop).  That cycle uses the
+nominal period instead (the integral is *held* across the gap, bumpless — resetting it
+would drop the pressure the FREE is holding), and the gap is counted and logged.
+
+Driver-side saturation
+----------------------
+The driver has the last word on pressure (its own ``p_max`` may be lower than the
+controller's, e.g. lowered live).  With :meth:`ControlLoop.pressure_feedback` (the
+measured ``pressure``), a command that stays more than ``saturation_tolerance`` Pa above
+the measured pressure for ``saturation_time`` s means the actuator is saturated below the
+controller's clamp: while so, the PID's output limit is the measured pressure plus the
+tolerance, so its anti-windup stops the integrator there (instead of winding up to its
+own limit and stepping to it when the driver's limit is raised again).  It ends when the
+PID asks for no more than that; after a raised limit the command follows the regulator up.
+
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
 resumes only after :meth:`ControlLoop.enable`.
@@ -56,6 +78,8 @@ from free_control.trajectory import ReferenceGenerator
 STATE_NAMES = ('error', 'error_rate', 'p_term', 'i_term', 'd_term', 'feedforward',
                'output_unclamped', 'output', 'saturated', 'mode')
 MODE_WAITING, MODE_ACTIVE, MODE_FAULT = 0.0, 1.0, 2.0
+
+LONG_PERIOD_MIN = 0.1   # s: a period shorter than this is a scheduling delay, integrated normally
 
 Log = Callable[[str, str], None]      # (level: 'info' | 'warn' | 'error', message)
 
@@ -90,7 +114,10 @@ class ControlLoop:
 
     def __init__(self, gains: PidGains, sigma: float, feedforward: Optional[Callable[[float], float]] = None,
                  sensor_timeout: float = 0.1, axis: Sequence[float] = (0.0, 0.0, 1.0),
-                 lockstep: bool = False, stamp_is_clock: bool = False, log: Optional[Log] = None):
+                 lockstep: bool = False, stamp_is_clock: bool = False, log: Optional[Log] = None,
+                 nominal_period: Optional[float] = None, long_period_factor: float = 25.0,
+                 saturation_tolerance: float = 0.0, saturation_time: float = 0.25,
+                 feedback_timeout: float = 0.5):
         if sigma not in (1, -1, 1.0, -1.0):
             raise ValueError(f'sigma must be +1 or -1, got {sigma!r}')
         self.sigma = float(sigma)
@@ -112,6 +139,18 @@ class ControlLoop:
         self.faults = 0
         self.bad_samples = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
+        self.nominal_period = None if not nominal_period else float(nominal_period)
+        self.long_period_factor = float(long_period_factor)
+        self.long_periods = 0        # control periods not integrated over (see module docstring)
+        self.saturation_tolerance = float(saturation_tolerance)   # Pa; 0: off
+        self.saturation_time = float(saturation_time)
+        self.feedback_timeout = float(feedback_timeout)
+        self.measured_pressure: Optional[float] = None
+        self.measured_rx_ns: Optional[int] = None
+        self.last_command: Optional[float] = None
+        self._gap_since: Optional[int] = None     # command above measured + tolerance since
+        self.driver_saturated = False
+        self.driver_saturations = 0
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -157,6 +196,9 @@ class ControlLoop:
         if self.mode == MODE_FAULT:
             self.pid.reset()
             self.mode = MODE_WAITING if self.last_sample_ns is None else MODE_ACTIVE
+            self.last_command = None
+            self.driver_saturated = False
+            self._gap_since = None
             self.log('info', 're-enabled by request')
         return 'enabled'
 
@@ -167,9 +209,48 @@ class ControlLoop:
             self.log('error', f'{why}: commanding 0 Pa until ~/enable')
         self.mode = MODE_FAULT
         self.pid.reset()
+        self.last_command = None
+        self.driver_saturated = False
+        self._gap_since = None
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
+    def pressure_feedback(self, rx_ns: int, pressure: float) -> bool:
+        """The measured (regulator feedback) pressure, Pa, received at ``rx_ns`` (caller clock)."""
+        if not math.isfinite(pressure):
+            self.drop_sample('non-finite pressure feedback dropped')
+            return False
+        self.measured_pressure = float(pressure)
+        self.measured_rx_ns = int(rx_ns)
+        return True
+
+    def _driver_limit(self, t_ns: int) -> Optional[float]:
+        """The output limit the driver imposes now (Pa), or None (not saturated / unknown)."""
+        tol = self.saturation_tolerance
+        fresh = (self.measured_rx_ns is not None and
+                 (t_ns - self.measured_rx_ns) * 1e-9 <= self.feedback_timeout)
+        if tol <= 0.0 or not fresh or self.last_command is None:
+            self._gap_since = None
+            if self.driver_saturated:
+                self.driver_saturated = False
+            return None
+        limit = self.measured_pressure + tol
+        if self.driver_saturated:
+            return limit
+        if self.last_command > limit:
+            if self._gap_since is None:
+                self._gap_since = t_ns
+            elif (t_ns - self._gap_since) * 1e-9 >= self.saturation_time:
+                self.driver_saturated = True
+                self.driver_saturations += 1
+                self.log('warn', f'driver saturated: commanded {self.last_command:.0f} Pa, measured '
+                                 f'{self.measured_pressure:.0f} Pa for {self.saturation_time:g} s; '
+                                 'integrator held at the driver limit')
+                return limit
+        else:
+            self._gap_since = None
+        return None
+
     def drop_sample(self, why: str) -> None:
         """Count and log a sample that could not be used (e.g. undecodable)."""
         self.bad_samples += 1
@@ -267,11 +348,22 @@ class ControlLoop:
         if g.feedforward_gain > 0.0 and self.feedforward is not None:
             ff = float(self.feedforward(phi_d))
         s = self.sigma
+        nominal = self.nominal_period
+        if nominal and dt > max(self.long_period_factor * nominal, LONG_PERIOD_MIN):
+            self.long_periods += 1
+            self.log('warn', f'control period {dt:.3f} s (nominal {nominal:g} s): not integrated over '
+                             f'the gap ({self.long_periods} so far)')
+            dt = nominal
+        limit = self._driver_limit(t_ns)
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
-                                  measurement_rate=s * self.phi_dot, feedforward=ff)
+                                  measurement_rate=s * self.phi_dot, feedforward=ff, output_max=limit)
+            if self.driver_saturated and self.pid.state.output_unclamped <= limit:
+                self.driver_saturated = False   # the PID asks for no more than is delivered
+                self._gap_since = None
         else:   # first cycle (module docstring): no period yet, feed-forward only
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
+        self.last_command = out
         st = self.pid.state
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
             st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,

@@ -278,11 +278,14 @@ class PidController:
     # ------------------------------------------------------------------ the loop
     def update(self, setpoint: float, measurement: float, dt: float,
                setpoint_rate: float = 0.0, measurement_rate: Optional[float] = None,
-               feedforward: float = 0.0) -> float:
+               feedforward: float = 0.0, output_max: Optional[float] = None) -> float:
         """One control cycle; returns the clamped output (Pa).
 
         ``measurement_rate`` (e.g. the gyro rate along the FREE axis) is used for the
         derivative on measurement when given; otherwise the measurement is differenced.
+        ``output_max`` (optional) lowers the output clamp for this cycle (never below
+        ``output_min``): an actuator limit known only at run time, e.g. the driver's own
+        clamp seen in the measured pressure; anti-windup acts on it like on the gain's limit.
         Raises ValueError for ``dt <= 0`` or non-finite inputs (state unchanged).
         """
         g = self._gains
@@ -314,6 +317,8 @@ class PidController:
         ff = g.feedforward_gain * ff_in
         rest = p + d + ff
         lo, hi = g.output_min, g.output_max
+        if output_max is not None and math.isfinite(output_max):
+            hi = max(lo, min(hi, float(output_max)))
 
         # ---- integral with anti-windup
         i_old = self._i_term

@@ -124,3 +124,101 @@ def test_rotation_samples_are_zeroed_like_imu_samples():
     b.rotation_sample(S + MS2, 0.25, 0.1)
     assert a.phi == pytest.approx(b.phi, abs=1e-12) and a.phi == pytest.approx(0.05)
     assert a.phi_dot == b.phi_dot == pytest.approx(0.1)
+
+
+# ---------------------------------------------------------------- issue 9: pauses, driver saturation
+def _timer_loop(log=None, **kw):
+    return ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, log=log,
+                       nominal_period=0.002, **kw)
+
+
+def test_a_control_period_far_longer_than_nominal_is_not_integrated_over():
+    log = Log()
+    c = _timer_loop(log=log)
+    _run(c, 0, 3)                                # active, first cycle done
+    c.set_setpoint(3 * MS2, 0.5)
+    out = c.control(4 * MS2)
+    i_before = out.state[STATE_NAMES.index('i_term')]
+    # the process was stopped for 1 s: the next cycle must not add Ki * e * 1 s
+    t = 4 * MS2 + S
+    assert c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+    out = c.control(t)
+    di = out.state[STATE_NAMES.index('i_term')] - i_before
+    assert di == pytest.approx(94803.0 * 0.5 * 0.002, rel=1e-6)   # one nominal period, not 1 s
+    assert c.long_periods == 1 and any('not integrated over' in m for _, m in log)
+    # ordinary periods (and moderate jitter) are integrated normally
+    out2 = c.control(t + 3 * MS2)
+    assert out2.state[STATE_NAMES.index('i_term')] - out.state[STATE_NAMES.index('i_term')] == \
+        pytest.approx(94803.0 * 0.5 * 0.006, rel=1e-6)
+    assert c.long_periods == 1
+
+
+def test_without_a_nominal_period_long_gaps_integrate_as_before():
+    c = ControlLoop(PidGains(kp=0.0, ki=100.0, output_max=P_MAX), 1.0)
+    _run(c, 0, 2)
+    c.set_setpoint(2 * MS2, 1.0)
+    c.control(3 * MS2)
+    out = c.control(3 * MS2 + S)
+    assert out.state[STATE_NAMES.index('i_term')] == pytest.approx(100.0 * (0.004 + 1.0), rel=1e-6)
+
+
+def _saturate(c, t0, seconds, measured, phi=0.0):
+    t, out = t0, None
+    while t < t0 + int(seconds * S):
+        c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        c.pressure_feedback(t, measured(out))
+        out = c.control(t)
+        t += MS2
+    return t, out
+
+
+def test_driver_side_saturation_holds_the_integrator_at_the_measured_pressure():
+    log = Log()
+    limit = 2.0 * 6894.757293168                    # the driver's p_max, lowered live
+    tol = 0.5 * 6894.757293168
+    c = _timer_loop(log=log, saturation_tolerance=tol, saturation_time=0.25)
+    _run(c, 0, 3)
+    c.set_setpoint(3 * MS2, 1.0)                    # far away: the PID wants more than 2 psi
+    t, out = _saturate(c, 4 * MS2, 3.0, lambda o: min(limit, o.pressure if o else 0.0))
+    assert c.driver_saturated and c.driver_saturations == 1
+    assert out.pressure <= limit + tol + 1e-6       # not wound up to its own 10 psi
+    # the integrator stopped when the saturation was recognised (not wound up towards 10 psi)
+    i_held = out.state[STATE_NAMES.index('i_term')]
+    assert i_held <= 94803.0 * 1.0 * (0.25 + 0.1)   # rise above the limit + saturation_time
+    t, out = _saturate(c, t, 1.0, lambda o: min(limit, o.pressure if o else 0.0))
+    assert out.state[STATE_NAMES.index('i_term')] == pytest.approx(i_held)
+    assert any('driver saturated' in m for _, m in log)
+    # the driver's limit is restored: the command follows the regulator up, no step to p_max
+    t, out = _saturate(c, t, 0.004, lambda o: o.pressure)
+    assert out.pressure <= limit + 3 * tol + 1e-6   # one tolerance per cycle
+
+
+def test_without_feedback_or_tolerance_the_own_limit_applies():
+    limit = 2.0 * 6894.757293168
+    for kw, feed in (({'saturation_tolerance': 0.0}, True), ({'saturation_tolerance': 3447.0}, False)):
+        c = _timer_loop(**kw)
+        _run(c, 0, 3)
+        c.set_setpoint(3 * MS2, 1.0)
+        t, out = 4 * MS2, None
+        for _ in range(1500):
+            c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+            if feed:
+                c.pressure_feedback(t, limit)
+            out = c.control(t)
+            t += MS2
+        assert out.pressure == pytest.approx(P_MAX) and not c.driver_saturated
+
+
+def test_a_regulator_lagging_a_step_is_not_driver_saturation():
+    c = _timer_loop(saturation_tolerance=3447.0, saturation_time=0.25)
+    _run(c, 0, 3)
+    c.set_setpoint(3 * MS2, 1.0)
+    p = [0.0]
+
+    def regulator(o):                               # 100 psi/s ramp towards the command
+        if o is not None:
+            p[0] += max(-1379.0, min(1379.0, o.pressure - p[0]))
+        return p[0]
+    _saturate(c, 4 * MS2, 1.0, regulator)
+    assert c.driver_saturations == 0
+    assert c.pid.state.output == pytest.approx(P_MAX)
