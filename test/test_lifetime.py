@@ -212,3 +212,58 @@ def _setpoint_publisher(domain: int, value: float):
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     return close
+
+
+# ------------------------------------------------------------- issue 11: drivers that did not come up
+def test_rig_graph_says_when_the_regulator_did_not_come_up(ros_domain, tmp_path):
+    """No NI-DAQmx here: the regulator driver stays unconfigured.  The launcher says so on
+    the console and exits 1 (not "rig graph running"); --allow-degraded keeps it running."""
+    base = ['launch', 'rig', '--config', rig_simulated(), '--set', 'regulator.backend=nidaqmx', '--no-record']
+    t0 = time.monotonic()
+    r = subprocess.run(CLI + base + ['--out', str(tmp_path / 'a')], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert 'graph running' not in r.stdout
+    assert '/regulator (regulator_driver) did not become active (state: unconfigured)' in r.stderr, r.stderr
+    assert 'nidaqmx' in r.stderr and 'Traceback' not in r.stderr
+    assert time.monotonic() - t0 < 60.0
+    assert not graph_pids(str(tmp_path / 'a'))
+    fe = FrontEnd(base + ['--out', str(tmp_path / 'b'), '--allow-degraded'])
+    try:
+        fe.wait_for(lambda: 'running DEGRADED' in fe.text() and 'did not become active' in fe.text(), 60.0,
+                    'degraded graph running, and why')
+    finally:
+        fe.kill()
+    assert fe.p.returncode == 0 and not graph_pids(str(tmp_path / 'b'))
+
+
+# ------------------------------------------------------------- issue 9: benches on one host
+def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_path):
+    """Two graphs on one ROS domain: the second refuses with a clear line (no lockstep
+    deadlock, no mixed bags).  Default run directories never collide: runs/<graph>-<second>
+    already taken (another run in the same second) → a suffixed one."""
+    import datetime as dt
+    now = dt.datetime.now()
+    taken = []
+    for k in range(0, 90):   # every second the launcher may pick during this test
+        d = tmp_path / 'runs' / f'sim-{now + dt.timedelta(seconds=k):%Y%m%d-%H%M%S}'
+        d.mkdir(parents=True, exist_ok=True)
+        (d / 'run.yaml').write_text('other run\n')
+        taken.append(d)
+    fe = FrontEnd(['launch', 'sim', '--no-record'], cwd=str(tmp_path))
+    try:
+        fe.wait_for(lambda: 'graph running' in fe.text(), 90.0, 'first bench running')
+        logs = Path(fe.text().split('logs in ', 1)[1].split(';', 1)[0])
+        assert logs.parent.name.endswith('-2') and logs.parent.with_name(logs.parent.name[:-2]) in taken, logs
+        assert all((d / 'run.yaml').read_text() == 'other run\n' and not (d / 'logs').exists() for d in taken)
+        fe.wait_for(lambda: _logs_up(logs.parent, 2), 60.0, 'nodes up')
+        for extra in (['launch', 'sim', '--no-record', '--out', str(tmp_path / 'second')],
+                      ['experiment', 'fig6.16', '--no-report', '--out', str(tmp_path / 'third')]):
+            r = subprocess.run(CLI + extra, capture_output=True, text=True, timeout=120, cwd=str(tmp_path))
+            assert r.returncode in (1, 2), r.stdout + r.stderr
+            assert 'another bench is running on ROS_DOMAIN_ID' in r.stderr, r.stderr
+            assert '/free0/simulator' in r.stderr or '/free0/controller' in r.stderr
+            assert not (tmp_path / extra[-1]).joinpath('logs').exists() or not list(
+                (tmp_path / extra[-1] / 'logs').glob('*.log')), 'nodes were started'
+        assert fe.p.poll() is None, 'the first bench was disturbed'
+    finally:
+        fe.kill()

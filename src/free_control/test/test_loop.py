@@ -162,8 +162,8 @@ def test_without_a_nominal_period_long_gaps_integrate_as_before():
     assert out.state[STATE_NAMES.index('i_term')] == pytest.approx(100.0 * (0.004 + 1.0), rel=1e-6)
 
 
-def _saturate(c, t0, seconds, measured, phi=0.0):
-    t, out = t0, None
+def _saturate(c, t0, seconds, measured, phi=0.0, out=None):
+    t = t0
     while t < t0 + int(seconds * S):
         c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
         c.pressure_feedback(t, measured(out))
@@ -185,11 +185,11 @@ def test_driver_side_saturation_holds_the_integrator_at_the_measured_pressure():
     # the integrator stopped when the saturation was recognised (not wound up towards 10 psi)
     i_held = out.state[STATE_NAMES.index('i_term')]
     assert i_held <= 94803.0 * 1.0 * (0.25 + 0.1)   # rise above the limit + saturation_time
-    t, out = _saturate(c, t, 1.0, lambda o: min(limit, o.pressure if o else 0.0))
+    t, out = _saturate(c, t, 1.0, lambda o: min(limit, o.pressure), out=out)
     assert out.state[STATE_NAMES.index('i_term')] == pytest.approx(i_held)
     assert any('driver saturated' in m for _, m in log)
     # the driver's limit is restored: the command follows the regulator up, no step to p_max
-    t, out = _saturate(c, t, 0.004, lambda o: o.pressure)
+    t, out = _saturate(c, t, 0.004, lambda o: o.pressure, out=out)
     assert out.pressure <= limit + 3 * tol + 1e-6   # one tolerance per cycle
 
 

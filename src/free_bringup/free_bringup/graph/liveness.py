@@ -92,7 +92,11 @@ def find_other_bench(node, specs: list[NodeSpec], settle: float = 2.0, spin=None
                     '(or channel) for this run')
         for t in cmd_topics:
             pubs = [i for i in node.get_publishers_info_by_topic(t) if _fq(i.node_namespace, i.node_name) != own]
+            known = [i for i in pubs if 'UNKNOWN' not in i.node_name]
+            if pubs and not known and time.monotonic() < end:
+                continue   # discovered the writer before its node: name it once known
             if pubs:
+                pubs = known or pubs
                 who = ', '.join(sorted({_fq(i.node_namespace, i.node_name) for i in pubs}))
                 return (f'another bench is running on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: '
                         f'{who} already publishes {t}; stop it, or use another ROS_DOMAIN_ID '
