@@ -3,6 +3,7 @@ timed commands (latched, acknowledged), starts the simulator and watches clock, 
 driver diagnostics.  Used by :func:`free_bringup.experiment.runner.run_experiment`."""
 from __future__ import annotations
 
+import os
 import time
 from typing import TYPE_CHECKING
 
@@ -110,8 +111,16 @@ class Orchestrator:
         """Wait until each (topic, node name) subscription exists."""
         deadline = time.monotonic() + timeout
         missing = expected
+        names = {p.spec.fq_name for p in runner.procs}
         while time.monotonic() < deadline:
             self.check(runner)
+            # a second bench on this domain that the start-up check missed (slow discovery):
+            # every node name of our graph twice
+            live = [f'{ns.rstrip("/")}/{n}' for n, ns in self.node.get_node_names_and_namespaces()]
+            twice = sorted(n for n in names if live.count(n) > 1)
+            if twice:
+                raise ExperimentError(f'another bench is running on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: node(s) {", ".join(twice)} '
+                                      'exist twice; stop it, or use another ROS_DOMAIN_ID (or channel)')
             missing = [(t, n) for t, n in expected
                        if n not in {i.node_name for i in self.node.get_subscriptions_info_by_topic(t)}]
             if not missing:

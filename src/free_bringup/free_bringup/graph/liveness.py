@@ -74,7 +74,7 @@ def _fq(ns: str, name: str) -> str:
     return f'{ns}/{name}'
 
 
-def find_other_bench(node, specs: list[NodeSpec], settle: float = 2.0, spin=None) -> str | None:
+def find_other_bench(node, specs: list[NodeSpec], settle: float = 3.0, spin=None) -> str | None:
     """A sentence naming what of another bench is on this domain, or None.
 
     Waits up to ``settle`` s for discovery (returns at once on a hit).  ``node``: an rclpy
