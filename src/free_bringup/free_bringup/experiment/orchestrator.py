@@ -119,7 +119,8 @@ class Orchestrator:
             live = [f'{ns.rstrip("/")}/{n}' for n, ns in self.node.get_node_names_and_namespaces()]
             twice = sorted(n for n in names if live.count(n) > 1)
             if twice:
-                raise ExperimentError(f'another bench is running on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: node(s) {", ".join(twice)} '
+                dom = os.environ.get('ROS_DOMAIN_ID', '0')
+                raise ExperimentError(f'another bench is running on ROS_DOMAIN_ID={dom}: node(s) {", ".join(twice)} '
                                       'exist twice; stop it, or use another ROS_DOMAIN_ID (or channel)')
             missing = [(t, n) for t, n in expected
                        if n not in {i.node_name for i in self.node.get_subscriptions_info_by_topic(t)}]
