@@ -110,7 +110,7 @@ def decode_fluid_pressure(buf: bytes) -> tuple[int, int, float]:
     """(sec, nanosec, fluid_pressure)."""
     sec, nsec, off = _after_header(buf)
     off += _pad(off, 8)
-    if 4 + off + 8 > len(buf):
+    if 4 + off + 16 > len(buf):   # fluid_pressure and variance: a shorter payload is truncated
         raise CdrError('truncated FluidPressure')
     return sec, nsec, _D.unpack_from(buf, 4 + off)[0]
 

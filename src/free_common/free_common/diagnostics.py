@@ -90,3 +90,71 @@ class DedupLogger:
     def error(self, msg):
         if self._ok(msg):
             self._l.error(msg)
+
+
+class InputDrops:
+    """Dropped-input bookkeeping for a node's subscriptions: count per reason, log rarely.
+
+    ``drop(reason, detail)`` costs one dict update and one ``time.monotonic()`` unless a
+    line is due (≤ one per reason per ``period`` s, saying how many were not logged), so a
+    10 kHz flood of bad messages cannot starve a node's loop through its logging (rclpy's
+    own ``throttle_duration_sec`` inspects the caller's frame on every call, ~30 µs).
+    ``detail`` may be a callable, evaluated only when the line is logged.
+    ``counts`` (reason → n) and ``total`` are what ``/diagnostics`` publish.
+    """
+
+    def __init__(self, warn, period: float = 1.0):
+        self._warn = warn
+        self.period = float(period)
+        self.counts: dict = {}
+        self._next: dict = {}
+        self._quiet: dict = {}
+
+    @property
+    def total(self) -> int:
+        return sum(dict.copy(self.counts).values())
+
+    def drop(self, reason: str, detail='') -> None:
+        n = self.counts.get(reason, 0) + 1
+        self.counts[reason] = n
+        now = time.monotonic()
+        if now < self._next.get(reason, 0.0):
+            self._quiet[reason] = self._quiet.get(reason, 0) + 1
+            return
+        self._next[reason] = now + self.period
+        quiet = self._quiet.pop(reason, 0)
+        if callable(detail):
+            try:
+                detail = detail()
+            except Exception as exc:  # noqa: BLE001 - a log line must never raise
+                detail = f'<{exc!r}>'
+        more = f', {quiet} more not logged' if quiet else ''
+        self._warn(f'{reason}{": " + str(detail) if detail else ""} (dropped {n}{more})')
+
+    def as_dict(self, prefix: str = 'dropped_') -> dict:
+        return {prefix + k.replace(' ', '_'): v for k, v in sorted(dict.copy(self.counts).items())}
+
+
+class RateLimitedLog:
+    """``log(level, msg)`` for the pure-Python cores (Stepper, ControlLoop): info always,
+    warnings / errors with the same start ≤ once per ``period`` s, checked before rclpy's
+    logger is called at all (see :class:`InputDrops`)."""
+
+    def __init__(self, logger, period: float = 1.0, key_chars: int = 24):
+        self._l = logger
+        self.period = float(period)
+        self.key_chars = key_chars
+        self._next: dict = {}
+
+    def __call__(self, level: str, msg: str) -> None:
+        if level in ('warn', 'error'):
+            key = (level, msg[:self.key_chars])
+            now = time.monotonic()
+            if now < self._next.get(key, 0.0):
+                return
+            if len(self._next) > 256:
+                self._next.clear()
+            self._next[key] = now + self.period
+            (self._l.warning if level == 'warn' else self._l.error)(msg)
+        else:
+            self._l.info(msg)

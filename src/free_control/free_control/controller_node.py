@@ -31,6 +31,7 @@ control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 """
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -40,6 +41,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from free_common import contract
 from free_common.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
+from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, RateLimitedLog, diag_array, diag_status
 from free_common.hot_loop import HotLoop
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
@@ -51,6 +53,9 @@ from free_control.rotation import plant_sign
 from free_sim.model import load_parameter_set, pressure_for_rotation
 
 __all__ = ['ControllerNode', 'MODE_ACTIVE', 'MODE_FAULT', 'MODE_WAITING', 'STATE_NAMES', 'main']
+
+MAX_TRAJECTORY_POINTS = 1000   # a longer rotation_trajectory is refused (bounded work per goal)
+DIAGNOSTICS_PERIOD = 1.0         # s, /diagnostics: dropped inputs per reason, faults
 
 _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
                 'derivative_filter_time_constant', 'tracking_time_constant', 'i_min', 'i_max',
@@ -93,6 +98,9 @@ class ControllerNode(Node):
         self.sigma = float(plant_sign(None if handedness == 'auto' else handedness,
                                       self.free_params.winding_angle))
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        # one bad message must never starve the loop through its logging (free_common.diagnostics)
+        self._log = RateLimitedLog(self.get_logger())
+        self.drops = InputDrops(self.get_logger().warning)
         self.control_loop = ControlLoop(
             self._gains_from(self._param_values()), self.sigma,
             feedforward=lambda phi_d: pressure_for_rotation(self.free_params, phi_d),
@@ -116,6 +124,8 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, contract.ROTATION_TRAJECTORY, self._on_trajectory,
                                  contract.SCHEDULE_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if self.trigger == 'timer':
             if self.get_parameter('use_sim_time').value:   # sim-time ticks: an rclpy timer
@@ -138,15 +148,6 @@ class ControllerNode(Node):
     faults = property(lambda self: self.control_loop.faults)
     bad_samples = property(lambda self: self.control_loop.bad_samples)
     last_sample_ns = property(lambda self: self.control_loop.last_sample_ns)
-
-    def _log(self, level: str, msg: str):
-        logger = self.get_logger()
-        if level == 'warn':
-            logger.warn(msg, throttle_duration_sec=1.0)
-        elif level == 'error':
-            logger.error(msg)
-        else:
-            logger.info(msg)
 
     def _clock_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -193,24 +194,36 @@ class ControllerNode(Node):
     # ------------------------------------------------------------ commands
     def _on_setpoint(self, msg: Float64):
         with self.loop.lock:
-            self.control_loop.set_setpoint(self._clock_ns(), float(msg.data))
+            if not self.control_loop.set_setpoint(self._clock_ns(), float(msg.data)):
+                self.drops.drop('bad rotation_setpoint', lambda: f'{msg.data!r} is not finite')
 
     def _on_trajectory(self, msg: JointTrajectory):
         with self.loop.lock:
-            self._add_trajectory(msg)
+            why = self._add_trajectory(msg)
+        if why:
+            self.drops.drop('bad rotation_trajectory', why)
 
     def _add_trajectory(self, msg: JointTrajectory):
-        if msg.joint_names and contract.JOINT_ROTATION not in msg.joint_names:
-            self.get_logger().warn(f'rotation_trajectory for joints {list(msg.joint_names)} ignored')
-            return
-        idx = list(msg.joint_names).index(contract.JOINT_ROTATION) if msg.joint_names else 0
-        try:
-            waypoints = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9, float(pt.positions[idx]))
-                         for pt in msg.points]
-        except IndexError:
-            self.get_logger().error('rotation_trajectory rejected: a point has no position for rotation')
-            return
-        self.control_loop.add_trajectory(stamp_to_ns(msg.header.stamp), waypoints, self._clock_ns())
+        """Queue the goal; returns why it was refused ('' when accepted)."""
+        names = list(msg.joint_names)
+        if names and contract.JOINT_ROTATION not in names:
+            return f'for joints {names[:8]}, not {contract.JOINT_ROTATION!r}'
+        if len(names) != len(set(names)):
+            return f'duplicate joint names {names[:8]}'
+        if not msg.points:
+            return 'no points'
+        if len(msg.points) > MAX_TRAJECTORY_POINTS:
+            return f'{len(msg.points)} points (at most {MAX_TRAJECTORY_POINTS})'
+        idx = names.index(contract.JOINT_ROTATION) if names else 0
+        waypoints = []
+        for k, pt in enumerate(msg.points):
+            if len(pt.positions) <= idx or (names and len(pt.positions) != len(names)):
+                return f'point {k} has {len(pt.positions)} positions for {max(len(names), 1)} joints'
+            waypoints.append((pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9, float(pt.positions[idx])))
+        refused = []
+        self.control_loop.add_trajectory(stamp_to_ns(msg.header.stamp), waypoints, self._clock_ns(),
+                                         on_reject=refused.append)
+        return refused[0] if refused else ''
 
     def _on_enable(self, request, response):
         with self.loop.lock:
@@ -231,11 +244,24 @@ class ControllerNode(Node):
         try:
             sec, nsec, q, gyro = decode_imu(raw)
         except CdrError as exc:
-            self.control_loop.drop_sample(f'malformed IMU message dropped: {exc}')
+            self.control_loop.drop_sample('malformed IMU message dropped', str(exc))
             return
         t_ns = sec * 1_000_000_000 + nsec
         if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
             self._publish(self.control_loop.control(t_ns))
+
+    def _publish_diagnostics(self):
+        cl = self.control_loop
+        vals = {'mode': {MODE_WAITING: 'waiting', MODE_ACTIVE: 'active', MODE_FAULT: 'fault'}.get(cl.mode, cl.mode),
+                'faults': cl.faults, 'bad_imu_samples': cl.bad_samples, 'refused_goals': cl.refused_goals,
+                'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples}
+        vals.update(self.drops.as_dict())
+        bad = vals['dropped_inputs'] + cl.refused_goals
+        level = WARN if cl.mode == MODE_FAULT or bad else OK
+        msg = 'FAULT: commanding 0 Pa until ~/enable' if cl.mode == MODE_FAULT else (
+            f'{bad} bad inputs dropped' if bad else 'ok')
+        self.diag_pub.publish(diag_array(self, [diag_status(f'{self.get_fully_qualified_name()}: controller',
+                                                            level, msg, vals)]))
 
     def _check_sensor(self):
         with self.loop.lock:

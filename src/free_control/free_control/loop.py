@@ -111,6 +111,7 @@ class ControlLoop:
         self.last_update_ns: Optional[int] = None
         self.faults = 0
         self.bad_samples = 0
+        self.refused_goals = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
 
     # ------------------------------------------------------------ configuration
@@ -133,14 +134,28 @@ class ControlLoop:
         self.reference.set_setpoint(self.now_ns(clock_ns) * 1e-9, float(phi_d))
         return True
 
-    def add_trajectory(self, start_ns: int, waypoints: Sequence[Tuple[float, float]], clock_ns: int) -> None:
-        """Queue a goal: ``waypoints`` [(time_from_start s, phi rad)], starting at ``start_ns``
-        (0: now).  Goals due now start at once; a bad goal is refused with a logged reason."""
-        self.pending.append((int(start_ns), [(float(a), float(b)) for a, b in waypoints]))
-        self.pending.sort(key=lambda x: x[0])
-        self.activate_due(self.now_ns(clock_ns))
+    MAX_PENDING = 1000   # queued future goals; beyond, a new one is refused (bounded memory)
 
-    def activate_due(self, now_ns: int) -> None:
+    def add_trajectory(self, start_ns: int, waypoints: Sequence[Tuple[float, float]], clock_ns: int,
+                       on_reject: Optional[Callable[[str], None]] = None) -> None:
+        """Queue a goal: ``waypoints`` [(time_from_start s, phi rad)], starting at ``start_ns``
+        (0: now).  Goals due now start at once; a bad goal is refused (counted in
+        :attr:`refused_goals`, its reason given to ``on_reject`` or logged)."""
+        reject = on_reject or (lambda why: self.log('error', f'rotation_trajectory rejected: {why}'))
+        waypoints = [(float(a), float(b)) for a, b in waypoints]
+        bad = next((f'waypoint {k} is not finite: ({a!r}, {b!r})' for k, (a, b) in enumerate(waypoints)
+                    if not (math.isfinite(a) and math.isfinite(b))), None)
+        if bad is None and len(self.pending) >= self.MAX_PENDING:
+            bad = f'{len(self.pending)} goals already queued'
+        if bad is not None:
+            self.refused_goals += 1
+            reject(bad)
+            return
+        self.pending.append((int(start_ns), waypoints))
+        self.pending.sort(key=lambda x: x[0])
+        self.activate_due(self.now_ns(clock_ns), reject)
+
+    def activate_due(self, now_ns: int, on_reject: Optional[Callable[[str], None]] = None) -> None:
         while self.pending and self.pending[0][0] <= now_ns:
             start, waypoints = self.pending.pop(0)
             t0 = start * 1e-9 if start > 0 else now_ns * 1e-9
@@ -150,7 +165,11 @@ class ControlLoop:
                 else:
                     self.reference.set_trajectory(t0, waypoints)
             except ValueError as exc:
-                self.log('error', f'rotation_trajectory rejected: {exc}')
+                self.refused_goals += 1
+                if on_reject is not None:
+                    on_reject(str(exc))
+                else:
+                    self.log('error', f'rotation_trajectory rejected: {exc}')
 
     def enable(self) -> str:
         """Leave FAULT (PID reset; active again if a sample was seen). Returns a status text."""
@@ -170,16 +189,19 @@ class ControlLoop:
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
-    def drop_sample(self, why: str) -> None:
-        """Count and log a sample that could not be used (e.g. undecodable)."""
+    def drop_sample(self, why: str, detail: str = '') -> None:
+        """Count and log a sample that could not be used (e.g. undecodable); the caller's
+        ``log`` rate-limits (the controller node's logs ≤ 1 line/s per reason)."""
         self.bad_samples += 1
-        self.log('warn', f'{why} ({self.bad_samples})')
+        self.log('warn', f'{why}{": " + detail if detail else ""} ({self.bad_samples} bad samples)')
 
     def imu_sample(self, t_ns: int, q_wxyz: Sequence[float], gyro: Sequence[float], rx_ns: int) -> bool:
         """An IMU sample (orientation quaternion w, x, y, z; gyro rad/s), stamped ``t_ns`` and
         received at ``rx_ns`` (caller clock).  Bad samples are dropped and counted (False)."""
         if not all(math.isfinite(v) for v in tuple(q_wxyz) + tuple(gyro)) or math.fsum(v * v for v in q_wxyz) < 1e-6:
-            self.drop_sample('bad IMU sample dropped')
+            self.drop_sample('bad IMU sample dropped', 'non-finite or zero quaternion / rate')
+            return False
+        if not self._stamp_ok(t_ns, rx_ns):
             return False
         try:   # the estimator zeroes itself on its first sample (activation)
             phi, phi_dot = self.estimator.update(t_ns * 1e-9, q_wxyz, gyro)
@@ -187,6 +209,23 @@ class ControlLoop:
             self.drop_sample(f'IMU sample dropped: {exc}')
             return False
         self._accept(t_ns, phi, phi_dot, rx_ns)
+        return True
+
+    MAX_STAMP_LEAD_NS = 1_000_000_000   # lockstep + sim time: a sample stamp this far ahead of the clock is bad
+
+    def _stamp_ok(self, t_ns: int, rx_ns: int) -> bool:
+        """Lockstep: the sample stamp is the loop's time, so a stamp not after the previous
+        sample (a duplicate, one from the past) or far ahead of the clock would freeze the
+        PID (no positive period) — dropped.  The timer trigger does not use sample stamps."""
+        if not self.lockstep:
+            return True
+        if self.last_sample_ns is not None and t_ns <= self.last_sample_ns:
+            self.drop_sample('IMU sample dropped', f'stamp {t_ns * 1e-9:.6f} s not after the previous sample')
+            return False
+        if self.stamp_is_clock and t_ns - int(rx_ns) > self.MAX_STAMP_LEAD_NS:
+            self.drop_sample('IMU sample dropped', f'stamp {t_ns * 1e-9:.3f} s ahead of the clock '
+                             f'{int(rx_ns) * 1e-9:.3f} s')
+            return False
         return True
 
     def rotation_sample(self, t_ns: int, angle: float, rate: float, rx_ns: Optional[int] = None) -> bool:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -31,12 +32,22 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from free_common import contract
+from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, diag_array, diag_status
 from free_common.msgs import fluid_pressure
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
 from free_common.units import PSI
 
 from .module import ModuleCommander, module_orientation
+
+DIAGNOSTICS_PERIOD = 1.0   # s: dropped motion / pressures / IMU messages per reason
+MAX_MOTION_CHARS = 200     # a longer motion command is refused unparsed
+
+
+def _short(value, n: int = 120) -> str:
+    """repr() bounded to ``n`` characters: a log line never carries a whole bad message."""
+    r = repr(value)
+    return r if len(r) <= n else r[:n] + f'... ({len(r)} chars)'
 
 
 class ModuleNode(Node):
@@ -65,6 +76,9 @@ class ModuleNode(Node):
             for c in chans}
         self.pub_orient = self.create_publisher(Vector3Stamped, 'orientation', contract.BENCH_QOS)
         self.pub_state = self.create_publisher(JointState, 'state', contract.BENCH_QOS)
+        self.drops = InputDrops(self.get_logger().warning)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.create_subscription(String, 'motion', self._on_motion, contract.BENCH_QOS)
         self.create_subscription(Float64MultiArray, 'pressures', self._on_pressures, contract.BENCH_QOS)
         self.create_subscription(Imu, imu_topic, self._on_imu, contract.BENCH_QOS)
@@ -76,6 +90,8 @@ class ModuleNode(Node):
                                f'{", ".join(self.cmd.motions)}, vent')
 
     def _apply(self, text: str):
+        if len(text) > MAX_MOTION_CHARS:
+            raise ValueError(f'motion command of {len(text)} characters (at most {MAX_MOTION_CHARS})')
         parts = text.split()
         if not parts:
             raise ValueError('empty motion command')
@@ -91,7 +107,7 @@ class ModuleNode(Node):
         try:
             self._apply(msg.data)
         except ValueError as exc:
-            self.get_logger().error(f'motion {msg.data!r} refused: {exc}')
+            self.drops.drop('bad motion', lambda: f'{_short(msg.data)} refused: {exc}')
 
     def _on_params(self, params):
         for p in params:
@@ -112,11 +128,16 @@ class ModuleNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_pressures(self, msg: Float64MultiArray):
+        data = msg.data
+        if len(data) != 4:
+            self.drops.drop('bad pressures', f'need 4 pressures (Pa) for FREE 1-4, got {len(data)}')
+            return
         try:
-            self.cmd.set_pressures(msg.data)
-            self.get_logger().info('individual targets: ' + ', '.join(f'{p:.0f}' for p in msg.data) + ' Pa')
+            self.cmd.set_pressures(data)
         except ValueError as exc:
-            self.get_logger().error(f'pressures refused: {exc}')
+            self.drops.drop('bad pressures', lambda: str(exc))
+            return
+        self.get_logger().info('individual targets: ' + ', '.join(f'{p:.0f}' for p in data) + ' Pa')
 
     def _on_imu(self, msg: Imu):
         if msg.orientation_covariance[0] == -1.0:
@@ -125,6 +146,7 @@ class ModuleNode(Node):
         q = (o.w, o.x, o.y, o.z)
         n = math.sqrt(sum(c * c for c in q))
         if not math.isfinite(n) or n < 0.5:
+            self.drops.drop('bad imu', lambda: f'orientation {_short(q)} is not a unit quaternion')
             return
         q = tuple(c / n for c in q)
         if self.relative and self.q_ref is None:
@@ -134,6 +156,15 @@ class ModuleNode(Node):
         out.header = msg.header
         out.vector.x, out.vector.y, out.vector.z = roll, pitch, yaw
         self.pub_orient.publish(out)
+
+    def _publish_diagnostics(self):
+        vals = {'motion': self.cmd.motion, 'rejected_commands': self.cmd.rejected,
+                'dropped_inputs': self.drops.total}
+        vals.update(self.drops.as_dict())
+        bad = self.drops.total
+        self.diag_pub.publish(diag_array(self, [diag_status(
+            f'{self.get_fully_qualified_name()}: module commander', WARN if bad else OK,
+            f'{bad} bad inputs dropped' if bad else 'ok', vals)]))
 
     def _tick(self):
         now = time.monotonic()

@@ -31,7 +31,17 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 from sensor_msgs.msg import FluidPressure
 
 from free_common import contract
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, ERROR, OK, WARN, RateMeter, diag_array, diag_status
+from free_common.diagnostics import (
+    DIAG_QOS,
+    DIAGNOSTICS_TOPIC,
+    ERROR,
+    OK,
+    WARN,
+    RateLimitedLog,
+    RateMeter,
+    diag_array,
+    diag_status,
+)
 from free_common.msgs import fluid_pressure
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -74,6 +84,7 @@ class RegulatorNode(LifecycleNode):
         self.last_error = ''
         self.last_volts = {}
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self._cmd_log = RateLimitedLog(self.get_logger(), period=2.0, key_chars=40)
         self.create_timer(self.get_parameter('diagnostics_period').value, self._publish_diagnostics)
         if self.get_parameter('autostart').value:
             if self.trigger_configure() == SUCCESS:
@@ -288,12 +299,13 @@ class RegulatorNode(LifecycleNode):
             self.inactive_commands += 1
             return
         lim = self.bank.command(ch, msg.fluid_pressure, time.monotonic())
+        # counted in the bank (diagnostics); logged ≤ once per 2 s per kind, checked before
+        # rclpy's logger is called at all (a 10 kHz flood must not cost the loop its period)
         if not lim.accepted:
-            self.get_logger().warning(f'/free{ch}: non-finite pressure_cmd {msg.fluid_pressure!r} rejected',
-                                      throttle_duration_sec=2.0)
+            self._cmd_log('warn', f'/free{ch}: non-finite pressure_cmd {msg.fluid_pressure!r} rejected')
         elif 'p_max' in lim.reasons or 'v_max' in lim.reasons:
-            self.get_logger().warning(f'/free{ch}: pressure_cmd {msg.fluid_pressure:.0f} Pa clamped to '
-                                      f'{lim.pa:.0f} Pa ({lim.volts:.3f} V)', throttle_duration_sec=2.0)
+            self._cmd_log('warn', f'/free{ch}: pressure_cmd {msg.fluid_pressure:.0f} Pa clamped to '
+                                  f'{lim.pa:.0f} Pa ({lim.volts:.3f} V)')
 
     def _loop(self):
         now = time.monotonic()

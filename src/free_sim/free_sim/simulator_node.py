@@ -24,6 +24,7 @@ import dataclasses
 import math
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -38,6 +39,7 @@ from free_common.cdr import (
     encode_fluid_pressure,
     encode_imu,
 )
+from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, RateLimitedLog, diag_array, diag_status
 from free_common.hot_loop import HotLoop
 from free_common.node_main import run_node
 from free_common.params import declare
@@ -46,6 +48,9 @@ from free_sim.imu_model import ImuModel, ImuNoise
 from free_sim.lockstep import SensorSample, Stepper
 from free_sim.model import FreeModel, load_parameter_set
 from free_sim.regulator import RegulatorModel
+
+
+DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale commands, watchdog trips
 
 
 class SimulatorNode(Node):
@@ -96,6 +101,9 @@ class SimulatorNode(Node):
                                               'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
         ) if v >= 0.0}
 
+        # a flood of bad commands must not starve the loop through its logging
+        self._log = RateLimitedLog(self.get_logger())
+        self.drops = InputDrops(self.get_logger().warning)
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         self.model = FreeModel(self.free_params)
         self.regulator = RegulatorModel.from_profile(self.regulator_profile, **reg_over)
@@ -141,6 +149,8 @@ class SimulatorNode(Node):
             self.loop.start_periodic(self.dt, self._realtime_loop_tick)
         self.create_subscription(
             Bool, 'sim/run', self._on_run, contract.COMMAND_LATCHED_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(
             f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
             f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
@@ -160,15 +170,6 @@ class SimulatorNode(Node):
     rejected_commands = property(lambda self: self.stepper.rejected_commands)
     stale_commands = property(lambda self: self.stepper.stale_commands)
     model_faults = property(lambda self: self.stepper.model_faults)
-
-    def _log(self, level: str, msg: str):
-        logger = self.get_logger()
-        if level == 'warn':
-            logger.warn(msg, throttle_duration_sec=1.0)
-        elif level == 'error':
-            logger.error(msg, throttle_duration_sec=1.0)
-        else:
-            logger.info(msg)
 
     # ---------------------------------------------------------------- common
     def _on_run(self, msg: Bool):
@@ -211,8 +212,7 @@ class SimulatorNode(Node):
         try:
             sec, nsec, p = decode_fluid_pressure(raw)
         except CdrError as exc:
-            self.stepper.rejected_commands += 1
-            self.get_logger().warn(f'malformed pressure_cmd dropped: {exc}', throttle_duration_sec=1.0)
+            self.drops.drop('malformed pressure_cmd', str(exc))
             return
         if self.clock_mode != 'lockstep':
             if self.stepper.accept(p):
@@ -225,6 +225,16 @@ class SimulatorNode(Node):
             # final /clock = end time, so sim-time listeners see the end
             self._final_clock_sent = True
             self.pub_clock.publish(encode_clock(*divmod(self.stepper.t_ns, 1_000_000_000)))
+
+    def _publish_diagnostics(self):
+        st = self.stepper
+        vals = {'step': st.k, 'command_pa': st.command_pa, 'rejected_commands': st.rejected_commands,
+                'stale_commands': st.stale_commands, 'model_faults': st.model_faults,
+                'watchdog_trips': self.watchdog_trips, 'malformed_commands': self.drops.total}
+        bad = st.rejected_commands + self.drops.total + st.model_faults
+        self.diag_pub.publish(diag_array(self, [diag_status(
+            f'{self.get_fully_qualified_name()}: simulator', WARN if bad else OK,
+            f'{bad} bad commands dropped' if bad else 'ok', vals)]))
 
     def _lockstep_watch(self):
         with self.loop.lock:

@@ -117,6 +117,7 @@ class RecorderNode(Node):
         self.types = {}
         self.received = 0
         self.write_errors = 0
+        self.bad_stamps = 0
         self._scan()
         # wall-clock timers: with use_sim_time a paused or stalled sim clock must neither stop
         # topic discovery nor hold data in memory
@@ -177,8 +178,10 @@ class RecorderNode(Node):
         t_ns = None
         if has_header and len(data) >= 12:
             sec, nsec = _STAMP.unpack_from(data, 4)
-            if sec or nsec:
+            if sec > 0 or (sec == 0 and nsec):
                 t_ns = sec * 1_000_000_000 + nsec
+            elif sec < 0:   # before 1970: not a log time a bag can hold (uint64); receive time instead
+                self.bad_stamps += 1
         if t_ns is None:
             t_ns = now_ns()
         try:
