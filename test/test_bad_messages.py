@@ -252,7 +252,8 @@ def test_bad_messages_module_commander_and_regulator(ros_domain, probe, tmp_path
                          'module commands good pressures', every=lambda: pressures.publish(
                              Float64MultiArray(data=[1000.0, 0.0, 0.0, 0.0])))
         probe.spin_until(lambda: abs(fb[-1][1].fluid_pressure - 2 * PSI) < 0.05 * PSI, 30.0,
-                         'regulator follows good commands', every=lambda: reg.publish(FluidPressure(fluid_pressure=2 * PSI)))
+                         'regulator follows good commands',
+                         every=lambda: reg.publish(FluidPressure(fluid_pressure=2 * PSI)))
         elapsed = time.time() - t0
         assert runner.dead_required() is None
         for name in ('module_commander', 'regulator'):

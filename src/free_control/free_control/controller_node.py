@@ -41,7 +41,16 @@ from trajectory_msgs.msg import JointTrajectory
 
 from free_common import contract
 from free_common.cdr import CdrError, JointStateEncoder, decode_imu, encode_fluid_pressure
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, RateLimitedLog, diag_array, diag_status
+from free_common.diagnostics import (
+    DIAG_QOS,
+    DIAGNOSTICS_TOPIC,
+    OK,
+    WARN,
+    InputDrops,
+    RateLimitedLog,
+    diag_array,
+    diag_status,
+)
 from free_common.hot_loop import HotLoop
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node

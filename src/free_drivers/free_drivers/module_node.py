@@ -107,7 +107,7 @@ class ModuleNode(Node):
         try:
             self._apply(msg.data)
         except ValueError as exc:
-            self.drops.drop('bad motion', lambda: f'{_short(msg.data)} refused: {exc}')
+            self.drops.drop('bad motion', f'{_short(msg.data)} refused: {exc}')
 
     def _on_params(self, params):
         for p in params:
@@ -135,7 +135,7 @@ class ModuleNode(Node):
         try:
             self.cmd.set_pressures(data)
         except ValueError as exc:
-            self.drops.drop('bad pressures', lambda: str(exc))
+            self.drops.drop('bad pressures', str(exc)[:200])
             return
         self.get_logger().info('individual targets: ' + ', '.join(f'{p:.0f}' for p in data) + ' Pa')
 

@@ -39,7 +39,16 @@ from free_common.cdr import (
     encode_fluid_pressure,
     encode_imu,
 )
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, RateLimitedLog, diag_array, diag_status
+from free_common.diagnostics import (
+    DIAG_QOS,
+    DIAGNOSTICS_TOPIC,
+    OK,
+    WARN,
+    InputDrops,
+    RateLimitedLog,
+    diag_array,
+    diag_status,
+)
 from free_common.hot_loop import HotLoop
 from free_common.node_main import run_node
 from free_common.params import declare
@@ -48,7 +57,6 @@ from free_sim.imu_model import ImuModel, ImuNoise
 from free_sim.lockstep import SensorSample, Stepper
 from free_sim.model import FreeModel, load_parameter_set
 from free_sim.regulator import RegulatorModel
-
 
 DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale commands, watchdog trips
 
