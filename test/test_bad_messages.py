@@ -263,3 +263,93 @@ def test_bad_messages_module_commander_and_regulator(ros_domain, probe, tmp_path
             assert ok, f'{name}: {lines} warning lines in {elapsed:.0f} s'
             assert max(len(ln) for ln in log.splitlines()) < 2000, f'{name}: a log line carries a whole message'
     assert orient is not None
+
+
+_FLOOD = r'''
+import sys, time, rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, Imu
+from free_common import contract
+from free_common.cdr import encode_fluid_pressure, encode_imu
+kind, topic, seconds, rate = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+rclpy.init()
+node = Node('flood')
+if kind == 'cmd':
+    pub = node.create_publisher(FluidPressure, topic, contract.BENCH_QOS)
+    raw = encode_fluid_pressure(1, 0, b'', float('nan'))
+else:
+    pub = node.create_publisher(Imu, topic, contract.BENCH_QOS)
+    raw = encode_imu(1, 0, b'', (0.0, 0.0, 0.0, 0.0), [0.0] * 9, (0.0, 0.0, 0.0), [0.0] * 9, (0.0, 0.0, 0.0), [0.0] * 9)
+time.sleep(2.0)                        # discovery
+print('START', time.time(), flush=True)
+t0, n = time.monotonic(), 0
+while time.monotonic() - t0 < seconds:
+    due = int((time.monotonic() - t0) * rate)
+    while n < due:
+        pub.publish(raw)
+        n += 1
+    time.sleep(0.0005)
+print('END', time.time(), n, flush=True)
+'''
+
+
+@pytest.mark.parametrize('target', ['simulator', 'controller'])
+def test_10khz_bad_message_flood_does_not_stop_the_500hz_loop(ros_domain, probe, tmp_path, target):
+    import subprocess
+    rate, flood_s, flood_hz = 500.0, 4.0, 10_000.0
+    cfg = realtime_sim_cfg(record=False, rate=rate)
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    states = probe.collect(JointState, f'{NS}/controller/state')
+    # rates from topics the flood does not share (the probe cannot take 10 kHz itself)
+    sim_st = probe.collect(JointState, f'{NS}/sim/state', raw=True)
+    ctl_st = probe.collect(JointState, f'{NS}/controller/state', raw=True)
+    sp = probe.node.create_publisher(Float64, f'{NS}/rotation_setpoint', contract.BENCH_QOS)
+    from free_common.cdr import decode_stamp
+
+    def stamped_in(msgs, a, b):
+        n = 0
+        for _, m in msgs:
+            s, ns = decode_stamp(m)
+            n += a <= s + ns * 1e-9 <= b
+        return n
+
+    with GraphRunner(sim_graph(cfg), tmp_path / 'logs') as runner:
+        probe.spin_until(lambda: probe.subscribed(f'{NS}/rotation_setpoint', 'controller') and states
+                         and state_mode(states[-1][1]) == 1.0, 90.0, 'controller active')
+        probe.spin_until(lambda: ctl_st and stamped_in(ctl_st[-50:], time.time() - 1.0, time.time()) > 10, 30.0,
+                         'commands', every=lambda: sp.publish(Float64(data=0.5)))
+        trips = int(diag_values(diags, ': simulator').get('watchdog_trips', 0))
+        faults = int(diag_values(diags, 'controller').get('faults', 0))
+        kind, topic = ('cmd', f'{NS}/pressure_cmd') if target == 'simulator' else ('imu', f'{NS}/imu/data')
+        flood = subprocess.Popen([sys.executable, '-c', _FLOOD, kind, topic, str(flood_s), str(flood_hz)],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            probe.spin_until(lambda: flood.poll() is not None, 60.0, 'flood finished')
+        finally:
+            if flood.poll() is None:
+                flood.kill()
+        out, err = flood.communicate()
+        start = float(next(ln.split()[1] for ln in out.splitlines() if ln.startswith('START')))
+        end_line = next(ln.split() for ln in out.splitlines() if ln.startswith('END'))
+        end, sent = float(end_line[1]), int(end_line[2])
+        achieved = sent / (end - start)
+        if achieved < 0.5 * flood_hz:
+            pytest.skip(f'this machine published only {achieved:.0f} Hz of flood')
+        probe.spin_for(1.5)
+        a, b = start + 0.5, end - 0.5
+        sim_hz = stamped_in(sim_st, a, b) / (b - a)
+        ctl_hz = stamped_in(ctl_st, a, b) / (b - a)
+        d_sim, d_ctl = diag_values(diags, ': simulator'), diag_values(diags, 'controller')
+        counted = int((d_sim if target == 'simulator' else d_ctl).get(
+            'rejected_commands' if target == 'simulator' else 'bad_imu_samples', 0))
+        assert counted >= 0.5 * sent, f'only {counted} of {sent} flood messages counted'
+        # the loops kept their period (margin for two loaded cores) and nothing vented / faulted
+        assert sim_hz > 0.5 * rate, f'simulator stepped at {sim_hz:.0f} Hz during a {achieved:.0f} Hz flood'
+        assert ctl_hz > 0.5 * rate, f'controller ran at {ctl_hz:.0f} Hz during a {achieved:.0f} Hz flood'
+        assert int(d_sim.get('watchdog_trips', 0)) == trips, 'the simulator watchdog vented during the flood'
+        assert int(d_ctl.get('faults', 0)) == faults and state_mode(states[-1][1]) == 1.0, 'controller faulted'
+        for name in ('controller', 'simulator'):
+            log = runner.process(name).log_path.read_text(errors='replace')
+            ok, lines = _log_rate_ok(log, end - start + 5.0)
+            assert ok and 'Traceback' not in log, f'{name}: {lines} warning lines\n{log[-2000:]}'
+        assert runner.dead_required() is None
