@@ -342,12 +342,12 @@ def test_10khz_bad_message_flood_does_not_stop_the_500hz_loop(ros_domain, probe,
         d_sim, d_ctl = diag_values(diags, ': simulator'), diag_values(diags, 'controller')
         counted = int((d_sim if target == 'simulator' else d_ctl).get(
             'rejected_commands' if target == 'simulator' else 'bad_imu_samples', 0))
-        assert counted >= 0.5 * sent, f'only {counted} of {sent} flood messages counted'
         # the loops kept their period (margin for two loaded cores) and nothing vented / faulted
         assert sim_hz > 0.5 * rate, f'simulator stepped at {sim_hz:.0f} Hz during a {achieved:.0f} Hz flood'
         assert ctl_hz > 0.5 * rate, f'controller ran at {ctl_hz:.0f} Hz during a {achieved:.0f} Hz flood'
         assert int(d_sim.get('watchdog_trips', 0)) == trips, 'the simulator watchdog vented during the flood'
         assert int(d_ctl.get('faults', 0)) == faults and state_mode(states[-1][1]) == 1.0, 'controller faulted'
+        assert counted >= 0.5 * sent, f'only {counted} of {sent} flood messages counted'
         for name in ('controller', 'simulator'):
             log = runner.process(name).log_path.read_text(errors='replace')
             ok, lines = _log_rate_ok(log, end - start + 5.0)
