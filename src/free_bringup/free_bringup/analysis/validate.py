@@ -80,6 +80,24 @@ def resolve_params(spec=None, meta: dict | None = None):
         raise ParamsError(f'bad model parameters ({exc})') from None
 
 
+MAX_SUBSTEPS = 50_000_000    # integrator work bound (~1.4 h of data at the default 1e-4 s substep)
+
+
+def _check_span(t_p: np.ndarray, max_substep: float) -> None:
+    """Refuse, in one line, pressure times that would keep the integrator busy for hours: a
+    corrupt stamp (a bit flip in a bag) makes one gap of years."""
+    dts = np.diff(t_p)
+    med = float(np.median(dts))
+    k = int(np.argmax(dts))
+    if dts[k] > max(60.0, 1000.0 * med):
+        raise ValueError(f'pressure stamps jump by {dts[k]:.3g} s after sample {k} (t = {t_p[k]:.3f} s; '
+                         f'median period {med:.3g} s): a corrupt stamp? use --t-end to validate up to it')
+    steps = (t_p[-1] - t_p[0]) / max_substep
+    if steps > MAX_SUBSTEPS:
+        raise ValueError(f'{t_p[-1] - t_p[0]:.3g} s of pressure data at a {max_substep:g} s substep is more than '
+                         f'{MAX_SUBSTEPS:.0e} integrator steps; use --t-end or a larger --max-substep')
+
+
 def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: float = 1e-4):
     """Model response to the pressure samples (t_p, p), zero-order hold; state at each t_p.
 
@@ -97,6 +115,7 @@ def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: 
         t_p, p = t_p[m], p[m]
     if t_p.size < 2:
         raise ValueError('need at least two pressure samples')
+    _check_span(t_p, max_substep)
     s0, phi0 = static_equilibrium(params, float(p[0]))
     model = FreeModel(params, state=[s0, phi0, 0.0, 0.0], max_substep=max_substep)
     out = np.empty((t_p.size, 4))

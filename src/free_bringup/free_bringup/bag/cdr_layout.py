@@ -43,7 +43,10 @@ class Layout:
             names.append(f'f{i}')
             formats.append(dt if n is None else (dt, (n,)))
             offsets.append(4 + o)
-        return np.dtype({'names': names, 'formats': formats, 'offsets': offsets, 'itemsize': length})
+        try:
+            return np.dtype({'names': names, 'formats': formats, 'offsets': offsets, 'itemsize': length})
+        except (ValueError, TypeError, OverflowError) as exc:   # a corrupt length / count field
+            raise UnsupportedLayout(f'layout does not fit {length} bytes ({exc})') from None
 
 
 def compute_layout(ts, msgtype: str, data) -> Layout:
@@ -52,7 +55,10 @@ def compute_layout(ts, msgtype: str, data) -> Layout:
         raise UnsupportedLayout('not little-endian CDR')
     lay = Layout()
     mv = memoryview(data)[4:]
-    end = _walk(ts, msgtype, mv, 0, '', lay)
+    try:
+        end = _walk(ts, msgtype, mv, 0, '', lay)
+    except struct.error as exc:          # a count or length pointing past the message
+        raise UnsupportedLayout(f'truncated ({exc})') from None
     if end > len(mv):
         raise UnsupportedLayout('layout overruns message')
     return lay
@@ -82,17 +88,25 @@ def _walk(ts, msgtype: str, mv, pos: int, prefix: str, lay: Layout) -> int:
                 lay.sig_u32.append(pos)
                 (n,) = _U32.unpack_from(mv, pos)
                 pos += 4
+            if n > len(mv):                   # every element takes at least one byte
+                raise UnsupportedLayout(f'{path}: {n} elements in a {len(mv)}-byte message')
             if sub_t == Nodetype.BASE and sub_d[0] in _PRIM:
                 dt, k = _PRIM[sub_d[0]]
                 if n:
                     pos = _align(pos, k)
+                if pos + k * n > len(mv):
+                    raise UnsupportedLayout(f'{path}: {n} elements overrun the message')
                 lay.prims.append((path, pos, dt, int(n)))
                 pos += k * n
             elif sub_t == Nodetype.BASE and sub_d[0] == 'string':
                 vals = []
                 for _ in range(n):
                     pos = _align(pos, 4)
+                    if pos + 4 > len(mv):
+                        raise UnsupportedLayout('truncated')
                     (ln,) = _U32.unpack_from(mv, pos)
+                    if pos + 4 + ln > len(mv):
+                        raise UnsupportedLayout(f'{path}: string overruns the message')
                     lay.sig_u32.append(pos)
                     lay.sig_bytes.append((pos + 4, ln))
                     vals.append(bytes(mv[pos + 4:pos + 3 + ln]).decode(errors='replace'))
@@ -119,6 +133,8 @@ def _walk_base(tname: str, mv, pos: int, path: str, lay: Layout) -> int:
         if pos + 4 > len(mv):
             raise UnsupportedLayout('truncated')
         (ln,) = _U32.unpack_from(mv, pos)
+        if pos + 4 + ln > len(mv):
+            raise UnsupportedLayout(f'{path}: string overruns the message')
         lay.sig_u32.append(pos)
         if not path.endswith('frame_id'):
             lay.sig_bytes.append((pos + 4, ln))

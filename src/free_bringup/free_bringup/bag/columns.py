@@ -31,6 +31,13 @@ def decode_segment(ts, conn: Conn, seg: Segment, warns: list, verify: bool) -> l
     if not ok.all():
         warns.append(f'{conn.topic}: {int((~ok).sum())} messages shorter than a CDR header skipped')
         seg = Segment(seg.buf, seg.st[ok], seg.ln[ok], seg.lt[ok])
+    # a corrupt record length can point past its chunk / file: never read beyond the buffer
+    inside = (seg.st >= 0) & (seg.st.astype(np.int64) + seg.ln.astype(np.int64) <= len(seg.buf))
+    if not inside.all():
+        warns.append(f'{conn.topic}: {int((~inside).sum())} messages overrun their record (corrupt lengths); skipped')
+        seg = Segment(seg.buf, seg.st[inside], seg.ln[inside], seg.lt[inside])
+        if seg.st.size == 0:
+            return []
     if not ensure_type(ts, conn):
         warns.append(f'{conn.topic}: message type {conn.msgtype} unknown and no usable schema in the bag; skipped')
         return []
@@ -52,7 +59,11 @@ def decode_segment(ts, conn: Conn, seg: Segment, warns: list, verify: bool) -> l
             except (UnsupportedLayout, struct.error, UnicodeDecodeError, IndexError):
                 out.append(_decode_slow(ts, conn, seg, rows, warns))
                 break
-            dec, rest = _decode_group(seg, rows, L, lay, sample)
+            try:
+                dec, rest = _decode_group(seg, rows, L, lay, sample)
+            except UnsupportedLayout:
+                out.append(_decode_slow(ts, conn, seg, rows, warns))
+                break
             if verify and not _verify(ts, conn, sample, dec):
                 warns.append(f'{conn.topic}: fast decoder disagrees with the typestore; decoding per message')
                 out.append(_decode_slow(ts, conn, seg, rows, warns))

@@ -1,0 +1,176 @@
+"""Issue 9: bad bag files reach a clear one-line error (or correct partial data), never a
+traceback or a hang.  Bit-flipped copies and truncations at every record boundary of a
+small MCAP bag, each read, summarised and validated under a time limit."""
+from __future__ import annotations
+
+import random
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from free_bringup.bag import synth as sb
+from free_bringup.bag import tools as bagtools
+from free_bringup.bag.data import BagError
+from free_bringup.bag.reader import read_bag
+
+N_FLIPPED = 40          # bit-flipped copies (seeded)
+CASE_LIMIT_S = 10.0     # per case and tool
+TOTAL_LIMIT_S = 150.0   # the whole fuzz run
+CLI = [sys.executable, '-m', 'free_bringup.cli']
+
+
+class Hang(Exception):
+    pass
+
+
+@contextmanager
+def time_limit(seconds: float, what: str):
+    def _alarm(signum, frame):
+        raise Hang(f'{what}: still running after {seconds:g} s')
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _small_bag(path: Path, n: int = 300) -> Path:
+    run = sb.simulate_closed_loop(setpoints_deg=(30.0,), hold=n / 500.0)
+    sb.write_run_bag(path, run, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=n / 500.0))
+    return path
+
+
+def _mcap_file(bag: Path) -> Path:
+    return next(bag.glob('*.mcap'))
+
+
+def _record_offsets(data: bytes) -> list[int]:
+    """Start offsets of the top-level MCAP records (after the 8-byte magic)."""
+    off, out = 8, []
+    while off + 9 <= len(data) - 8:
+        out.append(off)
+        (length,) = struct.unpack_from('<Q', data, off + 1)
+        off += 9 + length
+    return out
+
+
+def _copy(src: Path, dst: Path, data: bytes) -> Path:
+    dst.mkdir(parents=True)
+    for f in src.iterdir():
+        if f.suffix != '.mcap':
+            shutil.copy(f, dst / f.name)
+    (dst / _mcap_file(src).name).write_bytes(data)
+    return dst
+
+
+def _check_one_line(exc: BaseException, what: str):
+    msg = str(exc)
+    assert msg and '\n' not in msg.strip(), f'{what}: not a one-line message: {msg!r}'
+    assert 'Traceback' not in msg
+
+
+def _exercise(bag: Path, good: dict, what: str, validate: bool):
+    """Every tool on one bad copy: a BagError with one line, or data that is a correct prefix."""
+    from free_bringup.analysis.validate import validate_bag
+    outcomes = []
+    with time_limit(CASE_LIMIT_S, f'{what} read'):
+        try:
+            data = read_bag(bag)
+        except BagError as exc:
+            _check_one_line(exc, what)
+            outcomes.append('error')
+        else:
+            outcomes.append('data')
+            for topic, td in data.items():
+                ref = good.get(topic)
+                if ref is None or not len(td):
+                    continue
+                # partial data is correct data: the log times it has are times of the original bag
+                assert np.isin(td.log_time, ref).mean() > 0.9 or len(td) < 5, f'{what}: {topic} invented times'
+    with time_limit(CASE_LIMIT_S, f'{what} info'):
+        try:
+            info = bagtools.bag_info(bag)
+            assert isinstance(info['message_count'], int)
+        except BagError as exc:
+            _check_one_line(exc, what)
+    if validate:
+        with time_limit(CASE_LIMIT_S, f'{what} validate'):
+            try:
+                validate_bag(bag, plot=False)
+            except (BagError, ValueError, RuntimeError) as exc:
+                _check_one_line(exc, what)
+    return outcomes
+
+
+@pytest.fixture(scope='module')
+def small(tmp_path_factory):
+    bag = _small_bag(tmp_path_factory.mktemp('good') / 'bag')
+    data = read_bag(bag)
+    good = {t: td.log_time for t, td in data.items()}
+    return bag, good, _mcap_file(bag).read_bytes()
+
+
+def test_truncation_at_every_record_boundary(small, tmp_path):
+    bag, good, raw = small
+    offs = _record_offsets(raw)
+    assert len(offs) > 10
+    t0 = time.monotonic()
+    for k, off in enumerate(offs + [len(raw) - 8]):
+        for cut in (off, off + 5):
+            dst = _copy(bag, tmp_path / f't{k}_{cut}', raw[:cut])
+            _exercise(dst, good, f'truncated at {cut}', validate=k % 4 == 0)
+            shutil.rmtree(dst)
+        assert time.monotonic() - t0 < TOTAL_LIMIT_S
+
+
+def test_bit_flips(small, tmp_path):
+    bag, good, raw = small
+    rng = random.Random(9)
+    t0 = time.monotonic()
+    for k in range(N_FLIPPED):
+        buf = bytearray(raw)
+        for _ in range(rng.randint(1, 8)):
+            i = rng.randrange(len(buf))
+            buf[i] ^= 1 << rng.randrange(8)
+        dst = _copy(bag, tmp_path / f'f{k}', bytes(buf))
+        _exercise(dst, good, f'bit-flipped copy {k}', validate=True)
+        shutil.rmtree(dst)
+        assert time.monotonic() - t0 < TOTAL_LIMIT_S
+
+
+def test_cli_on_corrupt_bags_says_one_line(small, tmp_path):
+    """The CLI on a few bad copies: exit 1 (or 0), one line on stderr, no traceback, no metadata
+    written by a failed recover."""
+    bag, good, raw = small
+    rng = random.Random(3)
+    cases = {'trunc': raw[:len(raw) // 3], 'garbage': bytes(rng.randrange(256) for _ in range(4096)),
+             'header_only': raw[:8]}
+    buf = bytearray(raw)
+    for _ in range(16):
+        i = rng.randrange(len(buf))
+        buf[i] ^= 0xFF
+    cases['flipped'] = bytes(buf)
+    for name, data in cases.items():
+        dst = _copy(bag, tmp_path / name, data)
+        for cmd in (['info', str(dst)], ['export', str(dst), '-o', str(tmp_path / f'{name}.csv')],
+                    ['validate', str(dst), '--no-plot']):
+            r = subprocess.run(CLI + cmd, capture_output=True, text=True, timeout=60)
+            assert 'Traceback' not in r.stderr, (name, cmd, r.stderr)
+            assert r.returncode in (0, 1), (name, cmd, r.returncode, r.stderr)
+            if r.returncode:
+                assert len(r.stderr.strip().splitlines()) == 1, (name, cmd, r.stderr)
+        (dst / 'metadata.yaml').unlink(missing_ok=True)
+        r = subprocess.run(CLI + ['recover', str(dst)], capture_output=True, text=True, timeout=60)
+        assert 'Traceback' not in r.stderr, (name, r.stderr)
+        if r.returncode:
+            assert not (dst / 'metadata.yaml').exists(), f'{name}: failed recover still wrote metadata.yaml'
