@@ -553,11 +553,18 @@ def main(argv=None) -> int:
         out = output_dir(first) / 'identified_params.yaml'
     else:
         out = Path('identified_params.yaml')
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(res['yaml'], encoding='utf-8')
-    from .report import write_json
+    from free_bringup.bag.atomic import atomic_output
+    from .report import clean_json
     details = {k: v for k, v in res.items() if k != 'yaml'}
-    write_json(out.with_name(out.stem + '.json'), details)
+    try:   # whole files or none (a full / unwritable disk leaves no truncated YAML behind)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(out.with_name(out.stem + '.json'), encoding='utf-8') as fh:
+            fh.write(json.dumps(clean_json(details), indent=1, allow_nan=False) + '\n')
+        with atomic_output(out, encoding='utf-8') as fh:
+            fh.write(res['yaml'])
+    except OSError as exc:
+        print(f'identify: {exc}', file=sys.stderr)
+        return 1
     if a.json:
         from .report import clean_json
         print(json.dumps(clean_json(details), indent=1))

@@ -211,13 +211,18 @@ def export_main(argv=None) -> int:
         return 1
     for w in info['warnings']:
         print(f'warning: {w}', file=sys.stderr)
-    out = open(a.out, 'w', newline='') if a.out else sys.stdout
-    try:
-        out.write(','.join(header) + '\n')
-        np.savetxt(out, table, delimiter=',', fmt='%.10g')
-    finally:
-        if a.out:
-            out.close()
+    if a.out:
+        from .atomic import OutputError, atomic_output
+        try:
+            with atomic_output(a.out, 'w', newline='') as out:
+                out.write(','.join(header) + '\n')
+                np.savetxt(out, table, delimiter=',', fmt='%.10g')
+        except OutputError as exc:
+            print(f'export: {exc}', file=sys.stderr)
+            return 1
+    else:
+        sys.stdout.write(','.join(header) + '\n')
+        np.savetxt(sys.stdout, table, delimiter=',', fmt='%.10g')
     if a.out:
         print(f'{table.shape[0]} rows x {table.shape[1]} columns -> {a.out} (time base: {info["base"]})',
               file=sys.stderr)
