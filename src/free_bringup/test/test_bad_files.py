@@ -204,3 +204,25 @@ def test_export_to_unwritable_or_full_path_says_one_line_and_leaves_no_partial_f
         assert sorted(p.name for p in full.iterdir()) == ['old.csv'], 'a partial CSV was left behind'
     finally:
         subprocess.run(['umount', '-l', str(full)], capture_output=True)
+
+
+@pytest.mark.parametrize('sets, expect', [
+    (['clock_mod=realtime'], "unknown graph setting 'clock_mod'"),
+    (['channel=-1'], 'channel must be an integer'),
+    (['clock_mode=fast'], "clock_mode must be 'lockstep' or 'realtime'"),
+    (['record=[1'], 'not a YAML value'),
+])
+def test_bad_graph_settings_refused_before_any_node_starts(tmp_path, sets, expect):
+    argv = ['experiment', 'fig6.16', '--out', str(tmp_path / 'run')]
+    for s in sets:
+        argv += ['--set', s]
+    r = subprocess.run(CLI + argv, capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and expect in r.stderr, r.stdout + r.stderr
+    assert 'Traceback' not in r.stderr and not (tmp_path / 'run' / 'logs').exists()
+
+
+def test_sweep_sizes_are_bounded(tmp_path):
+    r = subprocess.run(CLI + ['experiment', 'sweep', '--out', str(tmp_path / 'run'), '--set',
+                              'sweep.n_steps=100000000'], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and 'sweep.n_steps must be a number in [1, 1000]' in r.stderr, r.stdout + r.stderr
+    assert 'Traceback' not in r.stderr

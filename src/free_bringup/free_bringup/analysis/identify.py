@@ -554,6 +554,7 @@ def main(argv=None) -> int:
     else:
         out = Path('identified_params.yaml')
     from free_bringup.bag.atomic import atomic_output
+
     from .report import clean_json
     details = {k: v for k, v in res.items() if k != 'yaml'}
     try:   # whole files or none (a full / unwritable disk leaves no truncated YAML behind)

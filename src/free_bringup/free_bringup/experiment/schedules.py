@@ -80,6 +80,9 @@ def _check(setpoints, hold):
 
 
 SWEEP_KEYS = {'p_max_psi': 5.0, 'n_steps': 5, 'hold': 2.0, 'repeats': 2, 'settle_fraction': 0.5}
+# 'n_steps': 100000000 once allocated 24 GB; these bounds keep a sweep under ~1e6 levels
+SWEEP_BOUNDS = {'p_max_psi': (0.0, 145.0), 'n_steps': (1, 1000), 'hold': (0.01, 3600.0), 'repeats': (1, 100),
+                'settle_fraction': (0.0, 1.0)}
 
 
 def sweep_experiment(name: str, entry: dict) -> Experiment:
@@ -89,6 +92,12 @@ def sweep_experiment(name: str, entry: dict) -> Experiment:
     hold left out of the statistics (:func:`free_bringup.analysis.sweep.sweep_statistics`)."""
     from free_bringup.analysis.sweep import PSI, sweep_duration, sweep_schedule
     cfg = {k: entry.get(k, v) for k, v in SWEEP_KEYS.items()}
+    for key, (lo, hi) in SWEEP_BOUNDS.items():   # size-like settings are bounded (memory, run time)
+        v = cfg[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi) or (
+                key in ('n_steps', 'repeats') and v != int(v)):
+            raise ValueError(f'experiment {name}: sweep.{key} must be a number in [{lo:g}, {hi:g}]'
+                             f'{" (integer)" if key in ("n_steps", "repeats") else ""}, got {v!r}')
     p_max = float(cfg['p_max_psi']) * PSI
     hold = float(cfg['hold'])
     sf = float(cfg['settle_fraction'])

@@ -214,14 +214,44 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
         if '.' not in key:
             if isinstance(cfg.get(key), dict):
                 raise LaunchError(f'--set {item!r}: {key} is a node section; use {key}.param=value')
-            cfg[key] = yaml.safe_load(value)
+            if key not in cfg and key not in GRAPH_SETTINGS:
+                known = sorted(set(GRAPH_SETTINGS) | {k for k in cfg if not isinstance(cfg[k], dict)})
+                raise LaunchError(f'--set {item!r}: unknown graph setting {key!r} (known: {", ".join(known)})')
+            v = _yaml_value(item, value)
+            check = GRAPH_SETTINGS.get(key)
+            why = check(v) if check else None
+            if why:
+                raise LaunchError(f'--set {item!r}: {key} {why}')
+            cfg[key] = v
             continue
         node, param = key.split('.', 1)
         cfg.setdefault(node, {})
         if not isinstance(cfg[node], dict):
             raise LaunchError(f'--set {item!r}: {node} is not a node section')
-        cfg[node][param] = yaml.safe_load(value)
+        cfg[node][param] = _yaml_value(item, value)
     return cfg
+
+
+def _yaml_value(item: str, value: str):
+    try:
+        return yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise LaunchError(f'--set {item!r}: not a YAML value ({str(exc).splitlines()[0]})') from None
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+# Top-level graph settings the graph builders read (graph.sim / graph.rig), with their checks;
+# a typo (``clock_mod``) is refused instead of silently running the default.
+GRAPH_SETTINGS = {
+    'channel': lambda v: None if _is_int(v) and 0 <= v <= 99 else f'must be an integer 0-99, got {v!r}',
+    'clock_mode': lambda v: None if v in ('lockstep', 'realtime') else f"must be 'lockstep' or 'realtime', got {v!r}",
+    'record': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+    'use_sim_time': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+    'rig_run': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+}
 
 
 def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0) -> int:
