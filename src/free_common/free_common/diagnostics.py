@@ -99,6 +99,7 @@ class InputDrops:
     line is due (≤ one per reason per ``period`` s, saying how many were not logged), so a
     10 kHz flood of bad messages cannot starve a node's loop through its logging (rclpy's
     own ``throttle_duration_sec`` inspects the caller's frame on every call, ~30 µs).
+    The line logged is ``detail`` (the whole message; default: the reason) plus the count;
     ``detail`` may be a callable, evaluated only when the line is logged.
     ``counts`` (reason → n) and ``total`` are what ``/diagnostics`` publish.
     """
@@ -129,7 +130,7 @@ class InputDrops:
             except Exception as exc:  # noqa: BLE001 - a log line must never raise
                 detail = f'<{exc!r}>'
         more = f', {quiet} more not logged' if quiet else ''
-        self._warn(f'{reason}{": " + str(detail) if detail else ""} (dropped {n}{more})')
+        self._warn(f'{detail or reason} ({reason}: {n} dropped{more})')
 
     def as_dict(self, prefix: str = 'dropped_') -> dict:
         return {prefix + k.replace(' ', '_'): v for k, v in sorted(dict.copy(self.counts).items())}

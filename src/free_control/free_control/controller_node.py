@@ -204,13 +204,13 @@ class ControllerNode(Node):
     def _on_setpoint(self, msg: Float64):
         with self.loop.lock:
             if not self.control_loop.set_setpoint(self._clock_ns(), float(msg.data)):
-                self.drops.drop('bad rotation_setpoint', lambda: f'{msg.data!r} is not finite')
+                self.drops.drop('bad rotation_setpoint', lambda: f'rotation_setpoint {msg.data!r} ignored: not finite')
 
     def _on_trajectory(self, msg: JointTrajectory):
         with self.loop.lock:
             why = self._add_trajectory(msg)
         if why:
-            self.drops.drop('bad rotation_trajectory', why)
+            self.drops.drop('bad rotation_trajectory', f'rotation_trajectory rejected: {why}')
 
     def _add_trajectory(self, msg: JointTrajectory):
         """Queue the goal; returns why it was refused ('' when accepted)."""

@@ -107,7 +107,7 @@ class ModuleNode(Node):
         try:
             self._apply(msg.data)
         except ValueError as exc:
-            self.drops.drop('bad motion', f'{_short(msg.data)} refused: {exc}')
+            self.drops.drop('bad motion', f'motion {_short(msg.data)} refused: {exc}')
 
     def _on_params(self, params):
         for p in params:
@@ -130,12 +130,12 @@ class ModuleNode(Node):
     def _on_pressures(self, msg: Float64MultiArray):
         data = msg.data
         if len(data) != 4:
-            self.drops.drop('bad pressures', f'need 4 pressures (Pa) for FREE 1-4, got {len(data)}')
+            self.drops.drop('bad pressures', f'pressures refused: need 4 (Pa) for FREE 1-4, got {len(data)}')
             return
         try:
             self.cmd.set_pressures(data)
         except ValueError as exc:
-            self.drops.drop('bad pressures', str(exc)[:200])
+            self.drops.drop('bad pressures', f'pressures refused: {str(exc)[:200]}')
             return
         self.get_logger().info('individual targets: ' + ', '.join(f'{p:.0f}' for p in data) + ' Pa')
 
@@ -146,7 +146,7 @@ class ModuleNode(Node):
         q = (o.w, o.x, o.y, o.z)
         n = math.sqrt(sum(c * c for c in q))
         if not math.isfinite(n) or n < 0.5:
-            self.drops.drop('bad imu', lambda: f'orientation {_short(q)} is not a unit quaternion')
+            self.drops.drop('bad imu', lambda: f'imu sample dropped: orientation {_short(q)} is not a unit quaternion')
             return
         q = tuple(c / n for c in q)
         if self.relative and self.q_ref is None:

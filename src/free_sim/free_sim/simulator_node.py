@@ -220,7 +220,8 @@ class SimulatorNode(Node):
         try:
             sec, nsec, p = decode_fluid_pressure(raw)
         except CdrError as exc:
-            self.drops.drop('malformed pressure_cmd', str(exc))
+            self.stepper.rejected_commands += 1          # rejected_commands: non-finite + malformed
+            self.drops.drop('malformed pressure_cmd', f'malformed pressure_cmd dropped: {exc}')
             return
         if self.clock_mode != 'lockstep':
             if self.stepper.accept(p):
@@ -239,7 +240,7 @@ class SimulatorNode(Node):
         vals = {'step': st.k, 'command_pa': st.command_pa, 'rejected_commands': st.rejected_commands,
                 'stale_commands': st.stale_commands, 'model_faults': st.model_faults,
                 'watchdog_trips': self.watchdog_trips, 'malformed_commands': self.drops.total}
-        bad = st.rejected_commands + self.drops.total + st.model_faults
+        bad = st.rejected_commands + st.model_faults
         self.diag_pub.publish(diag_array(self, [diag_status(
             f'{self.get_fully_qualified_name()}: simulator', WARN if bad else OK,
             f'{bad} bad commands dropped' if bad else 'ok', vals)]))
