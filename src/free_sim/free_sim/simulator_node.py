@@ -25,6 +25,7 @@ import functools
 import math
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -40,6 +41,16 @@ from free_common.cdr import (
     encode_fluid_pressure,
     encode_imu,
 )
+from free_common.diagnostics import (
+    DIAG_QOS,
+    DIAGNOSTICS_TOPIC,
+    OK,
+    WARN,
+    InputDrops,
+    RateLimitedLog,
+    diag_array,
+    diag_status,
+)
 from free_common.hot_loop import HotLoop
 from free_common.node_main import run_node
 from free_common.params import declare
@@ -48,6 +59,8 @@ from free_sim.imu_model import ImuModel, ImuNoise
 from free_sim.lockstep import SensorSample, Stepper
 from free_sim.model import FreeModel, load_parameter_set
 from free_sim.regulator import RegulatorModel
+
+DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale commands, watchdog trips
 
 
 class SimulatorNode(Node):
@@ -101,6 +114,9 @@ class SimulatorNode(Node):
                                               'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
         ) if v >= 0.0}
 
+        # a flood of bad commands must not starve the loop through its logging
+        self._log = RateLimitedLog(self.get_logger())
+        self.drops = InputDrops(self.get_logger().warning)
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         self.model = FreeModel(self.free_params)
         self.regulator = RegulatorModel.from_profile(self.regulator_profile, **reg_over)
@@ -147,6 +163,8 @@ class SimulatorNode(Node):
         self.create_subscription(
             Bool, 'sim/run', self._on_run, contract.COMMAND_LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(
             f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
             f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
@@ -166,15 +184,6 @@ class SimulatorNode(Node):
     rejected_commands = property(lambda self: self.stepper.rejected_commands)
     stale_commands = property(lambda self: self.stepper.stale_commands)
     model_faults = property(lambda self: self.stepper.model_faults)
-
-    def _log(self, level: str, msg: str):
-        logger = self.get_logger()
-        if level == 'warn':
-            logger.warn(msg, throttle_duration_sec=1.0)
-        elif level == 'error':
-            logger.error(msg, throttle_duration_sec=1.0)
-        else:
-            logger.info(msg)
 
     # ---------------------------------------------------------------- parameters
     LIVE_PARAMS = ('p_max', 'command_timeout', 'lockstep_warn_after')
@@ -236,8 +245,8 @@ class SimulatorNode(Node):
         try:
             sec, nsec, p = decode_fluid_pressure(raw)
         except CdrError as exc:
-            self.stepper.rejected_commands += 1
-            self.get_logger().warn(f'malformed pressure_cmd dropped: {exc}', throttle_duration_sec=1.0)
+            self.stepper.rejected_commands += 1          # rejected_commands: non-finite + malformed
+            self.drops.drop('malformed pressure_cmd', f'malformed pressure_cmd dropped: {exc}')
             return
         if self.clock_mode != 'lockstep':
             if self.stepper.accept(p):
@@ -250,6 +259,16 @@ class SimulatorNode(Node):
             # final /clock = end time, so sim-time listeners see the end
             self._final_clock_sent = True
             self.pub_clock.publish(encode_clock(*divmod(self.stepper.t_ns, 1_000_000_000)))
+
+    def _publish_diagnostics(self):
+        st = self.stepper
+        vals = {'step': st.k, 'command_pa': st.command_pa, 'rejected_commands': st.rejected_commands,
+                'stale_commands': st.stale_commands, 'model_faults': st.model_faults,
+                'watchdog_trips': self.watchdog_trips, 'malformed_commands': self.drops.total}
+        bad = st.rejected_commands + st.model_faults
+        self.diag_pub.publish(diag_array(self, [diag_status(
+            f'{self.get_fully_qualified_name()}: simulator', WARN if bad else OK,
+            f'{bad} bad commands dropped' if bad else 'ok', vals)]))
 
     def _lockstep_watch(self):
         with self.loop.lock:
