@@ -80,6 +80,7 @@ class McapScan:
         self.salvaged: list = []                 # [(buffer bytes, [(cid, log, off, len)])]
         self.good_end = 0                        # end offset of the last complete data record
         self.summary_ok = False
+        self.closed = False                      # the writer finished the file (footer / data end seen)
         self._open()
 
     # -- file access
@@ -208,6 +209,7 @@ class McapScan:
             self.metadata.clear()
             return False
         self.summary_ok = True
+        self.closed = True
         self.good_end = summary_start
         return True
 
@@ -266,8 +268,10 @@ class McapScan:
                     self._metadata_rec(mv, a, end)
                 elif op == Opcode.DATA_END:       # the summary follows
                     self.good_end = end
+                    self.closed = True
                     break
                 elif op == Opcode.FOOTER:
+                    self.closed = True
                     break
                 elif op == 0 or op > _MAX_OPCODE:
                     self.warnings.append(f'{self.path.name}: corrupt record (opcode {op:#x}) at byte {off}; '

@@ -43,7 +43,7 @@ from .columns import decode_segment, finish_topic
 from .data import BagData, BagError, Conn
 from .gather import Segment, as_u8
 from .mcap_scan import McapScan
-from .paths import custom_from_metadata, custom_from_run_dir, parse_run_meta, resolve_bag
+from .paths import custom_from_metadata, custom_from_run_dir, find_bag, parse_run_meta, resolve_bag
 from .sqlite_scan import SqliteScan
 from .types import typestore
 
@@ -70,7 +70,11 @@ class BagReader:
             raise BagError(f'{self.path}: cannot read bag ({exc})') from None
         for s in self.scans:
             self.warnings.extend(s.warnings)
-        self.truncated = any(s.truncated for s in self.scans) or self.ref.metadata is None
+        # no metadata.yaml: a recorder that did not close the bag -- unless a single MCAP
+        # file (another tool's, e.g. the mcap Writer) was given and its writer finished it
+        standalone = (len(self.scans) == 1 and isinstance(self.scans[0], McapScan) and self.scans[0].closed
+                      and find_bag(path).is_file())
+        self.truncated = any(s.truncated for s in self.scans) or (self.ref.metadata is None and not standalone)
         self.message_compression = (self.ref.metadata or {}).get('compression_mode', '') == 'message'
         # topic -> Conn (merged over files); per scan: cid -> topic
         self.connections: dict[str, Conn] = {}

@@ -214,7 +214,9 @@ def export_main(argv=None) -> int:
     out = open(a.out, 'w', newline='') if a.out else sys.stdout
     try:
         out.write(','.join(header) + '\n')
-        np.savetxt(out, table, delimiter=',', fmt='%.10g')
+        # bag (wall-clock) time needs ns digits: %.10g would round 1.7e9 s to whole seconds
+        fmt = ['%.9f' if a.absolute else '%.10g'] + ['%.10g'] * (table.shape[1] - 1)
+        np.savetxt(out, table, delimiter=',', fmt=fmt)
     finally:
         if a.out:
             out.close()
