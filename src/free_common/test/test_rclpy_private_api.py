@@ -34,3 +34,30 @@ def test_waiter_times_out_and_wakes_on_the_guard(rclpy_context):
     finally:
         node.destroy_node()
 
+
+
+def test_node_parameter_overrides_private_api(rclpy_context):
+    """free_common/params.py rewrites ``Node._parameter_overrides`` (private in rclpy 7.1) so an
+    integer start-up value of a double parameter (``-p step_rate:=1000``) becomes a double."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from free_common import params
+    node = Node('overrides_test', context=rclpy_context,
+                parameter_overrides=[Parameter('rate', Parameter.Type.INTEGER, 1000)])
+    try:
+        ov = getattr(node, '_parameter_overrides', None)
+        assert isinstance(ov, dict) and isinstance(ov.get('rate'), Parameter), (
+            'rclpy changed Node._parameter_overrides (expected a dict name -> Parameter): '
+            'free_common/params.py (_coerce_override) must find start-up overrides another way')
+        assert ov['rate'].value == 1000
+        ov['probe'] = Parameter('probe', Parameter.Type.DOUBLE, 2.5)   # a replaced entry must take effect
+        assert node.declare_parameter('probe', 0.0).value == 2.5, (
+            'rclpy no longer reads Node._parameter_overrides in declare_parameter: '
+            'free_common/params.py integer->double coercion has no effect')
+        params.declare(node, 'rate', 500.0, 'rate, Hz', lo=1.0, hi=5000.0)
+        value = node.get_parameter('rate').value
+        assert isinstance(value, float) and value == 1000.0, (
+            f'free_common/params.py no longer turns the integer override into a double (got {value!r})')
+    finally:
+        node.destroy_node()
