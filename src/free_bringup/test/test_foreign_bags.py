@@ -494,3 +494,33 @@ def test_cli_report_validate_on_ros2_record_bag(foreign, tmp_path):
             assert doc['rotation']['rmsd'] is not None
         else:
             assert doc['experiment'] == 'foreign' and doc['steps']
+
+
+@pytest.fixture(scope='module')
+def ros1_mcap(tmp_path_factory):
+    """A ROS 1 MCAP (profile ros1, ros1msg schema, ros1 message encoding) from the mcap Writer."""
+    import struct
+
+    from mcap.writer import Writer
+    path = tmp_path_factory.mktemp('ros1') / 'ros1.mcap'
+    with open(path, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros1')
+        sid = w.register_schema('std_msgs/Float64', 'ros1msg', b'float64 data\n')
+        cid = w.register_channel(f'{NS}/pressure', 'ros1', sid)
+        for k in range(50):
+            w.add_message(cid, T0_NS + k * 4_000_000, struct.pack('<d', 100.0 * k), T0_NS + k * 4_000_000)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize('tool', ['info', 'export', 'report', 'validate'])
+def test_ros1_mcap_refused_with_one_line_reason(ros1_mcap, tool, tmp_path, capsys):
+    main = {'info': bagtools.info_main, 'export': bagtools.export_main, 'report': report_mod.main,
+            'validate': validate_mod.main}[tool]
+    extra = {'report': ['--no-plot', '--out', str(tmp_path)],
+             'validate': ['--no-plot', '--params', 'thesis_sec6_2_40deg', '--out', str(tmp_path)]}.get(tool, [])
+    assert main([str(ros1_mcap), *extra]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err, err
+    assert "unsupported message encoding 'ros1'" in err and 'ros1.mcap' in err, err

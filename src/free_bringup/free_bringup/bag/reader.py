@@ -83,6 +83,12 @@ class BagReader:
                 if c.topic not in self.connections:
                     self.connections[c.topic] = Conn(len(self.connections) + 1, c.topic, c.msgtype,
                                                      c.msgdef_encoding, c.msgdef, c.encoding, c.qos)
+        encs = sorted({c.encoding for c in self.connections.values()} - {'cdr', ''})
+        if self.connections and all(c.encoding not in ('cdr', '') for c in self.connections.values()):
+            self.close()
+            where = self.ref.files[0] if len(self.ref.files) == 1 else self.path
+            raise BagError(f'{where}: unsupported message encoding {", ".join(map(repr, encs))} '
+                           '(the bench tools read ROS 2 CDR messages only)')
         self.custom_data = custom_from_metadata(self.ref.metadata)
         if not self.custom_data:
             for s in self.scans:
