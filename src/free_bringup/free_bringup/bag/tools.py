@@ -211,18 +211,20 @@ def export_main(argv=None) -> int:
         return 1
     for w in info['warnings']:
         print(f'warning: {w}', file=sys.stderr)
+    # bag (wall-clock) time needs ns digits: %.10g would round 1.7e9 s to whole seconds
+    fmt = ['%.9f' if a.absolute else '%.10g'] + ['%.10g'] * (table.shape[1] - 1)
     if a.out:
         from .atomic import OutputError, atomic_output
         try:
             with atomic_output(a.out, 'w', newline='') as out:
                 out.write(','.join(header) + '\n')
-                np.savetxt(out, table, delimiter=',', fmt='%.10g')
+                np.savetxt(out, table, delimiter=',', fmt=fmt)
         except OutputError as exc:
             print(f'export: {exc}', file=sys.stderr)
             return 1
     else:
         sys.stdout.write(','.join(header) + '\n')
-        np.savetxt(sys.stdout, table, delimiter=',', fmt='%.10g')
+        np.savetxt(sys.stdout, table, delimiter=',', fmt=fmt)
     if a.out:
         print(f'{table.shape[0]} rows x {table.shape[1]} columns -> {a.out} (time base: {info["base"]})',
               file=sys.stderr)
