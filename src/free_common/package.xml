@@ -12,6 +12,9 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- image_msg's JPEG/PNG (CompressedImage) only: pip opencv-python-headless -->
+  <exec_depend>python3-opencv</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -17,6 +17,9 @@
   <exec_depend>free_sim</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- camera, tracker, calibration: OpenCV (pip: opencv-python-headless, pinned in requirements-py.txt) -->
+  <exec_depend>python3-opencv</exec_depend>
   <!-- nidaqmx (pip) + the NI-DAQmx driver are needed only for backend:=nidaqmx; no rosdep key -->
   <test_depend>python3-pytest</test_depend>
   <export>

@@ -25,7 +25,7 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description='Rig drivers: TR regulators via NI USB-6001 DAQ, serial IMUs, four-FREE module commander.',
+    description='Rig drivers: TR regulators via NI USB-6001 DAQ, serial IMUs, camera tracking + fusion, four-FREE module commander.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
@@ -37,6 +37,10 @@ setup(
             'module_commander = free_drivers.module_node:main',
             'imu_emulator = free_drivers.emulator_node:main',
             'device_emulator = free_drivers.emulators.cli:main',
+            'camera = free_drivers.camera_node:main',
+            'camera_tracker = free_drivers.camera_tracker_node:main',
+            'rotation_fusion = free_drivers.rotation_fusion_node:main',
+            'camera_calibrate = free_drivers.vision.calibrate_cli:main',
         ],
     },
 )

@@ -30,6 +30,7 @@ setup(
     entry_points={
         'console_scripts': [
             'simulator = free_sim.simulator_node:main',
+            'camera_sim = free_sim.camera_sim_node:main',
         ],
     },
 )

@@ -27,13 +27,31 @@ CONTROLLER_STATE = 'controller/state'  # sensor_msgs/JointState, PID terms (see 
 PRESSURE_SCHEDULE = 'pressure_schedule'  # trajectory_msgs/JointTrajectory ['pressure'], open-loop
                                          # program: stamped start, levels held (free_control.pressure_program)
 
+# camera tracking (issue 13; docs/camera.md).  The camera's measurements get their own
+# names so that they never collide with the simulator's ``extension`` mirror or the
+# controller's ``rotation``; stamps are the frame's exposure stamp (not the arrival time).
+CAMERA_IMAGE = 'camera/image_raw'      # sensor_msgs/Image (mono8 by default), IMAGE_QOS
+CAMERA_INFO = 'camera/camera_info'     # sensor_msgs/CameraInfo (from the calibration YAML)
+CAMERA_ROTATION = 'camera/rotation'    # sensor_msgs/JointState ['rotation'], φ (rad) vs the calibrated zero
+CAMERA_EXTENSION = 'camera/extension'  # sensor_msgs/JointState ['extension'], s (m) vs rest
+CAMERA_CAP_POSE = 'camera/cap_pose'    # geometry_msgs/PoseWithCovarianceStamped: position.z = s,
+                                       # orientation = rotation φ about z; covariance[14] = var s,
+                                       # covariance[35] = var φ (the per-sample confidence);
+                                       # nothing is published for a frame where the cap is not found
+IMU_FUSED = 'imu/fused'                # sensor_msgs/Imu: imu/data with the camera-corrected twist
+                                       # (same stamps, one per imu/data sample; orientation_covariance[8]
+                                       # = var φ); a controller remaps imu/data:=imu/fused to use it
+FUSION_STATE = 'fusion/state'          # sensor_msgs/JointState ['rotation', 'imu_offset']: fused φ and the
+                                       # estimated IMU offset (position), φ̇ and drift rate (velocity)
+JOINT_IMU_OFFSET = 'imu_offset'
+
 JOINT_ROTATION = 'rotation'
 JOINT_EXTENSION = 'extension'
 JOINT_PRESSURE = 'pressure'            # joint of pressure_schedule, Pa
 
 # QoS profiles live in free_common.qos (rclpy); ``contract.BENCH_QOS`` etc. still work,
 # imported on first use so that this module stays importable without rclpy (bag analysis).
-_QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS')
+_QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS', 'IMAGE_QOS')
 
 
 def __getattr__(name):
