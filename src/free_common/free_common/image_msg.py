@@ -8,7 +8,7 @@ mono8, mono16, bgr8, rgb8, bgra8, rgba8, 8UC1, 8UC3, 8UC4, 16UC1, 32FC1.
 :func:`encode_image_cdr` builds the serialized (CDR) message directly: rclpy's
 ``serialize_message`` spends ~27 ms on a 640×480 mono8 Image on the bench machine (it
 copies the uint8[] element by element), this takes well under a millisecond.  Nodes
-publish those bytes raw; the unit tests compare them byte for byte with rclpy's.
+publish those bytes raw; the unit tests check them against rclpy's (de)serialization.
 
 No rclpy import here; message classes are imported lazily only where one is built.
 """

@@ -139,8 +139,8 @@ class Calibration:
                     'zero_angle': float(c.zero_angle), 'ring_width': float(c.ring_width),
                     'line_half_length': float(c.line_half_length), 'line_width': float(c.line_width),
                     'dot_offset': float(c.dot_offset), 'dot_radius': float(c.dot_radius)},
-            'derived': {'cap_height': self.cap_height, 'tilt_deg': math.degrees(self.tilt),
-                        'meters_per_pixel': self.meters_per_pixel},
+            'derived': {'cap_height': float(self.cap_height), 'tilt_deg': float(math.degrees(self.tilt)),
+                        'meters_per_pixel': float(self.meters_per_pixel)},
         }
 
 
@@ -299,8 +299,8 @@ def calibrate_cap(cal: Calibration, rest_images, search: float = 0.06, center_gu
 
     ``cal.cap`` must hold the printed geometry; the centre is found first with a Hough
     transform (the ring nearest ``center_guess``, default the plane origin), then refined;
-    ``search`` is the relative search range of the ring radius.  Medians over the frames; raises :class:`CalibrationError`
-    if the cap is not found in at least half of them."""
+    ``search`` is the relative search range of the ring radius.  Medians over the frames;
+    raises :class:`CalibrationError` if the cap is not found in at least half of them."""
     from .tracker import CapTracker
     if not rest_images:
         raise CalibrationError('no rest images')
