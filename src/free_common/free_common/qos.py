@@ -43,3 +43,11 @@ IMAGE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+
+def latest_qos(depth: int = 1) -> QoSProfile:
+    """Reliable, volatile, keep-last ``depth``: for consumers that want the *newest* samples
+    and must not build up a backlog (the simulated camera renders the latest sim/state; a
+    camera tracker that falls behind skips to the newest frame instead of lagging)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)

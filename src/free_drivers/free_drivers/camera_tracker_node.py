@@ -39,7 +39,7 @@ from free_common.diagnostics import (
 from free_common.image_msg import ImageFormatError, image_to_numpy, to_gray
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
-from free_common.qos import IMAGE_QOS
+from free_common.qos import latest_qos
 
 from .counters import DropCounter
 from .vision.calibration import CalibrationError, load_calibration
@@ -61,6 +61,9 @@ class CameraTrackerNode(Node):
                           read_only=True)
         self.min_found = d('min_found_fraction', 0.5, 'diagnostics WARN when fewer frames of a period are '
                            'tracked', lo=0.0, hi=1.0, read_only=True)
+        depth = d('queue_depth', 2, 'image queue: when the tracker falls behind it skips to the newest '
+                  'frames (offline re-processing of a file: raise it so that no frame is skipped)',
+                  lo=1, hi=1000, read_only=True)
         diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.05, hi=60.0, read_only=True)
         if not path:
             raise ValueError("parameter 'calibration' (YAML path) is required")
@@ -79,7 +82,7 @@ class CameraTrackerNode(Node):
         self.pub_ext = self.create_publisher(JointState, contract.CAMERA_EXTENSION, contract.BENCH_QOS)
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE, contract.BENCH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
-        self.create_subscription(Image, contract.CAMERA_IMAGE, self._on_image, IMAGE_QOS)
+        self.create_subscription(Image, contract.CAMERA_IMAGE, self._on_image, latest_qos(depth))
         self.create_timer(diag_period, self._diagnostics)
         self.get_logger().info(
             f'camera tracker: {path} (tilt {math.degrees(self.cal.tilt):.2f}°, '

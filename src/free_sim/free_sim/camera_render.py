@@ -1,7 +1,8 @@
 """Simulated camera (stand-in): renders the FREE end cap from the model state (φ, s).
 
 Pure numpy/OpenCV, no rclpy.  Deterministic: frame ``index`` with ``seed`` always gives
-the same image (every random draw comes from ``default_rng([seed, index])``).
+the same image (every per-frame draw comes from ``default_rng([seed, index])``; sensor noise
+is a bank of 4 noise frames from ``seed``, each frame taking one at a random shift).
 
 Scene (thesis Fig. 4.10: photos of the end cap from below, angle of a straight indicator
 line).  The *cap frame* has its origin at the cap centre at rest and z along +s (from the
@@ -208,7 +209,7 @@ class CapRenderer:
 
         Returns (image, info); info['occluded'] tells whether an occluder was drawn."""
         c = self.cam
-        img = self.render_clean(phi, s)
+        img = self.render_clean(phi, s).astype(np.float32)
         info = {'occluded': False}
         if not effects:
             return np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8), info
@@ -218,23 +219,39 @@ class CapRenderer:
                 c.distance, 1e-6) * c.focal_px
             if length > 0.5:
                 img = _motion_blur(img, length, phi + math.pi / 2)
-        if c.blur_sigma > 0:
-            img = cv2.GaussianBlur(img, (0, 0), c.blur_sigma)
+        if c.blur_sigma > 0:     # the background is uniform: blurring the cap's box is enough
+            x0, y0, x1, y1 = self._bbox(s)
+            m = int(4 * c.blur_sigma) + 2
+            x0, y0, x1, y1 = max(0, x0 - m), max(0, y0 - m), min(c.width, x1 + m), min(c.height, y1 + m)
+            if x1 > x0 and y1 > y0:
+                img[y0:y1, x0:x1] = cv2.GaussianBlur(img[y0:y1, x0:x1], (0, 0), c.blur_sigma,
+                                                     borderType=cv2.BORDER_REPLICATE)
         gain = 1.0 + c.light_gain_amplitude * math.sin(2 * math.pi * t / c.light_period)
         if c.light_gradient:
-            gx = np.linspace(-0.5, 0.5, c.width)[None, :]
-            gy = np.linspace(-0.5, 0.5, c.height)[:, None]
+            gx = np.linspace(-0.5, 0.5, c.width, dtype=np.float32)[None, :]
+            gy = np.linspace(-0.5, 0.5, c.height, dtype=np.float32)[:, None]
             a = 2 * math.pi * (t / (3 * c.light_period))
-            img = img * (gain * (1.0 + c.light_gradient * (math.cos(a) * gx + math.sin(a) * gy)))
+            img = img * np.float32(gain) * (1.0 + np.float32(c.light_gradient) * (
+                np.float32(math.cos(a)) * gx + np.float32(math.sin(a)) * gy))
         else:
             img = img * gain
         if c.occlusion_probability > 0 and rng.random() < c.occlusion_probability:
             info['occluded'] = True
             self._occlude(img, rng)
         img = img * 255.0
-        if c.noise_sigma > 0:
-            img += rng.normal(0.0, c.noise_sigma, img.shape)
+        if c.noise_sigma > 0:   # a bank of noise frames, shifted by a random offset per frame
+            bank = self._noise_bank()
+            k = int(rng.integers(len(bank)))
+            off = int(rng.integers(bank[k].size))
+            flat = bank[k].ravel()
+            img += np.concatenate([flat[off:], flat[:off]]).reshape(img.shape) * c.noise_sigma
         return np.clip(img + 0.5, 0, 255).astype(np.uint8), info
+
+    def _noise_bank(self):
+        if getattr(self, '_bank', None) is None:
+            rng = np.random.default_rng([self.seed, 0x5EED])
+            self._bank = [rng.standard_normal((self.cam.height, self.cam.width), dtype=np.float32) for _ in range(4)]
+        return self._bank
 
     def _occlude(self, img: np.ndarray, rng) -> None:
         """A dark bar (finger / tube) from outside the frame across part of the cap."""
@@ -248,7 +265,7 @@ class CapRenderer:
         width = int(rng.uniform(0.15, 0.35) * r_px)
         mask = np.zeros(img.shape, np.uint8)
         cv2.line(mask, tuple(int(v) for v in tip), tuple(int(v) for v in far), 255, max(2, width), cv2.LINE_AA)
-        m = cv2.GaussianBlur(mask.astype(np.float64) / 255.0, (0, 0), 1.5)
+        m = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 1.5)
         img *= (1 - m)
         img += m * 0.12
 

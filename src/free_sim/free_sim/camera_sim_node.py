@@ -6,7 +6,9 @@ s of *state time*, the end cap at that state with :class:`free_sim.camera_render
 (tilted camera, blur, noise, lighting change, occasional occlusion; deterministic with
 ``seed``: frame i is the same image for the same state).  Each frame carries the
 state's stamp, so the chain camera → tracker → fusion → controller runs in lockstep
-(sim time) and in realtime alike.  ``calibration_out`` writes the simulated camera's
+(sim time) and in realtime alike.  It subscribes keep-last 1: when rendering cannot keep
+up (a loaded machine) frames are dropped, as a real camera drops them — a frame never
+shows an old state late.  ``calibration_out`` writes the simulated camera's
 exact calibration YAML at start (what the tracker loads in SIL).
 
 All parameters are read-only (start-up configuration).
@@ -25,7 +27,7 @@ from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, RateM
 from free_common.image_msg import encode_image_cdr
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
-from free_common.qos import IMAGE_QOS
+from free_common.qos import IMAGE_QOS, latest_qos
 
 from .camera_render import CapRenderer, SimCamera, true_calibration
 
@@ -76,7 +78,8 @@ class CameraSimNode(Node):
         self.pub = self.create_publisher(Image, contract.CAMERA_IMAGE, IMAGE_QOS)
         self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, IMAGE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
-        self.create_subscription(JointState, contract.SIM_STATE, self._on_state, contract.BENCH_QOS)
+        # newest state only: a camera that cannot keep up drops frames, it never lags behind
+        self.create_subscription(JointState, contract.SIM_STATE, self._on_state, latest_qos(1))
         self.create_timer(diag_period, self._diagnostics)
         self.rate = RateMeter()
         self.index = 0
