@@ -191,7 +191,8 @@ def test_video_file_live_equals_offline(spawn, probe, tmp_path):
     try:
         probe.spin_until(lambda: len(rot) >= 20 and len(ext) >= 20, WAIT, '20 camera/rotation + extension samples')
     except AssertionError as exc:
-        raise AssertionError(f'{exc}; got {len(rot)}\n--- camera\n{camera.log()}\n--- tracker\n{tracker.log()}') from None
+        raise AssertionError(f'{exc}; got {len(rot)}\n--- camera\n{camera.log()}\n'
+                             f'--- tracker\n{tracker.log()}') from None
     probe.spin_until(lambda: 'no more frames' in camera.log(), WAIT, 'end of file logged')
     live = [m.position[0] for m in rot]
     assert live == pytest.approx(offline, abs=1e-9)                 # the same angles, frame for frame
