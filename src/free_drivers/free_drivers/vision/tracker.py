@@ -16,10 +16,12 @@ Plain Python (numpy / OpenCV).  Per frame (:meth:`CapTracker.track`):
    camera centre, the rest plane scaled by H/(H−s).
 3. **Indicator line**: normalised darkness (1 − I/white, white from a max filter, so a
    lighting gradient cancels) inside the ring; principal axis of its second moments,
-   refined in a band around the axis; the dot at the +end sets the direction.
+   refined in a band around the axis; the darkness profile along the axis finds the dot
+   (the +end: sets the direction) and checks that the pattern is white where it must be
+   (the gap before the dot, beyond the other end).
 4. **Checks**: enough ring rays; the line's mass within 20 % of the expected value
-   (ring darkness × printed area × k²); no dark pixels off the line inside the ring
-   (an occluder).  A failed check → :class:`TrackResult` with ``found=False`` and the
+   (ring darkness × printed area × k²); no dark pixels off the line inside the ring and
+   none beyond the line's ends (an occluder, even one lying along the line).  A failed check → :class:`TrackResult` with ``found=False`` and the
    reason (counted in :attr:`CapTracker.counts`) — never a 0 for "not found".
 
 Confidence / covariance: σ_φ from the moments (λ_minor / (λ_major N_eff)) and σ_s from
@@ -107,6 +109,7 @@ class CapTracker:
         self.radii = np.arange(self.r_rest_px - win, self.r_rest_px + win, RADIAL_STEP)
         self._kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (int(3 * self.line_w_px) | 1,) * 2)
         self.center = np.array([self.c0, self.c0])
+        self._axis = np.arange(-1.0, 1.0, 0.5 / max(self.r_rest_px, 1.0))     # axis profile, ×r_in
         self.cap_height = cal.cap_height
         self.sign = cal.angle_sign()
         printed = (2 * cap.line_half_length * cap.line_width + math.pi * cap.dot_radius ** 2)
@@ -200,16 +203,27 @@ class CapTracker:
                 return None
             theta = 0.5 * math.atan2(2 * m['mu11'], m['mu20'] - m['mu02'])
         mu20, mu02, mu11 = m['mu20'] / sw, m['mu02'] / sw, m['mu11'] / sw
-        # direction: the dot at the + end
+        # direction and end check: darkness profile along the axis (averaged across the line)
         rd = cap.dot_offset * k / self.res
-        masses = []
-        for sgn in (1.0, -1.0):
-            px, py = cx + sgn * rd * math.cos(theta), cy + sgn * rd * math.sin(theta)
-            dm = np.zeros(D.shape, np.uint8)
-            cv2.circle(dm, self._pt(px, py), int((cap.dot_radius * k / self.res + 2) * 16), 255, -1, cv2.LINE_8, 4)
-            masses.append(cv2.sumElems(cv2.bitwise_and(Dm, Dm, mask=dm))[0])
-        if masses[1] > masses[0]:
+        c, sn = math.cos(theta), math.sin(theta)
+        across = np.linspace(-0.25, 0.25, 3) * self.line_w_px * k
+        mx = (cx + self._axis[None, :] * r_in * c - across[:, None] * sn).astype(np.float32)
+        my = (cy + self._axis[None, :] * r_in * sn + across[:, None] * c).astype(np.float32)
+        prof = cv2.remap(D, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).mean(axis=0)
+        pos = self._axis * r_in
+        ln = cap.line_half_length * k / self.res
+        rdot = cap.dot_radius * k / self.res
+        margin = 3.0 + 2.0 * self.line_w_px * 0.25
+        dot_p = prof[np.abs(pos - rd) < 0.5 * rdot].mean()
+        dot_m = prof[np.abs(pos + rd) < 0.5 * rdot].mean()
+        if dot_m > dot_p:
             theta += math.pi
+            prof, pos = prof[::-1], pos
+        # + side: white gap, then the dot; - side: white from the line end to the ring
+        gap = (pos > ln + margin) & (pos < rd - rdot - margin)
+        beyond = (pos < -ln - margin)
+        ends_ok = (max(dot_p, dot_m) > 0.5 and (not gap.any() or prof[gap].max() < 0.3)
+                   and (not beyond.any() or prof[beyond].max() < 0.3))
         # off-line darkness inside the ring: an occluder
         clean = disc.copy()
         u = (math.cos(theta) * r_in, math.sin(theta) * r_in)
@@ -220,6 +234,8 @@ class CapTracker:
         n_clean = cv2.countNonZero(clean)
         dark_px = cv2.countNonZero(cv2.bitwise_and(cv2.compare(D, 0.3, cv2.CMP_GT), clean))
         off = dark_px / max(1, n_clean)
+        if not ends_ok:
+            off = max(off, 1.0)          # something dark where the pattern is white: an occluder
         common = 0.5 * (mu20 + mu02)
         diff = math.hypot(0.5 * (mu20 - mu02), mu11)
         l1, l2 = common + diff, max(common - diff, 1e-9)
