@@ -2,7 +2,8 @@
 """Run every bench script, print its figures, keep them (``./free bench``).
 
     ./free bench                      all benchmarks (about 10 minutes on the 2-core bench VM)
-    ./free bench realtime recorder    only these (names: model lockstep realtime recorder bag_read)
+    ./free bench realtime recorder    only these (names: model lockstep realtime recorder bag_read
+                                      camera_tracker camera_fusion)
     ./free bench --quick              shorter runs (smoke check of the scripts, figures noisier)
     ./free bench --markdown docs/benchmarks.md   also refresh that file's "latest run" block
 
@@ -38,6 +39,10 @@ BENCHES = {
                  'recorder throughput (target >= 10 000 msg/s, zero loss)'),
     'bag_read': ('bench_bag_read.py', ['--minutes', '10', '--storage', 'both'], ['--minutes', '1'],
                  'bag extraction speed (one hour of 500 Hz control in seconds)'),
+    'camera_tracker': ('bench_camera_tracker.py', [], ['--frames', '100', '--speed-frames', '100'],
+                       'camera tracker on rendered frames: RMS error over 0-80°, frames/s at 640x480 on one core'),
+    'camera_fusion': ('bench_camera_fusion.py', [], ['--minutes', '0.5'],
+                      '5-min closed loop on fused rotation, IMU drifting 1 °/min (target <= 0.3° vs >= 5°)'),
 }
 MARK_BEGIN = '<!-- run_all:begin -->'
 MARK_END = '<!-- run_all:end -->'
