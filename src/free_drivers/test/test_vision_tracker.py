@@ -162,3 +162,15 @@ def test_calibration_procedure_on_rendered_checkerboards(tmp_path):
         plane_pose_from_board(np.full_like(plane, 128), k, dist, board, sq)
     with pytest.raises(CalibrationError, match='at least 5'):
         calibrate_intrinsics(views[:2], board, sq)
+
+
+def test_calibrate_cli_writes_yaml_and_fails_clearly(tmp_path, capsys):
+    from free_drivers.vision.calibrate_cli import main
+    out = tmp_path / 'sim.yaml'
+    assert main(['--simulated', '-o', str(out)]) == 0
+    cal = load_calibration(out)
+    assert cal.tilt == pytest.approx(SimCamera().tilt, abs=1e-9)
+    assert main(['--views', str(tmp_path / 'none*.png'), '--plane', 'x.png', '--rest', 'y.png',
+                 '-o', str(tmp_path / 'c.yaml')]) == 2
+    assert 'no files match' in capsys.readouterr().err
+    assert not (tmp_path / 'c.yaml').exists()
