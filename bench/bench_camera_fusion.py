@@ -5,8 +5,9 @@ In-process (the node-graph version is phase 2): the pure FREE model
 (``free_sim.model.FreeModel``, thesis_sec6_2_40deg) under the Fig. 6.16 PI controller
 (kp 10342 Pa/rad, ki 94803 Pa/(rad·s), output clamped to 0-10 psi, as bench_model.py) at
 the IMU rate (500 Hz, the bench's control rate): the Fig. 6.16 steps (50°, 20°, 80°, 3 s
-each), then 50° held to the end of 5 minutes of simulated time.  The IMU stand-in (``free_sim.imu_model.ImuModel``) has a constant
-gyro bias of 1 °/min (its heading drifts 5° in 5 min), 0.05° heading noise.  Two runs:
+each), then 50° held to the end of 5 minutes of simulated time.  The IMU stand-in
+(``free_sim.imu_model.ImuModel``) has a constant gyro bias of 1 °/min (its heading
+drifts 5° in 5 min), 0.05° heading noise.  Two runs:
 
 * **IMU only**: the loop closes on the IMU's twist angle, zeroed at start (as the
   controller does) — the drift goes straight into the FREE's true rotation;
@@ -130,7 +131,8 @@ def main(argv=None):
     t2 = time.perf_counter()
     print(f'IMU only : final |φ - φ_d| = {math.degrees(e_imu):.3f}°   ({t1 - t0:.0f} s to compute)')
     print(f'fused    : final |φ - φ_d| = {math.degrees(e_fused):.3f}°   ({t2 - t1:.0f} s to compute; camera frames '
-          f'{frames}, tracked {found}, not found {st["not_found"]}; estimated drift {st["drift_rate_deg_per_min"]:.3f} °/min, '
+          f'{frames}, tracked {found}, not found {st["not_found"]}; estimated drift '
+          f'{st["drift_rate_deg_per_min"]:.3f} °/min, '
           f'camera samples rejected {st["camera_rejected"]})')
     ok = math.degrees(e_fused) <= 0.3 and math.degrees(e_imu) >= 5.0
     print(machine_line())

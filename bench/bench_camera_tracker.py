@@ -135,8 +135,9 @@ def main(argv=None):
     cam = SimCamera(tilt=4 * DEG, blur_sigma=1.2, noise_sigma=3.0, light_gain_amplitude=0.25,
                     light_gradient=0.2, occlusion_probability=0.05)
     print(f'camera (stand-in): {cam.width}x{cam.height}, f {cam.focal_px:g} px, tilt {math.degrees(cam.tilt):g}°, '
-          f'blur σ {cam.blur_sigma:g} px + motion blur, noise σ {cam.noise_sigma:g}, light ±{cam.light_gain_amplitude:g}'
-          f' + gradient {cam.light_gradient:g}, occlusion {cam.occlusion_probability:g}')
+          f'blur σ {cam.blur_sigma:g} px + motion blur, noise σ {cam.noise_sigma:g}, '
+          f'light ±{cam.light_gain_amplitude:g} + gradient {cam.light_gradient:g}, '
+          f'occlusion {cam.occlusion_probability:g}')
     s_of_phi = extension_of_rotation()
     print(f'range: φ 0-80°, s = s_static(φ) ± 0.2 mm (s_static(80°) = {s_of_phi(80 * DEG) * 1e3:.3f} mm)')
     ok = True

@@ -21,8 +21,9 @@ Plain Python (numpy / OpenCV).  Per frame (:meth:`CapTracker.track`):
    (the gap before the dot, beyond the other end).
 4. **Checks**: enough ring rays; the line's mass within 20 % of the expected value
    (ring darkness × printed area × k²); no dark pixels off the line inside the ring and
-   none beyond the line's ends (an occluder, even one lying along the line).  A failed check → :class:`TrackResult` with ``found=False`` and the
-   reason (counted in :attr:`CapTracker.counts`) — never a 0 for "not found".
+   none beyond the line's ends (an occluder, even one lying along the line).  A failed
+   check → :class:`TrackResult` with ``found=False`` and the reason (counted in
+   :attr:`CapTracker.counts`) — never a 0 for "not found".
 
 Confidence / covariance: σ_φ from the moments (λ_minor / (λ_major N_eff)) and σ_s from
 the circle-fit residuals, each with a floor; ``confidence`` ∈ (0, 1] from the ray
