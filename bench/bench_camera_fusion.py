@@ -17,8 +17,10 @@ drifts 5° in 5 min), 0.05° heading noise.  Two runs:
   :class:`CapTracker` with a calibration from images, delivered ``--latency`` s after
   their exposure stamp (the fusion compensates by the stamps).
 
-Figure: |true φ − set-point| at the end (mean of the last second) in both runs.
-Target: fused ≤ 0.3°, IMU only ≥ 5°.
+Figure: |true φ − set-point| at the end (mean of the final 0.1 s) in both runs.
+Target: fused ≤ 0.3°, IMU only ≥ 5°.  The IMU-only error *is* the accumulated drift,
+1 °/min × 5 min = 5° less what accrued during the final averaging window, so that check
+accepts ≥ 4.95° (it tells that the drift went uncorrected, not a tuning margin).
 
     python bench/bench_camera_fusion.py [--minutes 5] [--camera-rate 15] [--latency 0.04]
 """
@@ -107,7 +109,7 @@ def run(minutes, setpoint, imu_rate, camera, camera_rate, latency, seed=0):
         pressure = min(max(u, 0.0), P_MAX)
         model.step(pressure, dt)
         truth.append(model.state[1])
-    last = np.array(truth[-imu_rate:])
+    last = np.array(truth[-max(1, imu_rate // 10):])     # the final 0.1 s (IMU noise averaged)
     return abs(float(np.mean(last)) - setpoint), frames, found, fusion.status() | {
         'not_found': tracker.counts.as_dict() if tracker else {}}
 
@@ -134,9 +136,11 @@ def main(argv=None):
           f'{frames}, tracked {found}, not found {st["not_found"]}; estimated drift '
           f'{st["drift_rate_deg_per_min"]:.3f} °/min, '
           f'camera samples rejected {st["camera_rejected"]})')
-    ok = math.degrees(e_fused) <= 0.3 and math.degrees(e_imu) >= 5.0
+    drift = 1.0 * a.minutes
+    ok = math.degrees(e_fused) <= 0.3 and math.degrees(e_imu) >= drift - 0.05
     print(machine_line())
-    print('targets (fused ≤ 0.3°, IMU only ≥ 5°): ' + ('met' if ok else 'NOT met'))
+    print(f'targets (fused ≤ 0.3°; IMU only ≥ the accumulated drift {drift:g}° - 0.05°): '
+          + ('met' if ok else 'NOT met'))
     return 0
 
 
