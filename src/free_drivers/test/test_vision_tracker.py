@@ -174,3 +174,16 @@ def test_calibrate_cli_writes_yaml_and_fails_clearly(tmp_path, capsys):
                  '-o', str(tmp_path / 'c.yaml')]) == 2
     assert 'no files match' in capsys.readouterr().err
     assert not (tmp_path / 'c.yaml').exists()
+
+
+def test_camera_on_the_other_side_flips_both_signs():
+    """s_axis_toward_camera=false: +s points away from the camera, φ is right-handed about −z."""
+    cam = SimCamera(occlusion_probability=0.0)
+    d = true_calibration(cam)
+    img = CapRenderer(cam).render(0.4, -0.6e-3)[0]
+    a = CapTracker(calibration_from_dict(d)).track(img)
+    d['s_axis_toward_camera'] = False
+    b = CapTracker(calibration_from_dict(d)).track(img)
+    assert a.found and b.found
+    assert b.rotation == pytest.approx(-a.rotation) and b.extension == pytest.approx(-a.extension)
+    assert a.rotation == pytest.approx(0.4, abs=0.1 * DEG) and a.extension == pytest.approx(-0.6e-3, abs=0.05e-3)
