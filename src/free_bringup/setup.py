@@ -30,6 +30,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder = free_bringup.nodes.recorder:main',
+            'lockstep_composed = free_bringup.nodes.lockstep_composed:main',
             'free_bench = free_bringup.cli:main',
             'player = free_bringup.nodes.player_node:main',
         ],

@@ -108,51 +108,68 @@ def run_node(factory, name: str, args=None,
       0 V, close a port or a bag) — always, even after an exception — then every
       publisher waits (≤ ``FLUSH_TIMEOUT`` s in all) until its reliable subscribers
       acknowledged everything, so a lagging recorder loses nothing in flight.
+
+    ``factory()`` may return a list of nodes (a composed process: several nodes, one
+    executor); each hook is then called on each node in list order.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals(name)
-    node = None
+    nodes = []
     rc = 0
     try:
         try:
             executor = make_executor()
-            node = factory()
+            made = factory()
+            nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         except NodeExit:
             raise
         except user_errors as exc:
             print(f'{name}: configuration error: {exc}', file=sys.stderr, flush=True)
             return CONFIG_ERROR
-        request_stop = getattr(node, 'request_stop', None)
-        if request_stop is not None:
-            signals.on_first.append(request_stop)
-        executor.add_node(node)
+        for node in nodes:
+            request_stop = getattr(node, 'request_stop', None)
+            if request_stop is not None:
+                signals.on_first.append(request_stop)
+            executor.add_node(node)
         gc.collect()
         gc.freeze()   # start-up objects out of the collector's way: no 10-20 ms full-GC stalls
-        run = getattr(node, 'run', None)
+        run = next((r for r in (getattr(n, 'run', None) for n in nodes) if r is not None), None)
         if run is not None:
             rc = int(run(executor, signals.event) or 0)
         else:
             while not signals.event.is_set() and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
-        drain = getattr(node, 'drain', None)
-        if drain is not None and rclpy.ok():
-            drain(executor)
+        for node in nodes:
+            drain = getattr(node, 'drain', None)
+            if drain is not None and rclpy.ok():
+                drain(executor)
     except NodeExit as exc:
         print(f'{name}: {exc}', file=sys.stderr, flush=True)
         rc = exc.code
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            try:
-                on_exit = getattr(node, 'on_exit', None) or getattr(node, 'stop', None)
-                if on_exit is not None:
-                    on_exit()
-            finally:
-                flush_publishers(node, FLUSH_TIMEOUT)
-                node.destroy_node()
+        _shut_down(nodes)
         rclpy.try_shutdown()
     return rc
+
+
+def _shut_down(nodes: list) -> None:
+    """``on_exit`` (or ``stop``) of every node in order, then flush and destroy each —
+    all of them, even when one raises (the first exception is re-raised at the end)."""
+    if not nodes:
+        return
+    node, rest = nodes[0], nodes[1:]
+    try:
+        try:
+            on_exit = getattr(node, 'on_exit', None) or getattr(node, 'stop', None)
+            if on_exit is not None:
+                on_exit()
+        finally:
+            _shut_down(rest)
+    finally:
+        flush_publishers(node, FLUSH_TIMEOUT)
+        node.destroy_node()
 
 
 def flush_publishers(node, timeout: float) -> bool:

@@ -58,6 +58,9 @@ _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
 
 
 class ControllerNode(Node):
+    # False: no imu/data subscription nor loop thread; whoever hosts the node calls _on_imu
+    # itself (free_bringup.nodes.lockstep_composed)
+    HOT_LOOP = True
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -109,7 +112,8 @@ class ControllerNode(Node):
         prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                        '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'control_loop', priority=prio)
-        self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
+        # (a composed lockstep process hands the samples over in-process: no subscription)
+        self._imu_sub = self.loop.subscription(Imu, contract.IMU, q) if self.HOT_LOOP else None
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
         self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
@@ -123,7 +127,8 @@ class ControllerNode(Node):
             else:                                          # wall clock: one thread wake-up per tick
                 self.loop.start_periodic(1.0 / self.rate, self._tick)
         else:
-            self.loop.start_on_messages(self._imu_sub, self._on_imu)
+            if self.HOT_LOOP:
+                self.loop.start_on_messages(self._imu_sub, self._on_imu)
             self.create_timer(max(self.sensor_timeout / 2.0, 0.01), self._check_sensor)
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '

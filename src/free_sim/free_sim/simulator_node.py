@@ -49,6 +49,9 @@ from free_sim.regulator import RegulatorModel
 
 
 class SimulatorNode(Node):
+    # False: no pressure_cmd subscription nor loop thread; whoever hosts the node calls
+    # _on_command itself (free_bringup.nodes.lockstep_composed)
+    HOT_LOOP = True
 
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
@@ -111,7 +114,8 @@ class SimulatorNode(Node):
         prio = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                        '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'sim_loop', priority=prio)
-        self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q)
+        # (a composed lockstep process hands the commands over in-process: no subscription)
+        self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q) if self.HOT_LOOP else None
         self._frame = self.imu_frame_id.encode()
         self._enc_state = JointStateEncoder(b'', [contract.JOINT_EXTENSION, contract.JOINT_ROTATION])
         self._enc_ext = JointStateEncoder(b'', [contract.JOINT_EXTENSION])
@@ -132,7 +136,8 @@ class SimulatorNode(Node):
                 Clock, '/clock', contract.CLOCK_QOS)
             self.wait_started = None
             self.create_timer(0.5, self._lockstep_watch)  # wall-clock (this node never uses sim time)
-            self.loop.start_on_messages(self._cmd_sub, self._on_command)
+            if self.HOT_LOOP:
+                self.loop.start_on_messages(self._cmd_sub, self._on_command)
         else:
             self.last_command_time = None
             self.rt_origin_ns = None    # wall time of step 0: the physics follows the wall clock

@@ -30,6 +30,7 @@ from free_bringup.graph import registry
 from free_bringup.graph.launcher import GraphRunner, LaunchError
 from free_bringup.graph.preflight import RunDirError, preflight
 from free_bringup.graph.sim import SIM_TOPICS
+from free_bringup.graph.spec import hosted
 from free_common import contract
 from free_common.units import PSI
 
@@ -58,21 +59,24 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
     cfg['recorder'].setdefault('bag_path', str(out / 'bag'))
     cfg['recorder']['metadata_json'] = json.dumps(meta, default=str)
     specs = (registry.OPEN_LOOP_GRAPHS if exp.open_loop else registry.GRAPHS)[graph](cfg)
+    nodes = hosted(specs)    # a composed lockstep process hosts several nodes
+    composed = len(nodes) != len(specs)
     (out / 'run.yaml').write_text(yaml.safe_dump({'experiment': exp.name, 'metadata': meta}, sort_keys=False))
     # who takes the commands: the simulator, or the regulator driver once it is configured
     # (a driver that failed to open its DAQ never subscribes: the run stops here)
-    expected = [(f'{ns}/pressure_cmd', 'simulator' if graph == 'sim' else 'regulator')]
-    if not exp.open_loop or lockstep:   # the open-loop commander reads imu/data only for the stamps
+    # (composed: both hot topics are handed over in-process, without subscriptions)
+    expected = [] if composed else [(f'{ns}/pressure_cmd', 'simulator' if graph == 'sim' else 'regulator')]
+    if (not exp.open_loop or lockstep) and not composed:   # open loop reads imu/data only for the stamps
         expected.append((f'{ns}/imu/data', commander))
     expected.append((command_topic, commander))
-    for rec in (s for s in specs if s.name == 'recorder'):
+    for rec in (s for s in nodes if s.name == 'recorder'):
         expected += [(t, 'recorder') for t in rec.parameters.get('topics') or []
                      if not t.endswith('rotation_setpoint')]
         if (command_topic, 'recorder') not in expected:   # rig: recorded by regex
             expected.append((command_topic, 'recorder'))
     orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
     orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
-    for rec in (s for s in specs if s.executable == 'recorder'):
+    for rec in (s for s in nodes if s.executable == 'recorder'):
         orch.watch_recorder(rec.fq_name)
     runner = GraphRunner(specs, out / 'logs', echo=echo)
     try:
@@ -146,6 +150,9 @@ def main(argv=None) -> int:
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='node parameter / graph setting override; for sweeps also sweep.KEY=VALUE '
                          '(p_max_psi, n_steps, hold, repeats, settle_fraction)')
+    ap.add_argument('--composed', action='store_true',
+                    help='lockstep: simulator, controller and recorder in one process, stepped without DDS '
+                         '(same as --set composed=true)')
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
     a = ap.parse_args(argv)
@@ -159,6 +166,8 @@ def main(argv=None) -> int:
         entry, a.set = experiment_overrides(name, entry, a.set)
         exp = from_config(name, entry)
         cfg = build_config(exp, a)
+        if a.composed:
+            cfg['composed'] = True
         if a.storage:
             cfg.setdefault('recorder', {})['storage'] = a.storage
         out = Path(a.out or Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()

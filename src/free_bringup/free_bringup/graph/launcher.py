@@ -55,12 +55,18 @@ def find_executable(package: str, executable: str) -> str:
 def params_file_for(spec: NodeSpec, directory: Path) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f'{spec.fq_name.strip("/").replace("/", "__")}.params.yaml'
+    sections = {n.fq_name: {'ros__parameters': n.parameters} for n in (spec.nodes or [spec])}
     with open(path, 'w') as fh:
-        yaml.safe_dump({spec.fq_name: {'ros__parameters': spec.parameters}}, fh, sort_keys=True)
+        yaml.safe_dump(sections, fh, sort_keys=True)
     return path
 
 
 def command_for(spec: NodeSpec, params_dir: Path) -> list[str]:
+    if spec.nodes:   # a composed process: node-specific namespace remaps, one params file
+        cmd = [find_executable(spec.package, spec.executable), '--ros-args']
+        for n in spec.nodes:
+            cmd += ['-r', f'{n.name}:__ns:={n.namespace or "/"}']
+        return cmd + ['--params-file', str(params_file_for(spec, params_dir))]
     cmd = [find_executable(spec.package, spec.executable), '--ros-args', '-r', f'__node:={spec.name}']
     if spec.namespace:
         cmd += ['-r', f'__ns:={spec.namespace}']

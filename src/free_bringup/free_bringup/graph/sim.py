@@ -8,6 +8,10 @@ from .spec import NodeSpec, merged, recorder_spec
 
 SIM_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'sim/state', 'extension',
               'controller/state', 'rotation_setpoint', 'rotation_trajectory']
+# What the composed lockstep process (free_bringup lockstep_composed) writes into the bag
+# itself; the recorder it hosts takes the rest of SIM_TOPICS from DDS.
+COMPOSED_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'sim/state', 'extension',
+                   'controller/state']
 SIM_SWEEP_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'sim/state', 'extension', 'pressure_schedule']
 
 
@@ -22,9 +26,15 @@ def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
                  cfg.get(commander))
     specs = [NodeSpec('free_sim', 'simulator', 'simulator', ns, sim),
              NodeSpec('free_control', commander, commander, ns, cmd)]
+    composed = bool(cfg.get('composed', False)) and lockstep and commander == 'controller'
+    if composed:
+        topics = [t for t in topics if t not in COMPOSED_TOPICS]
     if cfg.get('record', True):
         specs.append(recorder_spec(merged({'use_sim_time': lockstep, 'topics': [f'{ns}/{t}' for t in topics]},
                                           cfg.get('recorder'))))
+    if composed:   # one process: simulator + controller (+ recorder), stepped without DDS
+        env = {'FREE_COMPOSED_RECORDER': '1'} if cfg.get('record', True) else {}
+        return [NodeSpec('free_bringup', 'lockstep_composed', 'lockstep_composed', ns, nodes=specs, env=env)]
     return specs
 
 
@@ -32,6 +42,7 @@ def sim_graph(cfg: dict) -> list[NodeSpec]:
     """Simulator + controller (+ recorder unless ``record`` is false) for one channel.
 
     ``cfg`` keys: ``channel``, ``clock_mode`` ('lockstep' | 'realtime'), ``record``,
+    ``composed`` (lockstep only: the three nodes in one process, ``nodes.lockstep_composed``),
     and per-node parameter dicts ``simulator``, ``controller``, ``recorder``.
     In lockstep the simulator owns ``/clock``, every other node uses sim time and the
     controller computes once per sample.

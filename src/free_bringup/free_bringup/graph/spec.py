@@ -24,11 +24,20 @@ class NodeSpec:
     required: bool = True        # the run fails (and stops) if this process dies
     # Managed (lifecycle) nodes configure + activate themselves when 'autostart' is true.
     env: dict = field(default_factory=dict)
+    # Composition: the nodes this process hosts (one executable, several nodes, e.g. the
+    # composed lockstep process); each keeps its own name, namespace and parameters.
+    # Empty: the process is the one node described by the fields above.
+    nodes: list = field(default_factory=list)
 
     @property
     def fq_name(self) -> str:
         ns = self.namespace.rstrip('/')
         return f'{ns}/{self.name}' if ns else f'/{self.name}'
+
+
+def hosted(specs: list[NodeSpec]) -> list[NodeSpec]:
+    """Every node of ``specs``, the nodes hosted by a composed process in its place."""
+    return [n for s in specs for n in (s.nodes or [s])]
 
 
 def merged(base: dict, override: dict | None) -> dict:

@@ -18,6 +18,7 @@ import re
 import shutil
 import struct
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -113,6 +114,8 @@ class RecorderNode(Node):
         if not self.get_parameter('use_sim_time').value:
             self._now_ns = time.time_ns   # the ROS clock without sim time is the system clock
         self.sink = BagWriter(path, storage, custom_data={'free_bench': metadata_json}, fsync=fsync).open()
+        # the sink is shared with a composed process's loop thread (write_batch)
+        self.sink_lock = threading.Lock()
         self.subs = {}
         self.types = {}
         self.received = 0
@@ -122,7 +125,7 @@ class RecorderNode(Node):
         # topic discovery nor hold data in memory
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(discovery_period, self._scan, clock=steady)
-        self.create_timer(flush_period, self.sink.flush, clock=steady)
+        self.create_timer(flush_period, self._flush, clock=steady)
         # progress for orchestrators: messages taken so far (an experiment waits until this
         # stops growing before it stops the graph, so nothing still in flight is lost)
         from std_msgs.msg import UInt64
@@ -164,28 +167,53 @@ class RecorderNode(Node):
         so the recorder keeps up with bursts on a loaded machine.
         """
         handle, write, now_ns = sub.handle, self._write, self._now_ns
-        write(topic, has_header, data, now_ns)
-        for _ in range(DRAIN_BATCH):
-            with handle:
-                got = handle.take_message(sub.msg_type, True)
-            if got is None:
-                break
-            write(topic, has_header, got[0], now_ns)
+        with self.sink_lock:
+            write(topic, has_header, data, now_ns)
+            for _ in range(DRAIN_BATCH):
+                with handle:
+                    got = handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                write(topic, has_header, got[0], now_ns)
 
-    def _write(self, topic: str, has_header: bool, data: bytes, now_ns):
-        self.received += 1
-        t_ns = None
+    def log_time_of(self, has_header: bool, data: bytes, now_ns) -> int:
+        """The log time of ``data``: its ``header.stamp`` (``log_time: header``, non-zero
+        stamp), else ``now_ns()``."""
         if has_header and len(data) >= 12:
             sec, nsec = _STAMP.unpack_from(data, 4)
             if sec or nsec:
-                t_ns = sec * 1_000_000_000 + nsec
-        if t_ns is None:
-            t_ns = now_ns()
+                return sec * 1_000_000_000 + nsec
+        return now_ns()
+
+    def _write(self, topic: str, has_header: bool, data: bytes, now_ns):
+        self._write_at(topic, self.log_time_of(has_header, data, now_ns), data)
+
+    def _write_at(self, topic: str, t_ns: int, data: bytes):
+        self.received += 1
         try:
             self.sink.write(topic, t_ns, data)
         except Exception as exc:  # disk full mid-run etc.: keep the node (and earlier data) alive
             self.write_errors += 1
             self.get_logger().error(f'write failed ({self.write_errors}): {exc}', throttle_duration_sec=1.0)
+
+    # ---------------------------------------------------------------- composed process
+    def add_own_topic(self, topic: str, msgtype: str):
+        """A topic whose messages this process hands over itself (:meth:`write_batch`), not
+        via a subscription (free_bringup.nodes.lockstep_composed)."""
+        with self.sink_lock:
+            self.sink.add_topic(topic, msgtype)
+            self.subs.setdefault(topic, None)
+            self.types[topic] = msgtype
+
+    def write_batch(self, items):
+        """Write (topic, log time ns, raw CDR) items in order (topics from :meth:`add_own_topic`)."""
+        with self.sink_lock:
+            for topic, t_ns, data in items:
+                self._write_at(topic, t_ns, data)
+
+    def _flush(self):
+        with self.sink_lock:
+            self.sink.flush()
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -204,7 +232,8 @@ class RecorderNode(Node):
         self.close()
 
     def close(self):
-        self.sink.close()
+        with self.sink_lock:
+            self.sink.close()
         self.get_logger().info(f'bag closed: {self.sink.count} messages')
 
 
