@@ -60,6 +60,11 @@ def build_config(exp: Experiment, args) -> dict:
                                   'devices come from the config (--config rig_simulated for the stand-ins)')
     cfg = load_config(args.config, args.graph)
     cfg['clock_mode'] = args.clock
+    if sim and args.clock == 'lockstep':
+        # the composed process (simulator + controller + recorder, no DDS per step) unless
+        # asked for the distributed graph; both give the same messages and stamps
+        # (test/test_composed_lockstep.py)
+        cfg.setdefault('composed', not getattr(args, 'distributed', False))
     cfg.setdefault('controller', {})
     cfg['controller'].update(exp.controller)
     cfg['controller']['params_set'] = exp.params_set

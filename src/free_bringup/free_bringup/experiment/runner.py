@@ -150,9 +150,12 @@ def main(argv=None) -> int:
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='node parameter / graph setting override; for sweeps also sweep.KEY=VALUE '
                          '(p_max_psi, n_steps, hold, repeats, settle_fraction)')
-    ap.add_argument('--composed', action='store_true',
-                    help='lockstep: simulator, controller and recorder in one process, stepped without DDS '
-                         '(same as --set composed=true)')
+    ap.add_argument('--composed', dest='distributed', action='store_false',
+                    help='lockstep (default): simulator, controller and recorder in one process, stepped '
+                         'without DDS (same as --set composed=true)')
+    ap.add_argument('--distributed', action='store_true',
+                    help='lockstep: simulator, controller and recorder as separate processes over DDS '
+                         '(same as --set composed=false)')
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
     a = ap.parse_args(argv)
@@ -166,8 +169,6 @@ def main(argv=None) -> int:
         entry, a.set = experiment_overrides(name, entry, a.set)
         exp = from_config(name, entry)
         cfg = build_config(exp, a)
-        if a.composed:
-            cfg['composed'] = True
         if a.storage:
             cfg.setdefault('recorder', {})['storage'] = a.storage
         out = Path(a.out or Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()

@@ -8,14 +8,29 @@ import os
 
 
 def specs_to_nodes(specs):
-    """launch_ros Nodes; a required node's exit shuts the launch down (launcher policy)."""
+    """launch_ros Nodes; a required node's exit shuts the launch down (launcher policy).
+    A composed process (``spec.nodes``) gets the launcher's params file and node-specific
+    namespace remaps (it hosts several nodes, so no ``name``/``namespace``)."""
+    import tempfile
+    from pathlib import Path
+
     from launch.actions import Shutdown
     from launch_ros.actions import Node
-    return [Node(package=s.package, executable=s.executable, name=s.name,
-                 namespace=s.namespace or None, parameters=[s.parameters],
-                 remappings=list(s.remappings), additional_env=dict(s.env), output='screen',
-                 on_exit=[Shutdown(reason=f'required node {s.fq_name} exited')] if s.required else None)
-            for s in specs]
+
+    from free_bringup.graph.launcher import params_file_for
+
+    def one(s):
+        on_exit = [Shutdown(reason=f'required node {s.fq_name} exited')] if s.required else None
+        if s.nodes:
+            params = params_file_for(s, Path(tempfile.mkdtemp(prefix='free-launch-')))
+            remaps = [a for n in s.nodes for a in ('-r', f'{n.name}:__ns:={n.namespace or "/"}')]
+            return Node(package=s.package, executable=s.executable, parameters=[str(params)],
+                        ros_arguments=remaps, additional_env=dict(s.env), output='screen', on_exit=on_exit)
+        return Node(package=s.package, executable=s.executable, name=s.name,
+                    namespace=s.namespace or None, parameters=[s.parameters],
+                    remappings=list(s.remappings), additional_env=dict(s.env), output='screen',
+                    on_exit=on_exit)
+    return [one(s) for s in specs]
 
 
 def generate_for(graph: str):

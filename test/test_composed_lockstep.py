@@ -1,0 +1,72 @@
+"""System tests: the composed lockstep process (simulator + controller + recorder in one
+process, free_bringup.nodes.lockstep_composed) against the distributed graph (three
+processes over DDS): same recorded messages and stamps, and reproducible run to run."""
+import math
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+from bagread import read_raw  # noqa: E402
+
+from free_bringup.experiment.config import build_config  # noqa: E402
+from free_bringup.experiment.runner import run_experiment  # noqa: E402
+from free_bringup.experiment.schedules import Experiment, step_sequence  # noqa: E402
+
+pytestmark = pytest.mark.system
+NS = '/free0'
+
+
+class _Args:
+    clock, graph, config, imu_profile, regulator = 'lockstep', 'sim', None, None, None
+
+    def __init__(self, distributed=False, rate=None, sets=()):
+        self.distributed, self.rate, self.set = distributed, rate, list(sets)
+
+
+def _experiment(hold=1.0) -> Experiment:
+    sp = [math.radians(30.0), math.radians(60.0)]
+    return Experiment(name='short', description='test steps', kind='steps', params_set='thesis_sec6_2_40deg',
+                      commands=step_sequence(sp, hold), duration=hold * len(sp),
+                      controller={'kp': 17237.0, 'ki': 603290.0, 'kd': 0.0}, setpoints=sp)
+
+
+def _run(exp, out, distributed, rate=None):
+    # razor: a noisy IMU stand-in, so equal bags mean equal noise streams and equal control
+    cfg = build_config(exp, _Args(distributed, rate, ['simulator.imu_profile=razor']))
+    assert cfg['composed'] is (not distributed)
+    run_experiment(exp, cfg, out)
+    logs = {p.name for p in (out / 'logs').glob('*.log')}
+    # really the mode asked for: one composed process, or three node processes
+    assert ('free0__lockstep_composed.log' in logs) is (not distributed), logs
+    assert ('free0__simulator.log' in logs) is distributed, logs
+    return read_raw(out / 'bag')
+
+
+def test_composed_and_distributed_record_the_same_messages(ros_domain, tmp_path):
+    exp = _experiment()
+    rate = 1000.0
+    comp = _run(exp, tmp_path / 'composed', distributed=False, rate=rate)
+    dist = _run(exp, tmp_path / 'distributed', distributed=True, rate=rate)
+    assert set(comp) == set(dist)
+    n = int(exp.duration * rate)
+    for topic in dist:
+        # log time and bytes of every message; file order may differ (the distributed
+        # recorder interleaves topics as they arrive)
+        assert sorted(comp[topic]) == sorted(dist[topic]), topic
+    for t in ('pressure_cmd', 'imu/data', 'pressure', 'rotation', 'reference', 'sim/state', 'extension',
+              'controller/state'):
+        assert len(comp[f'{NS}/{t}']) == n, t
+    assert len(comp[f'{NS}/rotation_trajectory']) == len(exp.commands)
+    assert max(t for t, _ in comp[f'{NS}/pressure_cmd']) == int(exp.duration * 1e9) - int(1e9 / rate)
+
+
+def test_composed_runs_give_identical_bags(ros_domain, tmp_path):
+    exp = _experiment()
+    a = _run(exp, tmp_path / 'a', distributed=False)
+    b = _run(exp, tmp_path / 'b', distributed=False)
+    assert list(a) == list(b)                     # same topics, same order of first appearance
+    for topic in a:
+        assert a[topic] == b[topic], topic        # same bytes and log times, in file order
+    assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)
