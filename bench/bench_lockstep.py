@@ -1,12 +1,20 @@
 #!/usr/bin/env python3
-"""Lockstep real-time factor of the Fig. 6.16 run over DDS (issue targets: >= 5x at 500 Hz).
+"""Lockstep real-time factor of the thesis experiments (issue 12 targets, with the recorder:
+Fig. 6.16 at 500 Hz >= 5x, Figs. 6.17/6.18 at their 2 kHz >= 2x real time).
 
-Runs the experiment through the real graph (separate processes) with and without the
-recorder and prints wall time, real-time factor and ms per step.
+Runs each experiment through the real graph, composed (simulator + controller + recorder in
+one process, the lockstep default) and distributed (three processes over DDS), back to
+back, and prints wall time, real-time factor, ms per step and the composed/distributed
+ratio, with the load average of each run.  The floor it is compared with is the model
+alone (bench_model.py: ~76x real time at 500 Hz).
 
-    ./free bench lockstep        (or: python bench/bench_lockstep.py after ./free set-up)
+    ./free bench lockstep            (or: python bench/bench_lockstep.py after ./free set-up)
+    python bench/bench_lockstep.py --quick          (Fig. 6.16, 2 s, with the recorder)
+    python bench/bench_lockstep.py --experiments fig6_16 --no-norec
 """
+import argparse
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -14,34 +22,66 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from machine import machine_line  # noqa: E402
 
+TARGETS = {'fig6_16': 5.0, 'fig6_17': 2.0, 'fig6_18': 2.0}   # x real time, with the recorder
 
-def run(rates=(500.0,), record_options=(True, False)) -> dict:
+
+def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distributed'),
+        record_options=(True,), duration=None) -> dict:
     from free_bringup.experiment.config import build_config, load_experiments
     from free_bringup.experiment.runner import run_experiment
     from free_bringup.experiment.schedules import from_config
 
     class A:
-        clock, graph, config, imu_profile, regulator, set = 'lockstep', 'sim', None, None, None, []
+        clock, graph, config, imu_profile, regulator, set, rate = 'lockstep', 'sim', None, None, None, [], None
     table = load_experiments()
-    exp = from_config('fig6_16', table['fig6_16'])
     out = {}
-    for rate in rates:
+    for name in experiments:
+        exp = from_config(name, table[name])
+        if duration:
+            exp.duration = min(exp.duration, duration)
         for rec in record_options:
-            A.rate = rate
-            cfg = build_config(exp, A)
-            cfg['record'] = rec
-            with tempfile.TemporaryDirectory() as d:
-                run_dir = run_experiment(exp, cfg, Path(d) / 'run')
-                t = json.loads((run_dir / 'timing.json').read_text())
-            steps = exp.duration * rate
-            key = f'{rate:g}Hz_{"rec" if rec else "norec"}'
-            out[key] = {'wall_s': t['wall_s'], 'rtf': t['real_time_factor'],
-                        'ms_per_step': 1e3 * t['wall_s'] / steps}
-            print(f'{key:16} wall {t["wall_s"]:6.2f} s  RTF {t["real_time_factor"]:5.2f}x  '
-                  f'{out[key]["ms_per_step"]:.3f} ms/step', flush=True)
+            rtf = {}
+            for mode in modes:
+                A.distributed = mode == 'distributed'
+                cfg = build_config(exp, A)
+                cfg['record'] = rec
+                rate = float(cfg['simulator']['step_rate'])
+                load = os.getloadavg()[0]
+                with tempfile.TemporaryDirectory() as d:
+                    run_dir = run_experiment(exp, cfg, Path(d) / 'run')
+                    t = json.loads((run_dir / 'timing.json').read_text())
+                steps = exp.duration * rate
+                key = f'{name}_{rate:g}Hz_{mode}_{"rec" if rec else "norec"}'
+                rtf[mode] = t['real_time_factor']
+                out[key] = {'wall_s': t['wall_s'], 'rtf': t['real_time_factor'],
+                            'ms_per_step': 1e3 * t['wall_s'] / steps, 'load': load}
+                print(f'{key:36} {exp.duration:5.1f} s sim  wall {t["wall_s"]:6.2f} s  RTF {t["real_time_factor"]:6.2f}x  '
+                      f'{out[key]["ms_per_step"]:.3f} ms/step  [load {load:.2f}]', flush=True)
+            line = f'  {name} {"with" if rec else "without"} the recorder:'
+            if 'composed' in rtf and 'distributed' in rtf:
+                line += f' composed / distributed = {rtf["composed"] / rtf["distributed"]:.2f}'
+            if rec and 'composed' in rtf:
+                target = TARGETS.get(name)
+                if target:
+                    line += f'; composed {rtf["composed"]:.2f}x vs target >= {target:g}x: ' + (
+                        'ok' if rtf['composed'] >= target else 'MISS')
+            print(line, flush=True)
     return out
 
 
-if __name__ == '__main__':
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--experiments', nargs='+', default=['fig6_16', 'fig6_17', 'fig6_18'])
+    ap.add_argument('--modes', nargs='+', default=['composed', 'distributed'], choices=['composed', 'distributed'])
+    ap.add_argument('--norec', action='store_true', help='also run without the recorder')
+    ap.add_argument('--duration', type=float, help='cut each experiment to this many seconds of sim time')
+    ap.add_argument('--quick', action='store_true', help='smoke run: Fig. 6.16, 2 s, with the recorder')
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.experiments, a.duration = ['fig6_16'], 2.0
     print(machine_line())
-    run()
+    run(a.experiments, a.modes, (True, False) if a.norec else (True,), a.duration)
+
+
+if __name__ == '__main__':
+    main()

@@ -30,8 +30,9 @@ from machine import machine_line  # noqa: E402
 BENCHES = {
     'model': ('bench_model.py', [], ['--repeat', '1', '--no-ivp'],
               'pure-Python FREE model, Fig. 6.16 closed loop (target >= 50x real time)'),
-    'lockstep': ('bench_lockstep.py', [], [],
-                 'Fig. 6.16 lockstep run over DDS, separate processes (target >= 5x real time)'),
+    'lockstep': ('bench_lockstep.py', [], ['--quick'],
+                 'lockstep with the recorder, composed vs distributed: Fig. 6.16 500 Hz (target >= 5x), '
+                 'Figs. 6.17/6.18 2 kHz (>= 2x real time)'),
     'realtime': ('bench_realtime_loop.py', ['--seconds', '30'], ['--seconds', '8', '--priority', '0'],
                  'realtime 500 Hz loop: periods on time, sensor-to-command latency, controller CPU'),
     'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '4', '--storage', 'mcap', '--no-single'],

@@ -112,6 +112,8 @@ class ControlLoop:
         self.faults = 0
         self.bad_samples = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
+        self._last_check_ns: Optional[int] = None   # caller clock of the previous sensor check
+        self.late_wakeups = 0        # silences explained by the controller's own late wake-up
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -217,17 +219,34 @@ class ControlLoop:
         executor runs the overdue timer *before* the IMU samples that queued up meanwhile,
         so the first check sees a silence that is really our own stall.  Those samples are
         taken right after that callback: silence at the next check too is the sensor's.
-        Call once per check (timer tick)."""
+
+        The sensor, not the scheduler: a silence seen by a check that itself woke up more
+        than ``sensor_timeout`` after the previous check is the controller's own late
+        wake-up (it was not there to take the samples; they may still be queued) — logged
+        as such with the sample's stamp and reception ages, never a fault, and the
+        confirmation starts over.  Call once per check (timer tick)."""
+        prev, self._last_check_ns = self._last_check_ns, int(clock_ns)
         if self.last_sample_rx is None:
             return False
         silent = (clock_ns - self.last_sample_rx) * 1e-9 > self.sensor_timeout
+        if silent and prev is not None and (clock_ns - prev) * 1e-9 > self.sensor_timeout:
+            self.late_wakeups += 1
+            self.log('warn', f'controller woke up {(clock_ns - prev) * 1e-9:.3f} s after its previous check '
+                     f'(scheduling, not the sensor): last IMU sample stamped '
+                     f'{(clock_ns - (self.last_sample_ns or 0)) * 1e-9:.3f} s ago, '
+                     f'received {(clock_ns - self.last_sample_rx) * 1e-9:.3f} s ago; no sensor fault '
+                     f'({self.late_wakeups} late wake-ups so far)')
+            self._silence_seen = False
+            return False
         confirmed = silent and self._silence_seen
         self._silence_seen = silent
         return confirmed
 
     def silence_report(self, clock_ns: int) -> str:
         age = (clock_ns - (self.last_sample_rx or 0)) * 1e-9
-        return (f'IMU silent for more than {self.sensor_timeout:g} s (last sample {age:.3f} s ago, '
+        stamp_age = (clock_ns - (self.last_sample_ns or 0)) * 1e-9
+        return (f'IMU silent for more than {self.sensor_timeout:g} s (sensor fault: last sample received '
+                f'{age:.3f} s ago, stamped {stamp_age:.3f} s ago, the controller checking on time; '
                 f'{self.bad_samples} bad samples so far)')
 
     def check_sensor(self, clock_ns: int) -> bool:

@@ -71,3 +71,39 @@ def test_bad_samples_do_not_count_as_alive(bad):
     c = _loop()
     assert not c.imu_sample(1 * S, bad, (0.0, 0.0, 0.0), rx_ns=1 * S)
     assert c.bad_samples == 1 and c.last_sample_rx is None and not c.check_sensor(100 * S)
+
+
+def _logged():
+    logs = []
+    return logs, lambda level, msg: logs.append((level, msg))
+
+
+def test_late_wakeup_of_the_controller_is_not_a_sensor_fault():
+    """The checks themselves stopped (this process not scheduled for 0.24 s, the samples
+    queued meanwhile): the overdue checks run back to back before the samples are taken."""
+    logs, log = _logged()
+    c = _loop(log=log)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    assert not c.check_sensor(1 * S + S // 20)          # on time: 50 ms after the sample
+    stall = 1 * S + S // 20 + int(0.24 * S)             # the next check wakes up 0.24 s late
+    assert not c.check_sensor(stall)
+    assert not c.check_sensor(stall + 1000)             # ... and the one right behind it
+    assert c.mode == MODE_ACTIVE and c.faults == 0 and c.late_wakeups == 1
+    assert any(lv == 'warn' and 'woke up 0.240 s after its previous check' in m and 'not the sensor' in m
+               for lv, m in logs), logs
+    c.imu_sample(1 * S + S // 2, Q0, (0.0, 0.0, 0.0), rx_ns=stall + 2000)   # the queued samples
+    assert not c.check_sensor(stall + S // 20)
+    assert c.mode == MODE_ACTIVE and c.faults == 0
+
+
+def test_silent_imu_with_the_controller_on_time_is_a_sensor_fault():
+    """The checks run every 50 ms on time and no sample comes: the IMU is silent."""
+    logs, log = _logged()
+    c = _loop(log=log)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    tripped = [c.check_sensor(1 * S + k * S // 20) for k in range(1, 5)]   # 50, 100, 150, 200 ms
+    assert tripped == [False, False, False, True]       # silent at 150 ms, confirmed at 200 ms
+    assert c.mode == MODE_FAULT and c.faults == 1 and c.late_wakeups == 0
+    errors = [m for lv, m in logs if lv == 'error']
+    assert len(errors) == 1 and 'IMU silent' in errors[0] and 'sensor fault' in errors[0]
+    assert 'checking on time' in errors[0] and 'stamped 0.200 s ago' in errors[0]
