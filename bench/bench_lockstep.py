@@ -55,8 +55,9 @@ def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distr
                 rtf[mode] = t['real_time_factor']
                 out[key] = {'wall_s': t['wall_s'], 'rtf': t['real_time_factor'],
                             'ms_per_step': 1e3 * t['wall_s'] / steps, 'load': load}
-                print(f'{key:36} {exp.duration:5.1f} s sim  wall {t["wall_s"]:6.2f} s  RTF {t["real_time_factor"]:6.2f}x  '
-                      f'{out[key]["ms_per_step"]:.3f} ms/step  [load {load:.2f}]', flush=True)
+                print(f'{key:36} {exp.duration:5.1f} s sim  wall {t["wall_s"]:6.2f} s  '
+                      f'RTF {t["real_time_factor"]:6.2f}x  {out[key]["ms_per_step"]:.3f} ms/step  [load {load:.2f}]',
+                      flush=True)
             line = f'  {name} {"with" if rec else "without"} the recorder:'
             if 'composed' in rtf and 'distributed' in rtf:
                 line += f' composed / distributed = {rtf["composed"] / rtf["distributed"]:.2f}'
