@@ -80,6 +80,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.quick:
         a.experiments, a.duration = ['fig6_16'], 2.0
+    # a private domain: a /clock from someone else's run on the same domain would end ours
+    os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     print(machine_line())
     run(a.experiments, a.modes, (True, False) if a.norec else (True,), a.duration)
 

@@ -3,7 +3,7 @@
 
     ./free bench                      all benchmarks (about 10 minutes on the 2-core bench VM)
     ./free bench realtime recorder    only these (names: model lockstep realtime recorder bag_read)
-    ./free bench --quick              shorter runs (smoke check of the scripts, figures noisier)
+    ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also refresh that file's "latest run" block
 
 Each script runs as its own process (a private ROS domain, localhost discovery), its output
@@ -28,16 +28,17 @@ from machine import machine_line  # noqa: E402
 
 # name: (script, args, quick args, what it measures)
 BENCHES = {
-    'model': ('bench_model.py', [], ['--repeat', '1', '--no-ivp'],
+    'model': ('bench_model.py', [], ['--repeat', '1', '--no-ivp', '--t-end', '3'],
               'pure-Python FREE model, Fig. 6.16 closed loop (target >= 50x real time)'),
     'lockstep': ('bench_lockstep.py', [], ['--quick'],
                  'lockstep with the recorder, composed vs distributed: Fig. 6.16 500 Hz (target >= 5x), '
                  'Figs. 6.17/6.18 2 kHz (>= 2x real time)'),
-    'realtime': ('bench_realtime_loop.py', ['--seconds', '30'], ['--seconds', '8', '--priority', '0'],
+    'realtime': ('bench_realtime_loop.py', ['--seconds', '30'],
+                 ['--seconds', '5', '--priority', '0', '--trigger', 'sample', '--no-recorder-case'],
                  'realtime 500 Hz loop: periods on time, sensor-to-command latency, controller CPU'),
-    'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '4', '--storage', 'mcap', '--no-single'],
+    'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '3', '--storage', 'mcap', '--no-single'],
                  'recorder throughput (target >= 10 000 msg/s, zero loss)'),
-    'bag_read': ('bench_bag_read.py', ['--minutes', '10', '--storage', 'both'], ['--minutes', '1'],
+    'bag_read': ('bench_bag_read.py', ['--minutes', '10', '--storage', 'both'], ['--minutes', '0.5'],
                  'bag extraction speed (one hour of 500 Hz control in seconds)'),
 }
 MARK_BEGIN = '<!-- run_all:begin -->'
