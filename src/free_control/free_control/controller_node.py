@@ -74,6 +74,9 @@ _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
 
 
 class ControllerNode(Node):
+    # False: no imu/data subscription nor loop thread; whoever hosts the node calls _on_imu
+    # itself (free_bringup.nodes.lockstep_composed)
+    HOT_LOOP = True
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -142,9 +145,11 @@ class ControllerNode(Node):
         prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                   '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
         self.loop = HotLoop(self, 'control_loop', priority=prio)
-        self._imu_sub = self.loop.subscription(Imu, contract.IMU, q)
+        # (a composed lockstep process hands the samples over in-process: no subscription)
+        self._imu_sub = self.loop.subscription(Imu, contract.IMU, q) if self.HOT_LOOP else None
         # measured pressure (regulator feedback / simulator): driver-side saturation
-        self._p_sub = self.loop.subscription(FluidPressure, contract.PRESSURE, q)
+        # (composed: the simulator hands it over with the IMU sample, see lockstep_composed)
+        self._p_sub = self.loop.subscription(FluidPressure, contract.PRESSURE, q) if self.HOT_LOOP else None
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
         self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
@@ -160,7 +165,8 @@ class ControllerNode(Node):
             else:                                          # wall clock: one thread wake-up per tick
                 self.loop.start_periodic(1.0 / self.rate, self._tick)
         else:
-            self.loop.start_on_messages(self._imu_sub, self._on_imu)
+            if self.HOT_LOOP:
+                self.loop.start_on_messages(self._imu_sub, self._on_imu)
             self.create_timer(max(self.sensor_timeout / 2.0, 0.01), self._check_sensor)
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '
@@ -287,7 +293,8 @@ class ControllerNode(Node):
             return
         t_ns = sec * 1_000_000_000 + nsec
         if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
-            HotLoop.take_all(self._p_sub, self._on_pressure)
+            if self._p_sub is not None:
+                HotLoop.take_all(self._p_sub, self._on_pressure)
             self._publish(self.control_loop.control(t_ns))
 
     def _publish_diagnostics(self):
@@ -313,8 +320,10 @@ class ControllerNode(Node):
         """One control period (timer trigger): the samples received since the last tick, then
         control with the newest.  Taking them here, not via the executor, also means that a
         stall of this process cannot look like a silent sensor."""
-        HotLoop.take_all(self._p_sub, self._on_pressure)
-        HotLoop.take_all(self._imu_sub, self._on_imu)
+        if self._p_sub is not None:
+            HotLoop.take_all(self._p_sub, self._on_pressure)
+        if self._imu_sub is not None:
+            HotLoop.take_all(self._imu_sub, self._on_imu)
         self._publish(self.control_loop.tick(self._clock_ns()))
 
     def _publish(self, out: ControlOutput):

@@ -52,9 +52,25 @@ def _on_required_exit(spec):
 
 
 def specs_to_nodes(specs):
-    """launch_ros Nodes; a required node's exit ends the launch with a non-zero code."""
+    """launch_ros Nodes; a required node's exit ends the launch with a non-zero code.
+    A composed process (``spec.nodes``) gets the launcher's params file and node-specific
+    namespace remaps (it hosts several nodes, so no ``name``/``namespace``)."""
+    import tempfile
+    from pathlib import Path
+
     from launch_ros.actions import Node
-    return [Node(**node_kwargs(s), on_exit=_on_required_exit(s) if s.required else None) for s in specs]
+
+    from free_bringup.graph.launcher import params_file_for
+
+    def one(s):
+        on_exit = _on_required_exit(s) if s.required else None
+        if s.nodes:
+            params = params_file_for(s, Path(tempfile.mkdtemp(prefix='free-launch-')))
+            remaps = [a for n in s.nodes for a in ('-r', f'{n.name}:__ns:={n.namespace or "/"}')]
+            return Node(package=s.package, executable=s.executable, parameters=[str(params)],
+                        ros_arguments=remaps, additional_env=dict(s.env), output='screen', on_exit=on_exit)
+        return Node(**node_kwargs(s), on_exit=on_exit)
+    return [one(s) for s in specs]
 
 
 def generate_for(graph: str):
