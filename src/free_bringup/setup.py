@@ -32,6 +32,7 @@ setup(
             'recorder = free_bringup.recorder_node:main',
             'free_bench = free_bringup.cli:main',
             'player = free_bringup.player_node:main',
+            'console = free_bringup.console.node:main',
         ],
     },
 )

@@ -1,0 +1,517 @@
+"""Console node: joins the graph like any other node and serves the console page.
+
+The node is the adapter between the graph and the page (:mod:`.page`, NiceGUI):
+
+* Live data: per channel ``/free<i>`` the contract topics are read by *sampling*: each is a
+  best-effort, keep-last-1 subscription that the executor never wakes on (a
+  ``free_common.hot_loop`` polled group); the node's own thread takes the newest sample of
+  each at ``sample_rate`` (50 Hz) into rolling buffers (:mod:`.buffers`).  A 500 Hz graph
+  therefore costs the console 50 takes per topic and second, and a best-effort reader
+  never makes a publisher wait — the console cannot slow or block the graph.
+* Status: node list, ``/diagnostics``, the recorder's ``~/received`` count and ``bag_path``.
+* Operate (token-checked, :mod:`.safety`): ``rotation_setpoint``, ``rotation_trajectory``
+  (cubic move), gains through the controller's real parameter services (its refusal is
+  shown), a named experiment (:mod:`.program`), and vent-all (see :meth:`vent_all`).
+
+Vent-all: latch; publish 0 Pa on every channel's ``pressure_cmd`` at once; disable every
+controller through its ``~/enable`` service (std_srvs/SetBool false: the controller itself
+then commands 0 Pa every cycle); keep publishing 0 Pa at 20 Hz and answer every IMU sample
+with a 0 Pa command carrying its stamp (so a lockstep simulator keeps stepping, vented).
+Re-arm: set-point 0 rad (the vented rest), ``~/enable`` true, then stop the 0 Pa stream.
+The drivers remain the last word on safety (clamp, watchdog, 0 V on exit); the console
+never commands a pressure other than 0 Pa and refuses a controller ``p_max`` above its own
+``p_max`` (the drivers' limit).  The console dying (SIGKILL) leaves the graph as it was.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, Imu, JointState
+from std_msgs.msg import Float64, UInt64
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from free_bringup.console.buffers import ChannelBuffers
+from free_bringup.console.jointstate import decode_joint_state
+from free_bringup.console.program import ExperimentProgram
+from free_bringup.console.safety import Refused, TokenGuard, VentLatch, parse_number
+from free_common import contract
+from free_common.cdr import CdrError, decode_fluid_pressure, decode_imu, encode_fluid_pressure
+from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC
+from free_common.hot_loop import HotLoop
+from free_common.node_main import NodeExit, run_node
+from free_common.params import declare
+from free_common.units import PSI
+
+SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+GAINS = ('kp', 'ki', 'kd', 'p_max', 'feedforward_gain')
+MODES = {0.0: 'waiting', 1.0: 'active', 2.0: 'FAULT'}
+SERVICE_TIMEOUT = 3.0
+VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
+
+
+class Channel:
+    """Per ``/free<i>``: buffers, polled subscriptions, publishers, controller clients."""
+
+    def __init__(self, node: 'ConsoleNode', ch: int):
+        self.ch = ch
+        self.ns = contract.channel_namespace(ch)
+        self.buf = ChannelBuffers(ch)
+        self.last_imu_stamp = None       # (sec, nsec)
+        self.last_rx = {}                # series -> monotonic receive time
+        self.gains: dict = {}
+        self.enabled_reply = ''
+        sub = node.loop.subscription
+        ns = self.ns
+        self.polled = [
+            (sub(JointState, f'{ns}/{contract.ROTATION}', SAMPLE_QOS), self._on_rotation),
+            (sub(JointState, f'{ns}/{contract.REFERENCE}', SAMPLE_QOS), self._on_reference),
+            (sub(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', SAMPLE_QOS), self._on_pressure_cmd),
+            (sub(FluidPressure, f'{ns}/{contract.PRESSURE}', SAMPLE_QOS), self._on_pressure),
+            (sub(JointState, f'{ns}/{contract.EXTENSION}', SAMPLE_QOS), self._on_extension),
+            (sub(JointState, f'{ns}/{contract.CONTROLLER_STATE}', SAMPLE_QOS), self._on_state),
+            (sub(Imu, f'{ns}/{contract.IMU}', SAMPLE_QOS), self._on_imu),
+        ]
+        q = contract.BENCH_QOS
+        self.pub_cmd = node.create_publisher(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', q)
+        self.pub_setpoint = node.create_publisher(Float64, f'{ns}/{contract.ROTATION_SETPOINT}', q)
+        self.pub_traj = node.create_publisher(JointTrajectory, f'{ns}/{contract.ROTATION_TRAJECTORY}',
+                                              contract.COMMAND_LATCHED_QOS)
+        self.cli_set = node.create_client(SetParameters, f'{ns}/controller/set_parameters')
+        self.cli_get = node.create_client(GetParameters, f'{ns}/controller/get_parameters')
+        self.cli_enable = node.create_client(SetBool, f'{ns}/controller/enable')
+        self.echo_sub = None             # vent: answers every IMU sample with 0 Pa
+
+    # sampled handlers (loop thread)
+    def _js(self, raw, name):
+        t, pos, _ = decode_joint_state(raw)
+        if pos:
+            self.buf.add(name, t, pos[0])
+            self.last_rx[name] = time.monotonic()
+
+    def _on_rotation(self, raw):
+        self._js(raw, 'rotation')
+
+    def _on_reference(self, raw):
+        self._js(raw, 'reference')
+
+    def _on_extension(self, raw):
+        self._js(raw, 'extension')
+
+    def _on_state(self, raw):
+        t, pos, _ = decode_joint_state(raw)
+        if len(pos) >= 10:
+            self.buf.add('terms', t, pos[2], pos[3], pos[4], pos[5], pos[9])
+            self.last_rx['terms'] = time.monotonic()
+
+    def _fp(self, raw, name):
+        sec, nsec, p = decode_fluid_pressure(raw)
+        self.buf.add(name, sec + nsec * 1e-9, p)
+        self.last_rx[name] = time.monotonic()
+
+    def _on_pressure_cmd(self, raw):
+        self._fp(raw, 'pressure_cmd')
+
+    def _on_pressure(self, raw):
+        self._fp(raw, 'pressure')
+
+    def _on_imu(self, raw):
+        sec, nsec, q, _ = decode_imu(raw)
+        self.last_imu_stamp = (sec, nsec)
+        self.buf.add('quaternion', sec + nsec * 1e-9, *q)
+        self.last_rx['quaternion'] = time.monotonic()
+
+    def mode(self) -> str:
+        last = self.buf.series['terms'].last()
+        if last is None or time.monotonic() - self.last_rx.get('terms', 0.0) > 2.0:
+            return 'no controller'
+        return MODES.get(last[5], '?')
+
+
+class ConsoleNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('console', **kwargs)
+        d = declare
+        self.bind = d(self, 'bind', '127.0.0.1', 'address the page is served on (beyond loopback '
+                      'needs the operate token)', read_only=True)
+        self.port = d(self, 'port', 8080, 'TCP port of the page (0: any free port)', lo=0, hi=65535,
+                      read_only=True)
+        token = d(self, 'token', '', 'operate token when not on loopback (empty: a random one, printed '
+                  'at start)', read_only=True)
+        channels = d(self, 'channels', [0, 1, 2, 3], 'FREE channels (/free<i>) shown and vented',
+                     read_only=True)
+        self.sample_rate = d(self, 'sample_rate', 50.0, 'live-view sampling rate per topic, Hz',
+                             lo=1.0, hi=500.0, read_only=True)
+        self.fps = d(self, 'fps', 20.0, 'page refresh rate, Hz', lo=1.0, hi=60.0, read_only=True)
+        self.p_max = d(self, 'p_max', 10.0 * PSI, "the drivers' pressure limit, Pa: the console refuses a "
+                       'controller p_max above it', lo=0.0, hi=145.0 * PSI, read_only=True)
+        runs_dir = d(self, 'runs_dir', '', 'run directories listed on the Runs tab (empty: $FREE_ROOT/runs '
+                     'or ./runs)', read_only=True)
+        self.recorder_name = d(self, 'recorder', '/recorder', 'recorder node (count, bag path)',
+                               read_only=True)
+        self.runs_dir = Path(runs_dir or os.path.join(os.environ.get('FREE_ROOT', os.getcwd()), 'runs'))
+        self.guard = TokenGuard(self.bind, token)
+        self.latch = VentLatch()
+        self.loop = HotLoop(self, 'console_sampler')
+        self.channels = {int(c): Channel(self, int(c)) for c in channels}
+        self.bad_samples = 0
+        self.diagnostics: dict = {}      # status name -> (level, message, monotonic)
+        self.recorder_count = None
+        self.recorder_rx = 0.0
+        self.bag_path = ''
+        self.nodes: list[str] = []
+        self.program: ExperimentProgram | None = None
+        self.events: list[str] = []      # operator log shown on every page
+        self._lock = threading.RLock()
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, DIAG_QOS)
+        self.create_subscription(UInt64, f'{self.recorder_name}/received', self._on_received, 10)
+        self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._slow_tick, clock=steady)
+        self.create_timer(VENT_PERIOD, self._fast_tick, clock=steady)
+        self._vent_gc = self.create_guard_condition(self._sync_echo)
+        self.loop.start_periodic(1.0 / self.sample_rate, self._sample)
+        self.server = None
+
+    # ------------------------------------------------------------ sampling (loop thread)
+    def _sample(self):
+        for chan in self.channels.values():
+            for sub, handler in chan.polled:
+                HotLoop.take_all(sub, lambda raw, h=handler: self._safe(h, raw), limit=4)
+
+    def _safe(self, handler, raw):
+        try:
+            handler(raw)
+        except (CdrError, ValueError, IndexError) as exc:
+            self.bad_samples += 1
+            self.get_logger().warn(f'malformed sample dropped ({self.bad_samples}): {exc}',
+                                   throttle_duration_sec=5.0)
+
+    # ------------------------------------------------------------ status (executor)
+    def _on_diag(self, msg: DiagnosticArray):
+        now = time.monotonic()
+        for st in msg.status:
+            self.diagnostics[st.name] = (int.from_bytes(st.level, 'little') if isinstance(st.level, bytes)
+                                         else int(st.level), st.message, now)
+
+    def _on_received(self, msg: UInt64):
+        self.recorder_count = int(msg.data)
+        self.recorder_rx = time.monotonic()
+
+    def _slow_tick(self):
+        self.nodes = sorted(f'{ns.rstrip("/")}/{n}' for n, ns in self.get_node_names_and_namespaces())
+        if not self.bag_path and self.cli_rec.service_is_ready():
+            fut = self.cli_rec.call_async(GetParameters.Request(names=['bag_path']))
+            fut.add_done_callback(self._on_bag_path)
+        for chan in self.channels.values():
+            if chan.cli_get.service_is_ready():
+                fut = chan.cli_get.call_async(GetParameters.Request(names=list(GAINS)))
+                fut.add_done_callback(lambda f, c=chan: self._on_gains(c, f))
+
+    def _on_bag_path(self, fut):
+        try:
+            vals = fut.result().values
+            self.bag_path = vals[0].string_value if vals else ''
+        except Exception:  # noqa: BLE001 - recorder gone meanwhile: try again next tick
+            pass
+
+    def _on_gains(self, chan: Channel, fut):
+        try:
+            vals = fut.result().values
+        except Exception:  # noqa: BLE001 - controller gone meanwhile
+            return
+        if len(vals) == len(GAINS):
+            chan.gains = {n: v.double_value for n, v in zip(GAINS, vals)}
+
+    def _fast_tick(self):
+        if self.latch.latched:
+            for chan in self.channels.values():
+                self._publish_zero(chan)
+        prog = self.program
+        if prog is not None and not self.latch.latched:
+            now = time.monotonic()
+            for cmd in prog.due(now):
+                chan = self.channels[min(self.channels)]
+                chan.pub_traj.publish(self._trajectory(cmd.waypoints))
+            if prog.finished(now) and not prog.stopped:
+                self.log_event(prog.progress(now))
+                self.program = None
+
+    # ------------------------------------------------------------ vent
+    def _publish_zero(self, chan: Channel, stamp=None):
+        if stamp is None:
+            stamp = chan.last_imu_stamp or divmod(time.time_ns(), 1_000_000_000)
+        chan.pub_cmd.publish(encode_fluid_pressure(stamp[0], stamp[1], b'console_vent', 0.0))
+
+    def _sync_echo(self):
+        """(executor thread) the IMU echo subscriptions follow the latch."""
+        for chan in self.channels.values():
+            if self.latch.latched and chan.echo_sub is None:
+                chan.echo_sub = self.create_subscription(
+                    Imu, f'{chan.ns}/{contract.IMU}', lambda raw, c=chan: self._echo(c, raw),
+                    contract.BENCH_QOS, raw=True)
+            elif not self.latch.latched and chan.echo_sub is not None:
+                self.destroy_subscription(chan.echo_sub)
+                chan.echo_sub = None
+
+    def _echo(self, chan: Channel, raw: bytes):
+        if not self.latch.latched:
+            return
+        try:
+            sec, nsec, _, _ = decode_imu(raw)
+        except CdrError:
+            return
+        self._publish_zero(chan, (sec, nsec))
+
+    def vent_all(self, by: str = 'page') -> str:
+        """Latch, 0 Pa on every channel now, disable every controller (no token needed:
+        anyone may make the bench safe)."""
+        first = self.latch.vent(by)
+        for chan in self.channels.values():
+            self._publish_zero(chan)
+        if self.program is not None:
+            self.program.stop()
+            self.program = None
+        for chan in self.channels.values():
+            if chan.cli_enable.service_is_ready():
+                chan.cli_enable.call_async(SetBool.Request(data=False))
+            self._publish_zero(chan)
+        self._vent_gc.trigger()
+        msg = 'VENT ALL: 0 Pa on ' + ', '.join(c.ns for c in self.channels.values()) + '; latched'
+        if first:
+            self.log_event(msg)
+            self.get_logger().warn(msg)
+        return msg
+
+    def rearm(self, token: str | None) -> str:
+        self.guard.check(token, 're-arm')
+        if not self.latch.latched:
+            return 'not latched'
+        replies = []
+        for chan in self.channels.values():
+            chan.pub_setpoint.publish(Float64(data=0.0))
+            if chan.cli_enable.service_is_ready():
+                resp = self.call(chan.cli_enable, SetBool.Request(data=True))
+                replies.append(f'{chan.ns}: {resp.message if resp else "no reply"}')
+        self.latch.rearm()
+        self._vent_gc.trigger()
+        msg = 're-armed (set-point 0 rad): ' + ('; '.join(replies) or 'no controller')
+        self.log_event(msg)
+        return msg
+
+    # ------------------------------------------------------------ operate
+    def call(self, client, request, timeout: float = SERVICE_TIMEOUT):
+        """Blocking service call from a page worker thread (the executor completes it)."""
+        if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
+            raise Refused(f'service {client.srv_name} not available')
+        fut = client.call_async(request)
+        done = threading.Event()
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(fut)
+            raise Refused(f'service {client.srv_name}: no reply after {timeout:g} s')
+        return fut.result()
+
+    def channel(self, ch) -> Channel:
+        try:
+            return self.channels[int(ch)]
+        except (KeyError, ValueError, TypeError):
+            raise Refused(f'unknown channel {ch!r}') from None
+
+    def send_setpoint(self, ch, deg_text, token) -> str:
+        self.guard.check(token, 'set-point')
+        self.latch.check_may_pressurise('set-point')
+        chan = self.channel(ch)
+        deg = parse_number(deg_text, 'set-point (deg)', -720.0, 720.0)
+        chan.pub_setpoint.publish(Float64(data=math.radians(deg)))
+        return self.log_event(f'{chan.ns}: set-point {deg:g}°')
+
+    @staticmethod
+    def _trajectory(waypoints) -> JointTrajectory:
+        from builtin_interfaces.msg import Duration
+        msg = JointTrajectory()          # stamp 0: the controller starts it at once
+        msg.joint_names = [contract.JOINT_ROTATION]
+        for tfs, pos in waypoints:
+            ns = int(round(float(tfs) * 1e9))
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(pos)], velocities=[0.0],
+                time_from_start=Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+        return msg
+
+    def send_trajectory(self, ch, deg_text, time_text, token) -> str:
+        self.guard.check(token, 'trajectory')
+        self.latch.check_may_pressurise('trajectory')
+        chan = self.channel(ch)
+        deg = parse_number(deg_text, 'target (deg)', -720.0, 720.0)
+        tf = parse_number(time_text, 'move time (s)', 0.0, 600.0)
+        chan.pub_traj.publish(self._trajectory([(tf, math.radians(deg))]))
+        return self.log_event(f'{chan.ns}: cubic move to {deg:g}° in {tf:g} s')
+
+    def set_gain(self, ch, name: str, text, token) -> str:
+        """Through the controller's real set_parameters service; its refusal is raised."""
+        self.guard.check(token, 'gain change')
+        chan = self.channel(ch)
+        if name not in GAINS:
+            raise Refused(f'{name}: not a console-editable gain ({", ".join(GAINS)})')
+        value = parse_number(text, name, hi=self.p_max if name == 'p_max' else None)
+        req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+        resp = self.call(chan.cli_set, req)
+        res = resp.results[0]
+        if not res.successful:
+            raise Refused(f'{chan.ns}/controller refused {name}={value:g}: {res.reason}')
+        chan.gains[name] = value
+        return self.log_event(f'{chan.ns}/controller: {name} = {value:g}')
+
+    def experiment_names(self) -> list[str]:
+        try:
+            from free_bringup.experiments import load_experiments
+            return [n for n, e in load_experiments().items() if e.get('kind', 'steps') != 'sweep']
+        except Exception:  # noqa: BLE001 - no table installed: nothing to offer
+            return []
+
+    def start_experiment(self, name: str, token) -> str:
+        self.guard.check(token, 'experiment')
+        self.latch.check_may_pressurise('experiment')
+        from free_bringup.experiments import ExperimentError, load_experiments, resolve
+        from free_bringup.schedule import from_config
+        try:
+            exp_name, entry = resolve(str(name), load_experiments())
+            exp = from_config(exp_name, entry)
+        except (ExperimentError, ValueError) as exc:
+            raise Refused(str(exc)) from None
+        if self.program is not None and not self.program.finished(time.monotonic()):
+            raise Refused(f'experiment {self.program.name} is running; stop it first')
+        prog = ExperimentProgram.start(exp, time.monotonic())
+        ch = min(self.channels)
+        for gname, val in exp.controller.items():
+            if gname in GAINS:
+                self.set_gain(ch, gname, val, token)
+        self.program = prog
+        return self.log_event(f'experiment {exp.name} started ({exp.duration:g} s): {exp.description}')
+
+    def stop_experiment(self, token) -> str:
+        self.guard.check(token, 'stop experiment')
+        prog = self.program
+        if prog is None:
+            return 'no experiment running'
+        prog.stop()
+        self.program = None
+        chan = self.channels[min(self.channels)]
+        ref = chan.buf.series['reference'].last()
+        if ref is not None:       # hold where the reference is now
+            chan.pub_setpoint.publish(Float64(data=ref[1]))
+        return self.log_event(prog.progress(time.monotonic()) + ' (reference held)')
+
+    def log_event(self, text: str) -> str:
+        with self._lock:
+            self.events.append(time.strftime('%H:%M:%S ') + text)
+            del self.events[:-50]
+        return text
+
+    # ------------------------------------------------------------ web server
+    def _open_socket(self) -> socket.socket:
+        family = socket.AF_INET6 if ':' in self.bind else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((self.bind, self.port))
+        except OSError as exc:
+            sock.close()
+            raise NodeExit(f'cannot serve on {self.bind}:{self.port}: {exc.strerror or exc}', 2) from None
+        sock.listen(64)
+        sock.set_inheritable(True)
+        return sock
+
+    def start_server(self):
+        import asyncio
+
+        import uvicorn
+        from fastapi import FastAPI
+        from nicegui import ui
+
+        from free_bringup.console.page import register
+        sock = self._open_socket()
+        port = sock.getsockname()[1]
+        app = FastAPI()
+        register(self)
+        ui.run_with(app, title='FREE bench console', show_welcome_message=False, reconnect_timeout=10.0,
+                    favicon='🌀')
+        config = uvicorn.Config(app, log_level='warning', lifespan='on', ws='auto')
+        self.server = uvicorn.Server(config)
+        self._server_thread = threading.Thread(
+            target=lambda: asyncio.run(self.server.serve(sockets=[sock])), name='console_web', daemon=True)
+        self._server_thread.start()
+        host = f'[{self.bind}]' if ':' in self.bind else self.bind
+        print(f'console: serving http://{host}:{port}/', flush=True)
+        if self.guard.required:
+            print(f'console: operate token: {self.guard.token}  (bound to {self.bind}: operate actions '
+                  f'need it; open http://{host}:{port}/?token=<token>)', flush=True)
+        self.get_logger().info(f'console on http://{host}:{port}/ (channels '
+                               f'{", ".join(c.ns for c in self.channels.values())})')
+
+    def run(self, executor, stop_event) -> int:
+        self.start_server()
+        while not stop_event.is_set():
+            executor.spin_once(timeout_sec=0.1)
+            if not self._server_thread.is_alive():
+                raise NodeExit('web server stopped', 1)
+        return 0
+
+    def on_exit(self):
+        self.loop.stop()
+        if self.server is not None:
+            self.server.should_exit = True
+            self._server_thread.join(timeout=2.0)
+
+    def destroy_node(self):
+        self.loop.stop()
+        super().destroy_node()
+
+
+def main(args=None):
+    return run_node(ConsoleNode, 'console', args)
+
+
+def cli_main(argv) -> int:
+    """``./free console [--bind ADDR] [--port N] [--token T] [--channels 0 1 ...] [--runs DIR]``."""
+    import argparse
+    ap = argparse.ArgumentParser(prog='free console', description='Bench console: live page for the '
+                                 'running graph (see docs/console.md).')
+    ap.add_argument('--bind', default='127.0.0.1', help='address to serve on (default 127.0.0.1; '
+                    'anything else needs the printed token for operate actions)')
+    ap.add_argument('--port', type=int, default=8080)
+    ap.add_argument('--token', default='', help='operate token (default: random when not on loopback)')
+    ap.add_argument('--channels', type=int, nargs='+', default=[0, 1, 2, 3])
+    ap.add_argument('--runs', default='', help='runs directory (default $FREE_ROOT/runs)')
+    ap.add_argument('--set', action='append', default=[], metavar='PARAM=VALUE',
+                    help='any other console parameter (sample_rate, fps, p_max, recorder)')
+    a = ap.parse_args(argv)
+    ros_args = ['--ros-args', '-p', f'bind:={a.bind}', '-p', f'port:={a.port}',
+                '-p', f'channels:=[{",".join(str(c) for c in a.channels)}]']
+    if a.token:
+        ros_args += ['-p', f'token:={a.token}']
+    if a.runs:
+        ros_args += ['-p', f'runs_dir:={os.path.abspath(a.runs)}']
+    for kv in a.set:
+        k, _, v = kv.partition('=')
+        ros_args += ['-p', f'{k}:={v}']
+    return main(ros_args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

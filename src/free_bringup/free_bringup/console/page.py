@@ -1,0 +1,272 @@
+"""The console page (NiceGUI: FastAPI + WebSockets, ECharts charts and a three.js scene).
+
+Every open page (tab) gets its own view (channel shown, window, pause) and reads the one
+shared state of the node (buffers, latch, gains, events), so a second tab sees the same
+bench.  Operate buttons run the node's methods in a worker thread (service calls wait for
+the executor) and show the node's reply or refusal.  No chart or 3D code of our own: the
+page only hands ECharts options and a scene-object rotation to NiceGUI.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from nicegui import app, run, ui
+
+from free_bringup.console.runs import list_runs, run_curves
+from free_bringup.console.safety import Refused
+from free_common.units import PSI
+
+LEVEL_CLASS = {0: 'text-green-700', 1: 'text-orange-600 font-bold', 2: 'text-red-600 font-bold',
+               3: 'text-red-600 font-bold'}
+CHARTS = (   # (key, title, y unit, [(series, column, scale, legend)])
+    ('rot', 'rotation', '°', [('rotation', 1, 180.0 / math.pi, 'φ'), ('reference', 1, 180.0 / math.pi, 'φ_d')]),
+    ('p', 'pressure', 'kPa', [('pressure_cmd', 1, 1e-3, 'command'), ('pressure', 1, 1e-3, 'measured')]),
+    ('ext', 'extension', 'mm', [('extension', 1, 1e3, 's')]),
+    ('pid', 'controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
+                                        ('terms', 4, 1e-3, 'FF')]),
+)
+MAX_POINTS = 300
+
+
+def quat_to_R(w, x, y, z):
+    """Rotation matrix of a unit quaternion (for the scene object's rotate_R)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def _chart_options(title, unit, legends, window):
+    return {
+        'animation': False,
+        'title': {'text': title, 'left': 'center', 'textStyle': {'fontSize': 13}},
+        'legend': {'top': 18, 'data': legends},
+        'grid': {'left': 55, 'right': 15, 'top': 45, 'bottom': 28},
+        'xAxis': {'type': 'value', 'min': -window, 'max': 0, 'name': 's', 'nameGap': 4},
+        'yAxis': {'type': 'value', 'scale': True, 'name': unit},
+        'series': [{'type': 'line', 'name': lg, 'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}}
+                   for lg in legends],
+    }
+
+
+def register(node):
+    """Register the page routes for ``node`` (a :class:`~free_bringup.console.node.ConsoleNode`)."""
+    if node.runs_dir.is_dir():
+        app.add_static_files('/runs-files', str(node.runs_dir))
+    experiment_names = node.experiment_names()
+
+    @ui.page('/')
+    def index(token: str = ''):
+        view = {'ch': min(node.channels), 'window': 10.0, 'paused': False}
+        cred = {'token': token}
+
+        async def act(fn, *args):
+            try:
+                msg = await run.io_bound(fn, *args)
+                result.set_text(msg)
+                result.classes(replace='text-green-700')
+                ui.notify(msg, type='positive')
+            except Refused as exc:
+                result.set_text(str(exc))
+                result.classes(replace='text-red-600 font-bold')
+                ui.notify(str(exc), type='negative')
+
+        with ui.header().classes('items-center bg-slate-800'):
+            ui.label('FREE bench console').classes('text-xl')
+            banner = ui.label('').classes('text-lg font-bold')
+            ui.space()
+            if node.guard.required:
+                ui.input('operate token', password=True, value=token,
+                         on_change=lambda e: cred.__setitem__('token', e.value)).props('dark dense')
+            else:
+                ui.label('localhost only').classes('text-sm opacity-70')
+
+        with ui.tabs() as tabs:
+            t_live = ui.tab('Live')
+            t_runs = ui.tab('Runs')
+        with ui.tab_panels(tabs, value=t_live).classes('w-full'):
+            with ui.tab_panel(t_live):
+                with ui.row().classes('items-center gap-4'):
+                    ui.toggle({c: f'/free{c}' for c in node.channels}, value=view['ch'],
+                              on_change=lambda e: view.__setitem__('ch', e.value)).props('aria-label=channel')
+                    ui.number('window (s)', value=10.0, min=1.0, max=120.0, step=1.0,
+                              on_change=lambda e: view.__setitem__(
+                                  'window', min(max(float(e.value or 10.0), 1.0), 120.0))).classes('w-28')
+                    pause_btn = ui.button('Pause', on_click=lambda: toggle_pause())
+                    readout = ui.label('').classes('font-mono')
+                with ui.row().classes('w-full no-wrap'):
+                    with ui.column().classes('w-3/5'):
+                        charts = {}
+                        for key, title, unit, series in CHARTS:
+                            charts[key] = ui.echart(_chart_options(title, unit, [s[3] for s in series],
+                                                                   view['window'])).classes('w-full h-52')
+                            charts[key].props(f'data-chart={key}')
+                    with ui.column().classes('w-2/5'):
+                        scene = ui.scene(width=360, height=220, grid=(10, 10)).classes('border')
+                        with scene:
+                            scene.cylinder(0.3, 0.3, 1.2).rotate(math.pi / 2, 0, 0).move(0, 0, 0.6).material('#888')
+                            cap = scene.box(0.9, 0.5, 0.2).move(0, 0, 1.3).material('#d97706')
+                        scene.move_camera(x=2.2, y=-2.2, z=2.2, look_at_z=0.6)
+                        status = ui.column().classes('gap-0 text-sm')
+                        with ui.card().classes('w-full'):
+                            ui.label('Operate').classes('font-bold')
+                            with ui.row().classes('items-end'):
+                                sp = ui.input('set-point (°)', value='30').classes('w-28')
+                                ui.button('Send set-point', on_click=lambda: act(
+                                    node.send_setpoint, view['ch'], sp.value, cred['token']))
+                            with ui.row().classes('items-end'):
+                                tg = ui.input('target (°)', value='45').classes('w-24')
+                                tt = ui.input('move time (s)', value='1.5').classes('w-24')
+                                ui.button('Cubic move', on_click=lambda: act(
+                                    node.send_trajectory, view['ch'], tg.value, tt.value, cred['token']))
+                            gain_inputs = {}
+                            with ui.row().classes('items-end'):
+                                for g in ('kp', 'ki', 'kd'):
+                                    gain_inputs[g] = ui.input(g, value='').classes('w-24')
+
+                                async def apply_gains():
+                                    for g, box in gain_inputs.items():
+                                        if str(box.value).strip():
+                                            await act(node.set_gain, view['ch'], g, box.value, cred['token'])
+                                ui.button('Apply gains', on_click=apply_gains)
+                            gains_label = ui.label('').classes('font-mono text-xs')
+                            with ui.row().classes('items-end'):
+                                exp_sel = ui.select(experiment_names, label='experiment',
+                                                    value=experiment_names[0] if experiment_names else None
+                                                    ).classes('w-40')
+                                ui.button('Start', on_click=lambda: act(node.start_experiment, exp_sel.value,
+                                                                        cred['token']))
+                                ui.button('Stop', on_click=lambda: act(node.stop_experiment, cred['token']))
+                            prog_label = ui.label('').classes('text-xs')
+                            with ui.row():
+                                ui.button('VENT ALL', on_click=lambda: vent()).props(
+                                    'color=red size=xl icon=warning').classes('font-bold')
+                                ui.button('Re-arm', on_click=lambda: act(node.rearm, cred['token'])).props(
+                                    'color=grey')
+                            result = ui.label('').classes('text-sm')
+                        events = ui.column().classes('gap-0 text-xs font-mono')
+            with ui.tab_panel(t_runs):
+                runs_panel = ui.column().classes('w-full')
+                run_view = ui.column().classes('w-full')
+
+        def vent():
+            msg = node.vent_all('page')     # at once, on the event loop: no worker-thread hop
+            result.set_text(msg)
+            result.classes(replace='text-red-600 font-bold')
+
+        def toggle_pause():
+            view['paused'] = not view['paused']
+            pause_btn.set_text('Resume' if view['paused'] else 'Pause')
+
+        last_q = {'R': None}
+
+        def refresh():
+            latched = node.latch.latched
+            banner.set_text('VENTED — latched until re-armed' if latched else
+                            (node.program.progress(time.monotonic()) if node.program else ''))
+            banner.classes(replace='text-lg font-bold ' + ('text-red-400' if latched else 'text-green-300'))
+            chan = node.channels[view['ch']]
+            buf = chan.buf.series
+            if not view['paused']:
+                now = chan.buf.latest_time()
+                if now is not None:
+                    for key, _title, _unit, series in CHARTS:
+                        ch_ = charts[key]
+                        for k, (name, col, scale, _lg) in enumerate(series):
+                            rows = buf[name].window(view['window'], now, MAX_POINTS)
+                            ch_.options['series'][k]['data'] = [
+                                [round(r[0] - now, 3), round(r[col] * scale, 4)] for r in rows]
+                        ch_.options['xAxis']['min'] = -view['window']
+                        ch_.update()
+                q = buf['quaternion'].last()
+                if q is not None:
+                    R = quat_to_R(*q[1:])
+                    if last_q['R'] != R:
+                        cap.rotate_R(R)
+                        last_q['R'] = R
+            parts = []
+            for name, label, scale, unit in (('rotation', 'φ', 180 / math.pi, '°'), ('reference', 'φ_d', 180 / math.pi, '°'),
+                                             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'), ('pressure', 'p', 1 / PSI, ' psi')):
+                last = buf[name].last()
+                parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
+            readout.set_text('  '.join(parts))
+            g = chan.gains
+            gains_label.set_text('controller: ' + ', '.join(f'{k}={v:g}' for k, v in g.items()) if g
+                                 else 'controller: no parameters yet')
+            prog_label.set_text(node.program.progress(time.monotonic()) if node.program else '')
+
+        def refresh_status():
+            status.clear()
+            with status:
+                ui.label('Status').classes('font-bold')
+                for c in node.channels.values():
+                    mode = c.mode()
+                    cls = 'text-red-600 font-bold' if mode == 'FAULT' else (
+                        'text-green-700' if mode == 'active' else 'text-orange-600')
+                    imu_age = time.monotonic() - c.last_rx.get('quaternion', -1e9)
+                    if mode == 'no controller' and imu_age > 2.0:
+                        continue
+                    ui.label(f'{c.ns}: controller {mode}; IMU ' + (
+                        'live' if imu_age < 1.0 else f'silent {imu_age:.0f} s' if imu_age < 1e6 else 'none')
+                    ).classes(cls if imu_age < 1.0 else 'text-red-600 font-bold')
+                rec_age = time.monotonic() - node.recorder_rx
+                if node.recorder_count is not None:
+                    ui.label(f'recorder: {node.recorder_count} messages, bag {node.bag_path or "?"}').classes(
+                        'text-green-700' if rec_age < 2.0 else 'text-red-600 font-bold')
+                else:
+                    ui.label('recorder: not running').classes('text-orange-600')
+                now = time.monotonic()
+                for name, (level, message, rx) in sorted(node.diagnostics.items()):
+                    stale = now - rx > 5.0
+                    ui.label(f'{name}: {message}' + (' (stale)' if stale else '')).classes(
+                        'text-red-600 font-bold' if stale else LEVEL_CLASS.get(level, ''))
+                ui.label('nodes: ' + ', '.join(node.nodes)).classes('text-xs opacity-70')
+            events.clear()
+            with events:
+                for line in node.events[-8:][::-1]:
+                    ui.label(line)
+
+        def show_runs():
+            runs_panel.clear()
+            with runs_panel:
+                ui.button('Refresh', on_click=show_runs)
+                rs = list_runs(node.runs_dir)
+                if not rs:
+                    ui.label(f'no runs under {node.runs_dir}')
+                for r in rs:
+                    with ui.card().classes('w-full'):
+                        with ui.row().classes('items-center'):
+                            ui.label(r.name).classes('font-bold')
+                            ui.label(r.figures()).classes('text-xs')
+                            if r.bag is not None:
+                                ui.button('Open', on_click=lambda r=r: open_run(r)).props('dense')
+                        if r.plot is not None:
+                            ui.image(f'/runs-files/{r.name}/plot.png').classes('w-96')
+
+        async def open_run(r):
+            run_view.clear()
+            try:
+                curves = await run.io_bound(run_curves, r)
+            except Exception as exc:  # noqa: BLE001 - unreadable bag: say so on the page
+                with run_view:
+                    ui.label(f'{r.name}: cannot read the bag: {exc}').classes('text-red-600')
+                return
+            with run_view:
+                ui.label(f'{r.name}: curves from the bag').classes('font-bold')
+                for keys, unit in ((('rotation_deg', 'reference_deg'), '°'),
+                                   (('pressure_cmd_kpa', 'pressure_kpa'), 'kPa'), (('extension_mm',), 'mm')):
+                    present = [k for k in keys if k in curves]
+                    if not present:
+                        continue
+                    ui.echart({'animation': False, 'legend': {}, 'tooltip': {'trigger': 'axis'},
+                               'xAxis': {'type': 'value', 'name': 't (s)'},
+                               'yAxis': {'type': 'value', 'scale': True, 'name': unit},
+                               'series': [{'type': 'line', 'name': k, 'showSymbol': False,
+                                           'data': [[round(t, 4), round(y, 4)] for t, y in zip(*curves[k])]}
+                                          for k in present]}).classes('w-full h-64')
+
+        tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
+        ui.timer(1.0 / node.fps, refresh)
+        ui.timer(1.0, refresh_status)
