@@ -49,7 +49,7 @@ from free_bringup.console.program import ExperimentProgram
 from free_bringup.console.safety import Refused, TokenGuard, VentLatch, parse_number
 from free_common import contract
 from free_common.cdr import CdrError, decode_fluid_pressure, decode_imu, encode_fluid_pressure
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC
+from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, diag_array, diag_status
 from free_common.hot_loop import HotLoop
 from free_common.node_main import NodeExit, run_node
 from free_common.params import declare
@@ -178,6 +178,9 @@ class ConsoleNode(Node):
         self.events: list[str] = []      # operator log shown on every page
         self._lock = threading.RLock()
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, DIAG_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self._rate_base = (time.monotonic(), {})
+        self.pages = 0                 # pages connected (page.py counts)
         self.create_subscription(UInt64, f'{self.recorder_name}/received', self._on_received, 10)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -213,6 +216,7 @@ class ConsoleNode(Node):
         self.recorder_rx = time.monotonic()
 
     def _slow_tick(self):
+        self._publish_diagnostics()
         self.nodes = sorted(f'{ns.rstrip("/")}/{n}' for n, ns in self.get_node_names_and_namespaces())
         if not self.bag_path and self.cli_rec.service_is_ready():
             fut = self.cli_rec.call_async(GetParameters.Request(names=['bag_path']))
@@ -221,6 +225,22 @@ class ConsoleNode(Node):
             if chan.cli_get.service_is_ready():
                 fut = chan.cli_get.call_async(GetParameters.Request(names=list(GAINS)))
                 fut.add_done_callback(lambda f, c=chan: self._on_gains(c, f))
+
+    def _publish_diagnostics(self):
+        """``/console`` status: samples/s taken per channel and series (the live view's
+        real rate), pages connected, latch, malformed samples."""
+        now = time.monotonic()
+        t0, base = self._rate_base
+        counts = {(c.ch, k): n for c in self.channels.values() for k, n in c.buf.counts.items()}
+        dt = max(now - t0, 1e-6)
+        vals = {'pages': self.pages, 'vent_latched': self.latch.latched, 'bad_samples': self.bad_samples}
+        for (ch, k), n in counts.items():
+            if n:
+                vals[f'free{ch}.{k}_hz'] = round((n - base.get((ch, k), 0)) / dt, 1)
+        self._rate_base = (now, counts)
+        level = 1 if self.latch.latched else 0
+        self.pub_diag.publish(diag_array(self, [diag_status(
+            '/console', level, 'vent-all latched' if level else 'ok', vals)]))
 
     def _on_bag_path(self, fut):
         try:
@@ -280,6 +300,7 @@ class ConsoleNode(Node):
     def vent_all(self, by: str = 'page') -> str:
         """Latch, 0 Pa on every channel now, disable every controller (no token needed:
         anyone may make the bench safe)."""
+        t_wall = time.time()
         first = self.latch.vent(by)
         for chan in self.channels.values():
             self._publish_zero(chan)
@@ -295,6 +316,7 @@ class ConsoleNode(Node):
         if first:
             self.log_event(msg)
             self.get_logger().warn(msg)
+            print(f'console: vent-all at {t_wall:.3f}', flush=True)
         return msg
 
     def rearm(self, token: str | None) -> str:
@@ -447,6 +469,11 @@ class ConsoleNode(Node):
         from free_bringup.console.page import register
         sock = self._open_socket()
         port = sock.getsockname()[1]
+        from free_bringup.console.vent_server import VentServer
+        try:
+            self.vent_server = VentServer(self.bind, self.vent_all).start()
+        except OSError as exc:
+            raise NodeExit(f'cannot open the vent listener on {self.bind}: {exc}', 2) from None
         app = FastAPI()
         register(self)
         ui.run_with(app, title='FREE bench console', show_welcome_message=False, reconnect_timeout=10.0,
@@ -474,6 +501,8 @@ class ConsoleNode(Node):
 
     def on_exit(self):
         self.loop.stop()
+        if getattr(self, 'vent_server', None) is not None:
+            self.vent_server.stop()
         if self.server is not None:
             self.server.should_exit = True
             self._server_thread.join(timeout=2.0)

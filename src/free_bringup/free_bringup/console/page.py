@@ -8,6 +8,7 @@ page only hands ECharts options and a scene-object rotation to NiceGUI.
 """
 from __future__ import annotations
 
+import html
 import math
 import time
 
@@ -26,7 +27,7 @@ CHARTS = (   # (key, title, y unit, [(series, column, scale, legend)])
     ('pid', 'controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
                                         ('terms', 4, 1e-3, 'FF')]),
 )
-MAX_POINTS = 300
+MAX_POINTS = 250
 
 
 def quat_to_R(w, x, y, z):
@@ -38,17 +39,24 @@ def quat_to_R(w, x, y, z):
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
 
 
-def _chart_options(title, unit, legends, window):
-    return {
-        'animation': False,
-        'title': {'text': title, 'left': 'center', 'textStyle': {'fontSize': 13}},
-        'legend': {'top': 18, 'data': legends},
-        'grid': {'left': 55, 'right': 15, 'top': 45, 'bottom': 28},
-        'xAxis': {'type': 'value', 'min': -window, 'max': 0, 'name': 's', 'nameGap': 4},
-        'yAxis': {'type': 'value', 'scale': True, 'name': unit},
-        'series': [{'type': 'line', 'name': lg, 'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}}
-                   for lg in legends],
-    }
+def _chart_options(window):
+    """One ECharts instance, four stacked grids (one update message per frame)."""
+    n = len(CHARTS)
+    h = 100.0 / n
+    opts = {'animation': False, 'title': [], 'legend': [], 'grid': [], 'xAxis': [], 'yAxis': [], 'series': []}
+    for i, (_key, title, unit, series) in enumerate(CHARTS):
+        top = i * h
+        opts['title'].append({'text': f'{title} ({unit})', 'top': f'{top:.1f}%', 'left': 55,
+                              'textStyle': {'fontSize': 12}})
+        opts['legend'].append({'top': f'{top:.1f}%', 'right': 10, 'data': [s[3] for s in series]})
+        opts['grid'].append({'left': 55, 'right': 15, 'top': f'{top + 4.5:.1f}%', 'height': f'{h - 9:.1f}%'})
+        opts['xAxis'].append({'type': 'value', 'gridIndex': i, 'min': -window, 'max': 0,
+                              'axisLabel': {'show': i == n - 1}})
+        opts['yAxis'].append({'type': 'value', 'gridIndex': i, 'scale': True})
+        for _name, _col, _scale, legend in series:
+            opts['series'].append({'type': 'line', 'name': legend, 'xAxisIndex': i, 'yAxisIndex': i,
+                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}})
+    return opts
 
 
 def register(node):
@@ -60,6 +68,8 @@ def register(node):
     @ui.page('/')
     def index(token: str = ''):
         view = {'ch': min(node.channels), 'window': 10.0, 'paused': False}
+        node.pages += 1
+        ui.context.client.on_disconnect(lambda: setattr(node, 'pages', node.pages - 1))
         cred = {'token': token}
 
         async def act(fn, *args):
@@ -98,18 +108,15 @@ def register(node):
                     readout = ui.label('').classes('font-mono')
                 with ui.row().classes('w-full no-wrap'):
                     with ui.column().classes('w-3/5'):
-                        charts = {}
-                        for key, title, unit, series in CHARTS:
-                            charts[key] = ui.echart(_chart_options(title, unit, [s[3] for s in series],
-                                                                   view['window'])).classes('w-full h-52')
-                            charts[key].props(f'data-chart={key}')
+                        chart = ui.echart(_chart_options(view['window'])).classes('w-full').style(
+                            'height: 760px').props('data-chart=live')
                     with ui.column().classes('w-2/5'):
                         scene = ui.scene(width=360, height=220, grid=(10, 10)).classes('border')
                         with scene:
                             scene.cylinder(0.3, 0.3, 1.2).rotate(math.pi / 2, 0, 0).move(0, 0, 0.6).material('#888')
                             cap = scene.box(0.9, 0.5, 0.2).move(0, 0, 1.3).material('#d97706')
                         scene.move_camera(x=2.2, y=-2.2, z=2.2, look_at_z=0.6)
-                        status = ui.column().classes('gap-0 text-sm')
+                        status = ui.html('').classes('text-sm')
                         with ui.card().classes('w-full'):
                             ui.label('Operate').classes('font-bold')
                             with ui.row().classes('items-end'):
@@ -141,12 +148,16 @@ def register(node):
                                 ui.button('Stop', on_click=lambda: act(node.stop_experiment, cred['token']))
                             prog_label = ui.label('').classes('text-xs')
                             with ui.row():
+                                vent_js = ('() => fetch(`${location.protocol}//${location.hostname}:'
+                                           f'{node.vent_server.port}/vent`, {{method: "POST", mode: "no-cors", '
+                                           'keepalive: true}).catch(() => {})')
                                 ui.button('VENT ALL', on_click=lambda: vent()).props(
-                                    'color=red size=xl icon=warning').classes('font-bold')
+                                    'color=red size=xl icon=warning').classes('font-bold').on(
+                                    'mousedown', js_handler=vent_js)
                                 ui.button('Re-arm', on_click=lambda: act(node.rearm, cred['token'])).props(
                                     'color=grey')
                             result = ui.label('').classes('text-sm')
-                        events = ui.column().classes('gap-0 text-xs font-mono')
+                        events = ui.html('').classes('text-xs font-mono')
             with ui.tab_panel(t_runs):
                 runs_panel = ui.column().classes('w-full')
                 run_view = ui.column().classes('w-full')
@@ -171,15 +182,17 @@ def register(node):
             buf = chan.buf.series
             if not view['paused']:
                 now = chan.buf.latest_time()
-                if now is not None:
-                    for key, _title, _unit, series in CHARTS:
-                        ch_ = charts[key]
-                        for k, (name, col, scale, _lg) in enumerate(series):
+                if now is not None and (now, view['ch'], view['window']) != last_q.get('drawn'):
+                    last_q['drawn'] = (now, view['ch'], view['window'])
+                    k = 0
+                    for i, (_key, _title, _unit, series) in enumerate(CHARTS):
+                        for name, col, scale, _lg in series:
                             rows = buf[name].window(view['window'], now, MAX_POINTS)
-                            ch_.options['series'][k]['data'] = [
+                            chart.options['series'][k]['data'] = [
                                 [round(r[0] - now, 3), round(r[col] * scale, 4)] for r in rows]
-                        ch_.options['xAxis']['min'] = -view['window']
-                        ch_.update()
+                            k += 1
+                        chart.options['xAxis'][i]['min'] = -view['window']
+                    chart.update()
                 q = buf['quaternion'].last()
                 if q is not None:
                     R = quat_to_R(*q[1:])
@@ -198,35 +211,32 @@ def register(node):
             prog_label.set_text(node.program.progress(time.monotonic()) if node.program else '')
 
         def refresh_status():
-            status.clear()
-            with status:
-                ui.label('Status').classes('font-bold')
-                for c in node.channels.values():
-                    mode = c.mode()
-                    cls = 'text-red-600 font-bold' if mode == 'FAULT' else (
-                        'text-green-700' if mode == 'active' else 'text-orange-600')
-                    imu_age = time.monotonic() - c.last_rx.get('quaternion', -1e9)
-                    if mode == 'no controller' and imu_age > 2.0:
-                        continue
-                    ui.label(f'{c.ns}: controller {mode}; IMU ' + (
-                        'live' if imu_age < 1.0 else f'silent {imu_age:.0f} s' if imu_age < 1e6 else 'none')
-                    ).classes(cls if imu_age < 1.0 else 'text-red-600 font-bold')
-                rec_age = time.monotonic() - node.recorder_rx
-                if node.recorder_count is not None:
-                    ui.label(f'recorder: {node.recorder_count} messages, bag {node.bag_path or "?"}').classes(
-                        'text-green-700' if rec_age < 2.0 else 'text-red-600 font-bold')
-                else:
-                    ui.label('recorder: not running').classes('text-orange-600')
-                now = time.monotonic()
-                for name, (level, message, rx) in sorted(node.diagnostics.items()):
-                    stale = now - rx > 5.0
-                    ui.label(f'{name}: {message}' + (' (stale)' if stale else '')).classes(
-                        'text-red-600 font-bold' if stale else LEVEL_CLASS.get(level, ''))
-                ui.label('nodes: ' + ', '.join(node.nodes)).classes('text-xs opacity-70')
-            events.clear()
-            with events:
-                for line in node.events[-8:][::-1]:
-                    ui.label(line)
+            lines = []
+
+            def line(text, cls=''):
+                lines.append(f'<div class="{cls}">{html.escape(text)}</div>')
+            now = time.monotonic()
+            for c in node.channels.values():
+                mode = c.mode()
+                imu_age = now - c.last_rx.get('quaternion', -1e9)
+                if mode == 'no controller' and imu_age > 2.0:
+                    continue
+                cls = 'text-red-600 font-bold' if mode == 'FAULT' or imu_age >= 1.0 else (
+                    'text-green-700' if mode == 'active' else 'text-orange-600')
+                line(f'{c.ns}: controller {mode}; IMU ' + (
+                    'live' if imu_age < 1.0 else f'silent {imu_age:.0f} s' if imu_age < 1e6 else 'none'), cls)
+            if node.recorder_count is not None:
+                line(f'recorder: {node.recorder_count} messages, bag {node.bag_path or "?"}',
+                     'text-green-700' if now - node.recorder_rx < 2.0 else 'text-red-600 font-bold')
+            else:
+                line('recorder: not running', 'text-orange-600')
+            for name, (level, message, rx) in sorted(node.diagnostics.items()):
+                stale = now - rx > 5.0
+                line(f'{name}: {message}' + (' (stale)' if stale else ''),
+                     'text-red-600 font-bold' if stale else LEVEL_CLASS.get(level, ''))
+            line('nodes: ' + ', '.join(node.nodes), 'text-xs opacity-70')
+            status.set_content('<div class="font-bold">Status</div>' + ''.join(lines))
+            events.set_content(''.join(f'<div>{html.escape(e)}</div>' for e in node.events[-8:][::-1]))
 
         def show_runs():
             runs_panel.clear()

@@ -1,0 +1,209 @@
+#!/usr/bin/env python3
+"""Console cost and keep-up: CPU the console adds to a 500 Hz graph, page update rate, 4 FREEs.
+
+    python bench/bench_console.py [--seconds S]        (inside the bench env: ./free bench console)
+
+Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + controller,
+no recorder, so the figures are the console's):
+  A  graph alone: CPU of the graph's processes;
+  B  graph + console + one headless Chromium tab on the page: CPU of the graph's processes
+     again, of the console process and of the browser; page update rate (WebSocket frames
+     per second the page received) and the console's sampled rates (its /diagnostics);
+  C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (500 Hz IMU), console on
+     all four channels with a tab open: per-channel sampled rates, update rate, console CPU.
+CPU is given in % of one core.  The machine is shared: the load average is printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
+
+
+def group_pids(pgid: int) -> list[int]:
+    out = []
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                with open(f'/proc/{d}/stat') as fh:
+                    f = fh.read().rsplit(')', 1)[1].split()
+                if int(f[2]) == pgid:
+                    out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def cpu_of(pids) -> float:
+    tot = 0.0
+    for p in pids:
+        try:
+            tot += cpu_seconds(p)
+        except OSError:
+            pass
+    return tot
+
+
+def measure(groups: dict, seconds: float) -> dict:
+    """% of one core per named process group over ``seconds``."""
+    pids = {k: group_pids(g) for k, g in groups.items()}
+    c0 = {k: cpu_of(v) for k, v in pids.items()}
+    t0 = time.monotonic()
+    time.sleep(seconds)
+    dt = time.monotonic() - t0
+    return {k: 100.0 * (cpu_of(pids[k]) - c0[k]) / dt for k in groups}
+
+
+def spawn(args, log):
+    return subprocess.Popen(args, stdout=open(log, 'w'), stderr=subprocess.STDOUT, start_new_session=True,
+                            env=dict(os.environ))
+
+
+def stop(proc):
+    import signal
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def wait_url(log: Path, timeout=90.0) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for ln in log.read_text(errors='replace').splitlines():
+            if ln.startswith('console: serving '):
+                return ln.split()[-1]
+        time.sleep(0.2)
+    raise RuntimeError('console did not start:\n' + log.read_text(errors='replace')[-2000:])
+
+
+class ConsoleDiag:
+    """Latest /console diagnostics values (the console's own sampled rates)."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.node import Node
+        rclpy.init()
+        self.node = Node('bench_console_probe')
+        self.values = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 10)
+        self._stop = False
+        self._t = threading.Thread(target=self._spin, daemon=True)
+        self._t.start()
+
+    def _on(self, arr):
+        for st in arr.status:
+            if st.name == '/console':
+                self.values = {kv.key: kv.value for kv in st.values}
+
+    def _spin(self):
+        import rclpy
+        while not self._stop:
+            rclpy.spin_once(self.node, timeout_sec=0.1)
+
+    def close(self):
+        import rclpy
+        self._stop = True
+        self._t.join(2)
+        self.node.destroy_node()
+        rclpy.shutdown()
+
+
+def page_rate(browser_ctx, url: str, seconds: float):
+    """Open the page, count WebSocket frames received per second (page updates)."""
+    page = browser_ctx.new_page(viewport={'width': 1400, 'height': 1000})
+    page.set_default_timeout(120000)
+    frames = []
+    page.on('websocket', lambda ws: ws.on('framereceived', lambda _f: frames.append(time.monotonic())))
+    page.goto(url, timeout=180000)
+    page.get_by_role('button', name='VENT ALL').wait_for()
+    time.sleep(3.0)
+    return page, frames
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--seconds', type=float, default=15.0)
+    a = ap.parse_args()
+    chromium = os.environ.get('FREE_CHROMIUM') or shutil.which('chromium') or shutil.which('chromium-browser')
+    if not chromium:
+        sys.exit('bench_console: needs chromium (apt-get install chromium)')
+    from playwright.sync_api import sync_playwright
+    tmp = Path(tempfile.mkdtemp(prefix='bench-console-'))
+    exe = ROOT / 'ros2_ws' / 'install' / 'free_sim' / 'lib' / 'free_sim' / 'simulator'
+    res = {'load_before': loadavg()}
+    with DomainEnv(), sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=['--no-sandbox', '--disable-gpu'])
+        graph = spawn([sys.executable, '-m', 'free_bringup.cli', 'launch', 'sim', '--no-record', '--set',
+                       'clock_mode=realtime', '--set', 'simulator.imu_rate=500', '--set',
+                       'controller.sensor_timeout=2.0', '--out', str(tmp / 'g')], tmp / 'graph.log')
+        procs = [graph]
+        diag = ConsoleDiag()
+        try:
+            time.sleep(8.0)
+            res['A_graph_cpu'] = measure({'graph': graph.pid}, a.seconds)['graph']
+            con = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels', '0'],
+                        tmp / 'console.log')
+            procs.append(con)
+            url = wait_url(tmp / 'console.log')
+            page, frames = page_rate(browser, url, a.seconds)
+            n0, t0 = len(frames), time.monotonic()
+            browser_pgid = os.getpgid(browser.process.pid) if hasattr(browser, 'process') else None
+            groups = {'graph': graph.pid, 'console': con.pid}
+            m = measure(groups, a.seconds)
+            res['B_fps'] = (len(frames) - n0) / (time.monotonic() - t0)
+            res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
+            res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
+            res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
+            del browser_pgid
+            page.close()
+            stop(con)
+            # C: four FREEs
+            for ch in (1, 2, 3):
+                procs.append(spawn([str(exe), '--ros-args', '-r', '__node:=simulator', '-r', f'__ns:=/free{ch}',
+                                    '-p', 'clock_mode:=realtime', '-p', 'imu_rate:=500.0'], tmp / f'sim{ch}.log'))
+            con4 = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels',
+                          '0', '1', '2', '3'], tmp / 'console4.log')
+            procs.append(con4)
+            url = wait_url(tmp / 'console4.log')
+            page, frames = page_rate(browser, url, a.seconds)
+            n0, t0 = len(frames), time.monotonic()
+            m = measure({'console': con4.pid}, a.seconds)
+            res['C_fps'] = (len(frames) - n0) / (time.monotonic() - t0)
+            res['C_console_cpu'] = m['console']
+            res['C_console_rates'] = {k: v for k, v in diag.values.items() if k.endswith(('quaternion_hz', 'pressure_hz'))}
+            page.close()
+        finally:
+            diag.close()
+            for p in reversed(procs):
+                stop(p)
+            browser.close()
+    res['load_after'] = loadavg()
+    print('console benchmark (CPU in % of one core; 500 Hz realtime sim graph)')
+    print(f"  A graph alone:                 {res['A_graph_cpu']:6.1f} %")
+    print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} %   console process {res['B_console_cpu']:5.1f} %"
+          f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
+    print(f"    page updates {res['B_fps']:.1f} frames/s (target ≥ 20); sampled: {res['B_console_rates']}")
+    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, page {res['C_fps']:.1f} frames/s")
+    print(f"    sampled per channel: {res['C_console_rates']}")
+    print(f"  load {res['load_before']} → {res['load_after']}")
+    print(json.dumps(res))
+
+
+if __name__ == '__main__':
+    main()

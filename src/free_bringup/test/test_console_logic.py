@@ -1,0 +1,126 @@
+"""Console logic without rclpy: rolling buffers, vent latch, token, page input, JointState CDR,
+experiment program, runs listing."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from free_bringup.console.buffers import ChannelBuffers, RollingSeries
+from free_bringup.console.jointstate import decode_joint_state
+from free_bringup.console.program import ExperimentProgram
+from free_bringup.console.runs import list_runs
+from free_bringup.console.safety import Refused, TokenGuard, VentLatch, is_loopback, parse_number
+from free_bringup.schedule import Experiment, step_sequence
+from free_common.cdr import CdrError, JointStateEncoder
+
+
+def test_rolling_series_wraps_and_windows():
+    s = RollingSeries(('a',), capacity=100)
+    for k in range(250):
+        s.append(k * 0.02, float(k))
+    assert len(s) == 100
+    rows = s.rows()
+    assert rows[0, 1] == 150 and rows[-1, 1] == 249 and np.all(np.diff(rows[:, 0]) > 0)
+    w = s.window(1.0)                      # last second: t >= 4.98 - 1.0
+    assert w[0, 0] == pytest.approx(3.98) and w[-1, 1] == 249
+    thin = s.window(10.0, max_points=10)
+    assert len(thin) <= 10 and thin[-1, 1] == 249      # newest always kept
+    with pytest.raises(ValueError):
+        s.append(0.0, 1.0, 2.0)
+
+
+def test_channel_buffers_latest_time():
+    b = ChannelBuffers(0)
+    assert b.latest_time() is None
+    b.add('pressure', 1.0, 5.0)
+    b.add('rotation', 2.0, 0.1)
+    assert b.latest_time() == 2.0 and b.counts['pressure'] == 1
+
+
+def test_vent_latch_refuses_until_rearmed():
+    t = [0.0]
+    latch = VentLatch(clock=lambda: t[0])
+    latch.check_may_pressurise('set-point')
+    assert latch.vent('tab1') and not latch.vent('tab2')     # idempotent, first one counts
+    with pytest.raises(Refused, match='latched'):
+        latch.check_may_pressurise('set-point')
+    assert latch.rearm() and not latch.latched
+    latch.check_may_pressurise('set-point')
+
+
+def test_token_guard():
+    assert is_loopback('127.0.0.1') and is_loopback('::1') and is_loopback('localhost')
+    assert not is_loopback('0.0.0.0') and not is_loopback('192.168.1.5') and not is_loopback('')
+    local = TokenGuard('127.0.0.1')
+    assert not local.required
+    local.check(None)
+    g = TokenGuard('0.0.0.0')
+    assert g.required and len(g.token) >= 16
+    with pytest.raises(Refused, match='token'):
+        g.check('')
+    with pytest.raises(Refused, match='wrong token'):
+        g.check(g.token + 'x')
+    g.check(g.token)
+    assert TokenGuard('0.0.0.0', 'abc').token == 'abc'
+
+
+@pytest.mark.parametrize('text, why', [('abc', 'not a number'), ('nan', 'finite'), ('inf', 'finite'),
+                                       ('', 'not a number'), (None, 'required'), (True, 'required')])
+def test_parse_number_refuses_bad_input(text, why):
+    with pytest.raises(Refused, match=why):
+        parse_number(text, 'kp')
+
+
+def test_parse_number_limits():
+    assert parse_number(' 12.5 ', 'x') == 12.5 and parse_number(3, 'x') == 3.0
+    with pytest.raises(Refused, match='above'):
+        parse_number('70000', 'p_max', hi=68947.6)
+
+
+def test_decode_joint_state_matches_encoder():
+    enc = JointStateEncoder(b'frame', ['error', 'error_rate', 'p_term'])
+    raw = enc.encode(12, 500_000_000, (1.0, -2.5, 3.25), (0.5, 0.25, 0.125))
+    t, pos, vel = decode_joint_state(raw)
+    assert t == pytest.approx(12.5) and pos == (1.0, -2.5, 3.25) and vel == (0.5, 0.25, 0.125)
+    with pytest.raises(CdrError):
+        decode_joint_state(raw[:30])
+    with pytest.raises(CdrError):
+        decode_joint_state(b'\x00\x00')
+
+
+def test_decode_joint_state_from_rclpy_serialisation():
+    rclpy_ser = pytest.importorskip('rclpy.serialization')
+    from sensor_msgs.msg import JointState
+    m = JointState(name=['extension', 'rotation'], position=[0.01, 0.7], velocity=[0.0, -1.0])
+    m.header.stamp.sec, m.header.stamp.nanosec = 3, 250_000_000
+    t, pos, vel = decode_joint_state(rclpy_ser.serialize_message(m))
+    assert t == 3.25 and pos == (0.01, 0.7) and vel == (0.0, -1.0)
+
+
+def test_experiment_program_sends_commands_on_time_and_stops():
+    exp = Experiment(name='e', description='', kind='steps', params_set='x',
+                     commands=step_sequence([0.5, 1.0, 0.2], 2.0), duration=6.0)
+    prog = ExperimentProgram.start(exp, now=100.0, lead=0.0)
+    assert len(prog.due(100.0)) == 1 and prog.due(100.5) == []
+    assert len(prog.due(102.0)) == 1
+    prog.stop()
+    assert prog.due(110.0) == [] and prog.finished(101.0) and 'stopped after 2/3' in prog.progress(110.0)
+    sweep = Experiment(name='s', description='', kind='sweep', params_set='x')
+    with pytest.raises(Refused, match='open-loop'):
+        ExperimentProgram.start(sweep, 0.0)
+
+
+def test_list_runs(tmp_path):
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'a' / 'metrics.json').write_text(json.dumps({'experiment': 'fig6_16', 'steps': [
+        {'rise_time_s': 0.41, 'overshoot_pct': 3.0, 'settling_time_s': 1.2, 'steady_state_error_rad': math.radians(0.2)}]}))
+    (tmp_path / 'b').mkdir()
+    (tmp_path / 'b' / 'metrics.json').write_text('{broken')
+    (tmp_path / 'empty').mkdir()
+    runs = {r.name: r for r in list_runs(tmp_path)}
+    assert set(runs) == {'a', 'b'}
+    fig = runs['a'].figures()
+    assert 'fig6_16' in fig and 'rise_time=0.41 s' in fig and 'steady_state_error=0.2°' in fig
+    assert 'unreadable' in runs['b'].figures()
+    assert list_runs(tmp_path / 'missing') == []

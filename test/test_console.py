@@ -1,0 +1,257 @@
+"""Bench console system tests: the page in real headless Chromium (Debian's chromium via
+Playwright's ``executable_path``) against a live realtime sim graph over real DDS.
+
+The test's own rclpy probe checks on the topics what the page did.  A screenshot of the
+running console is saved (``console.png`` in the test's tmp dir; also to
+``$FREE_CONSOLE_SCREENSHOT`` when set, which is how docs/console.png was made).
+"""
+import math
+import os
+import shutil
+import signal
+import sys
+import time
+
+import pytest
+from rcl_interfaces.srv import GetParameters
+from sensor_msgs.msg import FluidPressure, JointState
+
+sys.path.insert(0, os.path.dirname(__file__))
+from console_helpers import Probe, Proc, ensure_chromium, wait_until  # noqa: E402
+
+pytestmark = pytest.mark.system
+PSI = 6894.757293168
+WAIT = 40.0          # generous: a loaded 2-core machine; conditions end waits early
+
+
+@pytest.fixture(scope='session')
+def chromium():
+    return ensure_chromium()
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    p = Probe(rclpy_context)
+    yield p
+    p.close()
+
+
+@pytest.fixture
+def browser(chromium):
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=chromium, args=['--no-sandbox', '--disable-gpu'])
+        orig = b.new_page
+
+        def new_page(**kw):
+            pg = orig(**kw)
+            pg.set_default_timeout(WAIT * 1000)            # a loaded shared machine
+            pg.set_default_navigation_timeout(3 * WAIT * 1000)
+            return pg
+        b.new_page = new_page
+        yield b
+        b.close()
+
+
+def _start_console(tmp_path, *extra):
+    con = Proc(['console', '--port', '0', '--channels', '0', '1', '--runs', str(tmp_path / 'runs'), *extra],
+               tmp_path / 'console.log')
+    url = con.wait_line('console: serving ', WAIT).split()[-1]
+    return con, url
+
+
+def _rotation_deg(states):
+    return math.degrees(states[-1][1].position[1]) if states else None
+
+
+def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
+    (tmp_path / 'runs').mkdir()
+    graph = Proc(['launch', 'sim', '--set', 'clock_mode=realtime', '--set', 'controller.sensor_timeout=2.0',
+                  '--out', str(tmp_path / 'runs' / 'live')], tmp_path / 'graph.log')
+    con = None
+    try:
+        states = probe.collect(JointState, '/free0/sim/state')
+        cmds = probe.collect(FluidPressure, '/free0/pressure_cmd')
+        cmds1 = probe.collect(FluidPressure, '/free1/pressure_cmd')
+        meas = probe.collect(FluidPressure, '/free0/pressure')
+        wait_until(lambda: len(states) > 50, WAIT, 'the sim graph streaming')
+        con, url = _start_console(tmp_path)
+        page = browser.new_page(viewport={'width': 1400, 'height': 1100})
+        page.goto(url)
+        page.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
+
+        # the plot updates: the rotation chart's pixels change while the FREE moves
+        page.get_by_label('set-point (°)').fill('40')
+        page.get_by_role('button', name='Send set-point').click()
+        chart = page.locator('[data-chart=live]')
+        wait_until(lambda: 'set-point 40' in page.inner_text('body'), WAIT, 'the set-point acknowledged')
+        shot1 = chart.screenshot()
+        wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
+        # a set-point typed into the page moves the simulated FREE (checked on the topic)
+        wait_until(lambda: abs(_rotation_deg(states) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
+        assert 'φ=' in page.inner_text('body')
+
+        # a gain change appears as the controller's parameter
+        page.get_by_label('kp').fill('12000')
+        page.get_by_role('button', name='Apply gains').click()
+        wait_until(lambda: probe.param('/free0/controller', 'kp') == 12000.0, WAIT, 'kp = 12000 on the node')
+        # a refused gain shows the node's reason; text and NaN are refused by the console
+        page.get_by_label('kp').fill('-5')
+        page.get_by_role('button', name='Apply gains').click()
+        wait_until(lambda: 'controller refused kp=-5' in page.inner_text('body'), WAIT, 'the refusal')
+        body = page.inner_text('body')
+        assert 'range' in body.split('controller refused kp=-5')[1][:200].lower(), body   # rclpy's reason
+        assert probe.param('/free0/controller', 'kp') == 12000.0
+        for bad, why in (('abc', 'is not a number'), ('nan', 'not a finite number')):
+            page.get_by_label('kp').fill(bad)
+            page.get_by_role('button', name='Apply gains').click()
+            wait_until(lambda w=why: w in page.inner_text('body'), WAIT, f'refusal of {bad!r}')
+        page.get_by_label('kp').fill('')
+        assert con.proc.poll() is None
+
+        # a second tab sees the same state
+        page2 = browser.new_page(viewport={'width': 1400, 'height': 1100})
+        page2.goto(url)
+        page2.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
+        assert 'set-point 40' in page2.inner_text('body')
+
+        page.screenshot(path=str(tmp_path / 'console.png'), full_page=True)
+        if os.environ.get('FREE_CONSOLE_SCREENSHOT'):
+            shutil.copy(tmp_path / 'console.png', os.environ['FREE_CONSOLE_SCREENSHOT'])
+
+        # vent-all: 0 Pa on every pressure_cmd within 100 ms, measured pressure follows, latched
+        assert max(m.fluid_pressure for _, m in cmds[-50:]) > 0.5 * PSI   # it was pressurised
+        page.evaluate('''() => document.addEventListener('click', e => {
+            const b = e.target.closest('button');
+            if (b && b.innerText.includes('VENT ALL')) window.__ventClick = Date.now() / 1000; }, true)''')
+        page.get_by_role('button', name='VENT ALL').click()
+        t_click = page.evaluate('() => window.__ventClick')    # the browser's click event (same host clock)
+        wait_until(lambda: 'VENTED' in page2.inner_text('body'), WAIT, 'the second tab showing the latch')
+        time.sleep(3.0)
+        t_server = float(con.wait_line('console: vent-all at ', WAIT).split()[-1])
+        # publish times (header stamps, wall clock in a realtime graph), not arrival here
+        stamps = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.fluid_pressure) for _, m in cmds]
+        nonzero = [t for t, p in stamps if t > t_click - 0.5 and p != 0.0]
+        last_nonzero = max(nonzero) - t_click if nonzero else 0.0
+        print(f'vent-all: click→server {(t_server - t_click) * 1e3:.0f} ms; last non-zero pressure_cmd '
+              f'published {last_nonzero * 1e3:.0f} ms after the click')
+        assert last_nonzero <= 0.100, f'non-zero pressure_cmd {last_nonzero * 1e3:.0f} ms after the click'
+        assert any(t > t_click and m.fluid_pressure == 0.0 for t, m in cmds1), 'no 0 Pa on /free1'
+        assert meas[-1][1].fluid_pressure < 0.05 * PSI, 'measured pressure did not follow'
+        # latched: the page refuses set-points, the controller stays disabled, nothing non-zero
+        page.get_by_label('set-point (°)').fill('60')
+        page.get_by_role('button', name='Send set-point').click()
+        wait_until(lambda: 'vent-all is latched' in page.inner_text('body'), WAIT, 'latched refusal')
+        n0 = len(cmds)
+        time.sleep(2.0)
+        assert len(cmds) - n0 > 100 and all(m.fluid_pressure == 0.0 for _, m in cmds[n0:])
+        assert abs(_rotation_deg(states)) < 5.0, 'the vented FREE did not return to rest'
+        assert 'VENTED' in page.inner_text('body')
+
+        # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
+        page.get_by_role('button', name='Re-arm').click()
+        wait_until(lambda: 're-armed' in page.inner_text('body'), WAIT, 're-arm')
+        page.get_by_label('set-point (°)').fill('20')
+        page.get_by_role('button', name='Send set-point').click()
+        wait_until(lambda: abs(_rotation_deg(states) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
+        assert 'Traceback' not in con.output(), con.output()
+    finally:
+        if con is not None:
+            con.stop()
+        graph.stop()
+
+
+def test_runs_tab_lists_metrics_and_opens_curves(ros_domain, tmp_path, browser):
+    """A recorded run (bag, metrics.json, plot.png) is listed with its figures; opening it draws its curves."""
+    from free_bringup.experiments import build_config, run_experiment  # noqa: F401 (graph run)
+    runs = tmp_path / 'runs'
+    exp = Proc(['experiment', 'fig6.16', '--out', str(runs / 'fig6_16-test'), '--set', 'simulator.duration=2.0'],
+               tmp_path / 'exp.log')
+    exp.proc.wait(240)
+    assert exp.proc.returncode == 0, exp.output()
+    assert (runs / 'fig6_16-test' / 'metrics.json').exists()
+    con, url = _start_console(tmp_path)
+    try:
+        page = browser.new_page(viewport={'width': 1400, 'height': 1000})
+        page.goto(url)
+        page.get_by_role('tab', name='Runs').click()
+        page.get_by_text('fig6_16-test').wait_for(timeout=WAIT * 1000)
+        assert 'step 1' in page.inner_text('body')
+        page.get_by_role('button', name='Open').click()
+        page.get_by_text('curves from the bag').wait_for(timeout=WAIT * 1000)
+        assert page.locator('[_echarts_instance_]').count() >= 3 or page.locator('canvas').count() >= 3
+    finally:
+        con.stop()
+
+
+def test_operate_needs_token_beyond_localhost(ros_domain, tmp_path, probe, browser):
+    (tmp_path / 'runs').mkdir()
+    sp = probe.collect(__import__('std_msgs.msg', fromlist=['Float64']).Float64, '/free0/rotation_setpoint')
+    con = Proc(['console', '--bind', '0.0.0.0', '--port', '0', '--channels', '0', '--runs', str(tmp_path / 'runs')],
+               tmp_path / 'console.log')
+    try:
+        port = con.wait_line('console: serving ', WAIT).rsplit(':', 1)[1].strip('/')
+        token = con.wait_line('console: operate token: ', WAIT).split()[3]
+        url = f'http://127.0.0.1:{port}/'
+        page = browser.new_page()
+        page.goto(url)
+        page.get_by_label('set-point (°)').fill('10')
+        page.get_by_role('button', name='Send set-point').click()
+        wait_until(lambda: 'set-point refused' in page.inner_text('body'), WAIT, 'refusal without token')
+        page.goto(url + '?token=wrong')
+        page.get_by_role('button', name='Send set-point').click()
+        wait_until(lambda: 'wrong token' in page.inner_text('body'), WAIT, 'refusal with a wrong token')
+        time.sleep(0.5)
+        assert not sp
+        page.goto(url + f'?token={token}')
+        page.get_by_role('button', name='Send set-point').click()
+        wait_until(lambda: sp, WAIT, 'the set-point with the token')
+        assert sp[-1][1].data == pytest.approx(math.radians(30.0))
+    finally:
+        con.stop()
+
+
+def test_console_sigkill_leaves_driver_watchdog_unchanged(ros_domain, tmp_path, probe):
+    """SIGKILL of the console (vent latched, streaming 0 Pa) changes nothing in the driver's
+    safety: it keeps following its commander, and its watchdog still vents when commands stop."""
+    import yaml
+
+    from free_common import contract
+    root = os.environ.get('FREE_ROOT', os.path.dirname(os.path.dirname(__file__)))
+    exe = os.path.join(root, 'ros2_ws', 'install', 'free_drivers', 'lib', 'free_drivers', 'regulator_driver')
+    params = tmp_path / 'reg.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'backend': 'simulated', 'autostart': True, 'channels': [0], 'sim_profile': 'ideal',
+        'command_timeout': 0.25}}}))
+    import subprocess
+    reg = subprocess.Popen([exe, '--ros-args', '--params-file', str(params), '-r', '__node:=regulator'],
+                           stdout=open(tmp_path / 'reg.log', 'w'), stderr=subprocess.STDOUT, start_new_session=True)
+    (tmp_path / 'runs').mkdir()
+    con, _url = _start_console(tmp_path)
+    try:
+        pressure = probe.collect(FluidPressure, '/free0/pressure')
+        pub = probe.node.create_publisher(FluidPressure, '/free0/pressure_cmd', contract.BENCH_QOS)
+        level = {'p': 3.0 * PSI}
+        probe.node.create_timer(0.02, lambda: level['p'] is not None and pub.publish(
+            FluidPressure(fluid_pressure=level['p'])))
+        wait_until(lambda: pressure and abs(pressure[-1][1].fluid_pressure - 3 * PSI) < 0.05 * PSI, WAIT,
+                   'the driver following the commander')
+        con.proc.send_signal(signal.SIGKILL)      # the console's own process, by its id
+        con.proc.wait(WAIT)
+        time.sleep(1.0)
+        assert reg.poll() is None, 'driver died with the console'
+        assert abs(pressure[-1][1].fluid_pressure - 3 * PSI) < 0.05 * PSI, 'driver changed after the kill'
+        level['p'] = None                          # commander stops: the watchdog must vent
+        t_stop = time.time()
+        wait_until(lambda: pressure[-1][1].fluid_pressure < 50.0, WAIT, 'watchdog venting')
+        vented = next(t for t, m in pressure if t > t_stop and m.fluid_pressure < 50.0)
+        assert vented - t_stop < 0.25 + 1.5, f'watchdog vented {vented - t_stop:.2f} s after the last command'
+        resp = probe.call(GetParameters, '/regulator/get_parameters', GetParameters.Request(names=['command_timeout']))
+        assert resp.values[0].double_value == 0.25
+    finally:
+        con.stop()
+        reg.send_signal(signal.SIGINT)
+        try:
+            reg.wait(15)
+        except subprocess.TimeoutExpired:
+            reg.kill()
