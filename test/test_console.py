@@ -74,6 +74,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         cmds = probe.collect(FluidPressure, '/free0/pressure_cmd')
         cmds1 = probe.collect(FluidPressure, '/free1/pressure_cmd')
         meas = probe.collect(FluidPressure, '/free0/pressure')
+        rot = probe.collect(JointState, '/free0/rotation')      # what the controller measures
         wait_until(lambda: len(states) > 50, WAIT, 'the sim graph streaming')
         con, url = _start_console(tmp_path)
         page = browser.new_page(viewport={'width': 1400, 'height': 1100})
@@ -88,7 +89,9 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         shot1 = chart.screenshot()
         wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
         # a set-point typed into the page moves the simulated FREE (checked on the topic)
-        wait_until(lambda: abs(_rotation_deg(states) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
+        rest = _rotation_deg(states)
+        wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
+        assert _rotation_deg(states) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
         assert 'φ=' in page.inner_text('body')
 
         # a gain change appears as the controller's parameter
@@ -145,7 +148,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         n0 = len(cmds)
         time.sleep(2.0)
         assert len(cmds) - n0 > 100 and all(m.fluid_pressure == 0.0 for _, m in cmds[n0:])
-        assert abs(_rotation_deg(states)) < 5.0, 'the vented FREE did not return to rest'
+        assert abs(_rotation_deg(states) - rest) < 5.0, 'the vented FREE did not return to rest'
         assert 'VENTED' in page.inner_text('body')
 
         # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
@@ -153,8 +156,16 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         wait_until(lambda: 're-armed' in page.inner_text('body'), WAIT, 're-arm')
         page.get_by_label('set-point (°)').fill('20')
         page.get_by_role('button', name='Send set-point').click()
-        wait_until(lambda: abs(_rotation_deg(states) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
+        wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
+        assert _rotation_deg(states) - rest > 12.0
         assert 'Traceback' not in con.output(), con.output()
+    except AssertionError as exc:
+        logs = ''
+        for f in sorted((tmp_path / 'runs' / 'live' / 'logs').glob('*.log')):
+            logs += f'--- {f.name}\n' + ''.join(f.read_text(errors='replace').splitlines(True)[-8:])
+        body = page.inner_text('body')[:1500] if 'page' in locals() else ''
+        raise AssertionError(f'{exc}\n--- page:\n{body}\n{logs}\n--- console:\n'
+                             + (con.output()[-1500:] if con else '')) from None
     finally:
         if con is not None:
             con.stop()
