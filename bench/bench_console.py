@@ -186,7 +186,8 @@ def main():
             m = measure({'console': con4.pid}, a.seconds)
             res['C_fps'] = (len(frames) - n0) / (time.monotonic() - t0)
             res['C_console_cpu'] = m['console']
-            res['C_console_rates'] = {k: v for k, v in diag.values.items() if k.endswith(('quaternion_hz', 'pressure_hz'))}
+            res['C_console_rates'] = {k: v for k, v in diag.values.items()
+                                      if k.endswith(('quaternion_hz', 'pressure_hz'))}
             page.close()
         finally:
             diag.close()
@@ -196,10 +197,12 @@ def main():
     res['load_after'] = loadavg()
     print('console benchmark (CPU in % of one core; 500 Hz realtime sim graph)')
     print(f"  A graph alone:                 {res['A_graph_cpu']:6.1f} %")
-    print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} %   console process {res['B_console_cpu']:5.1f} %"
+    print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} %   "
+          f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
     print(f"    page updates {res['B_fps']:.1f} frames/s (target ≥ 20); sampled: {res['B_console_rates']}")
-    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, page {res['C_fps']:.1f} frames/s")
+    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
+          f"page {res['C_fps']:.1f} frames/s")
     print(f"    sampled per channel: {res['C_console_rates']}")
     print(f"  load {res['load_before']} → {res['load_after']}")
     print(json.dumps(res))

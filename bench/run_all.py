@@ -38,6 +38,8 @@ BENCHES = {
                  'recorder throughput (target >= 10 000 msg/s, zero loss)'),
     'bag_read': ('bench_bag_read.py', ['--minutes', '10', '--storage', 'both'], ['--minutes', '1'],
                  'bag extraction speed (one hour of 500 Hz control in seconds)'),
+    'console': ('bench_console.py', ['--seconds', '15'], ['--seconds', '5'],
+                'bench console: CPU added to a 500 Hz graph (target <= 5 %), page rate (>= 20/s), 4 FREEs'),
 }
 MARK_BEGIN = '<!-- run_all:begin -->'
 MARK_END = '<!-- run_all:end -->'

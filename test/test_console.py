@@ -81,6 +81,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         page.goto(url)
         page.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
 
+        rest = _rotation_deg(states)
         # the plot updates: the rotation chart's pixels change while the FREE moves
         page.get_by_label('set-point (°)').fill('40')
         page.get_by_role('button', name='Send set-point').click()
@@ -89,7 +90,6 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         shot1 = chart.screenshot()
         wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
         # a set-point typed into the page moves the simulated FREE (checked on the topic)
-        rest = _rotation_deg(states)
         wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
         assert _rotation_deg(states) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
         assert 'φ=' in page.inner_text('body')
@@ -116,7 +116,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         page2 = browser.new_page(viewport={'width': 1400, 'height': 1100})
         page2.goto(url)
         page2.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
-        assert 'set-point 40' in page2.inner_text('body')
+        wait_until(lambda: 'set-point 40' in page2.inner_text('body'), WAIT, 'the log in the second tab')
 
         page.screenshot(path=str(tmp_path / 'console.png'), full_page=True)
         if os.environ.get('FREE_CONSOLE_SCREENSHOT'):
@@ -174,10 +174,8 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
 
 def test_runs_tab_lists_metrics_and_opens_curves(ros_domain, tmp_path, browser):
     """A recorded run (bag, metrics.json, plot.png) is listed with its figures; opening it draws its curves."""
-    from free_bringup.experiments import build_config, run_experiment  # noqa: F401 (graph run)
     runs = tmp_path / 'runs'
-    exp = Proc(['experiment', 'fig6.16', '--out', str(runs / 'fig6_16-test'), '--set', 'simulator.duration=2.0'],
-               tmp_path / 'exp.log')
+    exp = Proc(['experiment', 'fig6.16', '--out', str(runs / 'fig6_16-test')], tmp_path / 'exp.log')
     exp.proc.wait(240)
     assert exp.proc.returncode == 0, exp.output()
     assert (runs / 'fig6_16-test' / 'metrics.json').exists()

@@ -18,7 +18,7 @@ COMMANDS = {
     'recover': ('free_bringup.bagtools:recover_main', 'make a bag from a killed recorder readable again'),
     'play': ('free_bringup.player:main', 'play a bag into a live graph'),
     'identify': ('free_bringup.identify:main', 'identify stiffness / damping / regulator parameters from bags'),
-    'console': ('free_bringup.console.node:cli_main', 'live bench console page (http://127.0.0.1:8080) beside the running graph'),
+    'console': ('free_bringup.console.node:cli_main', 'live bench console page (127.0.0.1:8080) beside a graph'),
     'tune': ('free_bringup.tune:main', 'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }
 

@@ -200,8 +200,10 @@ def register(node):
                         cap.rotate_R(R)
                         last_q['R'] = R
             parts = []
-            for name, label, scale, unit in (('rotation', 'φ', 180 / math.pi, '°'), ('reference', 'φ_d', 180 / math.pi, '°'),
-                                             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'), ('pressure', 'p', 1 / PSI, ' psi')):
+            deg = 180 / math.pi
+            for name, label, scale, unit in (('rotation', 'φ', deg, '°'), ('reference', 'φ_d', deg, '°'),
+                                             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
+                                             ('pressure', 'p', 1 / PSI, ' psi')):
                 last = buf[name].last()
                 parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
             readout.set_text('  '.join(parts))
@@ -280,3 +282,4 @@ def register(node):
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
         ui.timer(1.0 / node.fps, refresh)
         ui.timer(1.0, refresh_status)
+        refresh_status()

@@ -56,7 +56,8 @@ class ExperimentProgram:
         el = max(0.0, now - self.t0)
         if self.finished(now):
             return f'{self.name}: finished ({self.experiment.duration:g} s)'
-        return f'{self.name}: {el:.1f} / {self.experiment.duration:g} s, {self.sent}/{len(self.experiment.commands)} commands'
+        n = len(self.experiment.commands)
+        return f'{self.name}: {el:.1f} / {self.experiment.duration:g} s, {self.sent}/{n} commands'
 
     def stop(self) -> None:
         self.stopped = True

@@ -26,6 +26,8 @@ class RunInfo:
         m = self.metrics
         if not m:
             return 'no metrics.json'
+        if 'error' in m:
+            return str(m['error'])
         parts = [str(m.get('experiment', m.get('name', '')))]
         steps = m.get('steps') or []
         for k, st in enumerate(steps[:4]):
@@ -80,7 +82,7 @@ def run_curves(run: RunInfo, max_points: int = 2000) -> dict:
     'extension_mm': ...} from the run's bag (bagio fast reader); missing topics are skipped."""
     if run.bag is None:
         raise FileNotFoundError(f'{run.name}: no bag/')
-    from free_bringup.bagio import read_bag   # numpy/rosbags: only when a run is opened
+    from free_bringup.bagio import read_bag  # numpy/rosbags: only when a run is opened
     data = read_bag(run.bag, verify=False)
     curves = {}
 
