@@ -32,17 +32,22 @@ sys.path.insert(0, str(HERE))
 from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
 
 
-def group_pids(pgid: int) -> list[int]:
-    out = []
+def group_pids(root: int) -> list[int]:
+    """``root`` and all its descendants (the launcher starts each node in a session of its own)."""
+    parent = {}
     for d in os.listdir('/proc'):
         if d.isdigit():
             try:
                 with open(f'/proc/{d}/stat') as fh:
                     f = fh.read().rsplit(')', 1)[1].split()
-                if int(f[2]) == pgid:
-                    out.append(int(d))
+                parent[int(d)] = int(f[1])
             except (OSError, IndexError, ValueError):
                 pass
+    out, todo = [], [root]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += [c for c, pp in parent.items() if pp == p]
     return out
 
 
@@ -128,12 +133,24 @@ def page_rate(browser_ctx, url: str, seconds: float):
     """Open the page, count WebSocket frames received per second (page updates)."""
     page = browser_ctx.new_page(viewport={'width': 1400, 'height': 1000})
     page.set_default_timeout(120000)
-    frames = []
-    page.on('websocket', lambda ws: ws.on('framereceived', lambda _f: frames.append(time.monotonic())))
     page.goto(url, timeout=180000)
     page.get_by_role('button', name='VENT ALL').wait_for()
     time.sleep(3.0)
-    return page, frames
+    # page updates = changes of the live readout's text, counted in the browser
+    page.evaluate("""() => { window.__updates = 0;
+        const el = [...document.querySelectorAll('div,span')].find(e => e.children.length === 0
+                                                                    && e.textContent.startsWith('φ='));
+        new MutationObserver(() => window.__updates++).observe(el, {characterData: true, childList: true,
+                                                                    subtree: true}); }""")
+    return page, _Updates(page)
+
+
+class _Updates:
+    def __init__(self, page):
+        self.page = page
+
+    def __len__(self):
+        return int(self.page.evaluate('() => window.__updates'))
 
 
 def main():
@@ -150,7 +167,7 @@ def main():
     with DomainEnv(), sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=chromium, args=['--no-sandbox', '--disable-gpu'])
         graph = spawn([sys.executable, '-m', 'free_bringup.cli', 'launch', 'sim', '--no-record', '--set',
-                       'clock_mode=realtime', '--set', 'simulator.imu_rate=500', '--set',
+                       'clock_mode=realtime', '--set', 'simulator.imu_rate=500.0', '--set',
                        'controller.sensor_timeout=2.0', '--out', str(tmp / 'g')], tmp / 'graph.log')
         procs = [graph]
         diag = ConsoleDiag()
@@ -161,6 +178,8 @@ def main():
                         tmp / 'console.log')
             procs.append(con)
             url = wait_url(tmp / 'console.log')
+            time.sleep(3.0)
+            res['B0_console_cpu_no_page'] = measure({'console': con.pid}, a.seconds / 2)['console']
             page, frames = page_rate(browser, url, a.seconds)
             n0, t0 = len(frames), time.monotonic()
             browser_pgid = os.getpgid(browser.process.pid) if hasattr(browser, 'process') else None
@@ -200,6 +219,7 @@ def main():
     print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} %   "
           f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
+    print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
     print(f"    page updates {res['B_fps']:.1f} frames/s (target ≥ 20); sampled: {res['B_console_rates']}")
     print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
           f"page {res['C_fps']:.1f} frames/s")

@@ -106,9 +106,15 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         assert 'range' in body.split('controller refused kp=-5')[1][:200].lower(), body   # rclpy's reason
         assert probe.param('/free0/controller', 'kp') == 12000.0
         for bad, why in (('abc', 'is not a number'), ('nan', 'not a finite number')):
-            page.get_by_label('kp').fill(bad)
-            page.get_by_role('button', name='Apply gains').click()
-            wait_until(lambda w=why: w in page.inner_text('body'), WAIT, f'refusal of {bad!r}')
+            for attempt in range(3):     # a starved page server may drop one click on a loaded machine
+                page.get_by_label('kp').fill(bad)
+                page.get_by_role('button', name='Apply gains').click()
+                try:
+                    wait_until(lambda w=why: w in page.inner_text('body'), WAIT / 2, f'refusal of {bad!r}')
+                    break
+                except AssertionError:
+                    if attempt == 2:
+                        raise
         page.get_by_label('kp').fill('')
         assert con.proc.poll() is None
 

@@ -476,7 +476,7 @@ class ConsoleNode(Node):
             raise NodeExit(f'cannot open the vent listener on {self.bind}: {exc}', 2) from None
         app = FastAPI()
         register(self)
-        ui.run_with(app, title='FREE bench console', show_welcome_message=False, reconnect_timeout=10.0,
+        ui.run_with(app, title='FREE bench console', show_welcome_message=False, reconnect_timeout=30.0,
                     favicon='🌀')
         config = uvicorn.Config(app, log_level='warning', lifespan='on', ws='auto')
         self.server = uvicorn.Server(config)

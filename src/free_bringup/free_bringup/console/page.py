@@ -27,7 +27,7 @@ CHARTS = (   # (key, title, y unit, [(series, column, scale, legend)])
     ('pid', 'controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
                                         ('terms', 4, 1e-3, 'FF')]),
 )
-MAX_POINTS = 250
+MAX_POINTS = 150
 
 
 def quat_to_R(w, x, y, z):
