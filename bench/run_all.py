@@ -45,6 +45,8 @@ BENCHES = {
                        'camera tracker on rendered frames: RMS error over 0-80°, frames/s at 640x480 on one core'),
     'camera_fusion': ('bench_camera_fusion.py', [], ['--minutes', '0.5'],
                       '5-min closed loop on fused rotation, IMU drifting 1 °/min (target <= 0.3° vs >= 5°)'),
+    'console': ('bench_console.py', ['--seconds', '15'], ['--seconds', '5'],
+                'bench console: CPU added to a 500 Hz graph (target <= 5 %), page rate (>= 20/s), 4 FREEs'),
 }
 MARK_BEGIN = '<!-- run_all:begin -->'
 MARK_END = '<!-- run_all:end -->'

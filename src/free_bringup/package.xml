@@ -29,6 +29,10 @@
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- console (free_bringup.console): -->
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-nicegui-pip</exec_depend>
+  <test_depend>python3-playwright-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -21,6 +21,7 @@ COMMANDS = {
     'play': ('free_bringup.nodes.player:main', 'play a bag into a live graph'),
     'identify': ('free_bringup.analysis.identify:main',
                  'identify stiffness / damping / regulator parameters from bags'),
+    'console': ('free_bringup.console.node:cli_main', 'live bench console page (127.0.0.1:8080) beside a graph'),
     'tune': ('free_bringup.experiment.tune:main',
              'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }

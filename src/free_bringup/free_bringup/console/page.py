@@ -1,0 +1,285 @@
+"""The console page (NiceGUI: FastAPI + WebSockets, ECharts charts and a three.js scene).
+
+Every open page (tab) gets its own view (channel shown, window, pause) and reads the one
+shared state of the node (buffers, latch, gains, events), so a second tab sees the same
+bench.  Operate buttons run the node's methods in a worker thread (service calls wait for
+the executor) and show the node's reply or refusal.  No chart or 3D code of our own: the
+page only hands ECharts options and a scene-object rotation to NiceGUI.
+"""
+from __future__ import annotations
+
+import html
+import math
+import time
+
+from nicegui import app, run, ui
+
+from free_bringup.console.runs import list_runs, run_curves
+from free_bringup.console.safety import Refused
+from free_common.units import PSI
+
+LEVEL_CLASS = {0: 'text-green-700', 1: 'text-orange-600 font-bold', 2: 'text-red-600 font-bold',
+               3: 'text-red-600 font-bold'}
+CHARTS = (   # (key, title, y unit, [(series, column, scale, legend)])
+    ('rot', 'rotation', '°', [('rotation', 1, 180.0 / math.pi, 'φ'), ('reference', 1, 180.0 / math.pi, 'φ_d')]),
+    ('p', 'pressure', 'kPa', [('pressure_cmd', 1, 1e-3, 'command'), ('pressure', 1, 1e-3, 'measured')]),
+    ('ext', 'extension', 'mm', [('extension', 1, 1e3, 's')]),
+    ('pid', 'controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
+                                        ('terms', 4, 1e-3, 'FF')]),
+)
+MAX_POINTS = 150
+
+
+def quat_to_R(w, x, y, z):
+    """Rotation matrix of a unit quaternion (for the scene object's rotate_R)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def _chart_options(window):
+    """One ECharts instance, four stacked grids (one update message per frame)."""
+    n = len(CHARTS)
+    h = 100.0 / n
+    opts = {'animation': False, 'title': [], 'legend': [], 'grid': [], 'xAxis': [], 'yAxis': [], 'series': []}
+    for i, (_key, title, unit, series) in enumerate(CHARTS):
+        top = i * h
+        opts['title'].append({'text': f'{title} ({unit})', 'top': f'{top:.1f}%', 'left': 55,
+                              'textStyle': {'fontSize': 12}})
+        opts['legend'].append({'top': f'{top:.1f}%', 'right': 10, 'data': [s[3] for s in series]})
+        opts['grid'].append({'left': 55, 'right': 15, 'top': f'{top + 4.5:.1f}%', 'height': f'{h - 9:.1f}%'})
+        opts['xAxis'].append({'type': 'value', 'gridIndex': i, 'min': -window, 'max': 0,
+                              'axisLabel': {'show': i == n - 1}})
+        opts['yAxis'].append({'type': 'value', 'gridIndex': i, 'scale': True})
+        for _name, _col, _scale, legend in series:
+            opts['series'].append({'type': 'line', 'name': legend, 'xAxisIndex': i, 'yAxisIndex': i,
+                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}})
+    return opts
+
+
+def register(node):
+    """Register the page routes for ``node`` (a :class:`~free_bringup.console.node.ConsoleNode`)."""
+    if node.runs_dir.is_dir():
+        app.add_static_files('/runs-files', str(node.runs_dir))
+    experiment_names = node.experiment_names()
+
+    @ui.page('/')
+    def index(token: str = ''):
+        view = {'ch': min(node.channels), 'window': 10.0, 'paused': False}
+        node.pages += 1
+        ui.context.client.on_disconnect(lambda: setattr(node, 'pages', node.pages - 1))
+        cred = {'token': token}
+
+        async def act(fn, *args):
+            try:
+                msg = await run.io_bound(fn, *args)
+                result.set_text(msg)
+                result.classes(replace='text-green-700')
+                ui.notify(msg, type='positive')
+            except Refused as exc:
+                result.set_text(str(exc))
+                result.classes(replace='text-red-600 font-bold')
+                ui.notify(str(exc), type='negative')
+
+        with ui.header().classes('items-center bg-slate-800'):
+            ui.label('FREE bench console').classes('text-xl')
+            banner = ui.label('').classes('text-lg font-bold')
+            ui.space()
+            if node.guard.required:
+                ui.input('operate token', password=True, value=token,
+                         on_change=lambda e: cred.__setitem__('token', e.value)).props('dark dense')
+            else:
+                ui.label('localhost only').classes('text-sm opacity-70')
+
+        with ui.tabs() as tabs:
+            t_live = ui.tab('Live')
+            t_runs = ui.tab('Runs')
+        with ui.tab_panels(tabs, value=t_live).classes('w-full'):
+            with ui.tab_panel(t_live):
+                with ui.row().classes('items-center gap-4'):
+                    ui.toggle({c: f'/free{c}' for c in node.channels}, value=view['ch'],
+                              on_change=lambda e: view.__setitem__('ch', e.value)).props('aria-label=channel')
+                    ui.number('window (s)', value=10.0, min=1.0, max=120.0, step=1.0,
+                              on_change=lambda e: view.__setitem__(
+                                  'window', min(max(float(e.value or 10.0), 1.0), 120.0))).classes('w-28')
+                    pause_btn = ui.button('Pause', on_click=lambda: toggle_pause())
+                    readout = ui.label('').classes('font-mono')
+                with ui.row().classes('w-full no-wrap'):
+                    with ui.column().classes('w-3/5'):
+                        chart = ui.echart(_chart_options(view['window'])).classes('w-full').style(
+                            'height: 760px').props('data-chart=live')
+                    with ui.column().classes('w-2/5'):
+                        scene = ui.scene(width=360, height=220, grid=(10, 10)).classes('border')
+                        with scene:
+                            scene.cylinder(0.3, 0.3, 1.2).rotate(math.pi / 2, 0, 0).move(0, 0, 0.6).material('#888')
+                            cap = scene.box(0.9, 0.5, 0.2).move(0, 0, 1.3).material('#d97706')
+                        scene.move_camera(x=2.2, y=-2.2, z=2.2, look_at_z=0.6)
+                        status = ui.html('').classes('text-sm')
+                        with ui.card().classes('w-full'):
+                            ui.label('Operate').classes('font-bold')
+                            with ui.row().classes('items-end'):
+                                sp = ui.input('set-point (°)', value='30').classes('w-28')
+                                ui.button('Send set-point', on_click=lambda: act(
+                                    node.send_setpoint, view['ch'], sp.value, cred['token']))
+                            with ui.row().classes('items-end'):
+                                tg = ui.input('target (°)', value='45').classes('w-24')
+                                tt = ui.input('move time (s)', value='1.5').classes('w-24')
+                                ui.button('Cubic move', on_click=lambda: act(
+                                    node.send_trajectory, view['ch'], tg.value, tt.value, cred['token']))
+                            gain_inputs = {}
+                            with ui.row().classes('items-end'):
+                                for g in ('kp', 'ki', 'kd'):
+                                    gain_inputs[g] = ui.input(g, value='').classes('w-24')
+
+                                async def apply_gains():
+                                    for g, box in gain_inputs.items():
+                                        if str(box.value).strip():
+                                            await act(node.set_gain, view['ch'], g, box.value, cred['token'])
+                                ui.button('Apply gains', on_click=apply_gains)
+                            gains_label = ui.label('').classes('font-mono text-xs')
+                            with ui.row().classes('items-end'):
+                                exp_sel = ui.select(experiment_names, label='experiment',
+                                                    value=experiment_names[0] if experiment_names else None
+                                                    ).classes('w-40')
+                                ui.button('Start', on_click=lambda: act(node.start_experiment, exp_sel.value,
+                                                                        cred['token']))
+                                ui.button('Stop', on_click=lambda: act(node.stop_experiment, cred['token']))
+                            prog_label = ui.label('').classes('text-xs')
+                            with ui.row():
+                                vent_js = ('() => fetch(`${location.protocol}//${location.hostname}:'
+                                           f'{node.vent_server.port}/vent`, {{method: "POST", mode: "no-cors", '
+                                           'keepalive: true}).catch(() => {})')
+                                ui.button('VENT ALL', on_click=lambda: vent()).props(
+                                    'color=red size=xl icon=warning').classes('font-bold').on(
+                                    'mousedown', js_handler=vent_js)
+                                ui.button('Re-arm', on_click=lambda: act(node.rearm, cred['token'])).props(
+                                    'color=grey')
+                            result = ui.label('').classes('text-sm')
+                        events = ui.html('').classes('text-xs font-mono')
+            with ui.tab_panel(t_runs):
+                runs_panel = ui.column().classes('w-full')
+                run_view = ui.column().classes('w-full')
+
+        def vent():
+            msg = node.vent_all('page')     # at once, on the event loop: no worker-thread hop
+            result.set_text(msg)
+            result.classes(replace='text-red-600 font-bold')
+
+        def toggle_pause():
+            view['paused'] = not view['paused']
+            pause_btn.set_text('Resume' if view['paused'] else 'Pause')
+
+        last_q = {'R': None}
+
+        def refresh():
+            latched = node.latch.latched
+            banner.set_text('VENTED — latched until re-armed' if latched else
+                            (node.program.progress(time.monotonic()) if node.program else ''))
+            banner.classes(replace='text-lg font-bold ' + ('text-red-400' if latched else 'text-green-300'))
+            chan = node.channels[view['ch']]
+            buf = chan.buf.series
+            if not view['paused']:
+                now = chan.buf.latest_time()
+                if now is not None and (now, view['ch'], view['window']) != last_q.get('drawn'):
+                    last_q['drawn'] = (now, view['ch'], view['window'])
+                    k = 0
+                    for i, (_key, _title, _unit, series) in enumerate(CHARTS):
+                        for name, col, scale, _lg in series:
+                            rows = buf[name].window(view['window'], now, MAX_POINTS)
+                            chart.options['series'][k]['data'] = [
+                                [round(r[0] - now, 3), round(r[col] * scale, 4)] for r in rows]
+                            k += 1
+                        chart.options['xAxis'][i]['min'] = -view['window']
+                    chart.update()
+                q = buf['quaternion'].last()
+                if q is not None:
+                    R = quat_to_R(*q[1:])
+                    if last_q['R'] != R:
+                        cap.rotate_R(R)
+                        last_q['R'] = R
+            parts = []
+            deg = 180 / math.pi
+            for name, label, scale, unit in (('rotation', 'φ', deg, '°'), ('reference', 'φ_d', deg, '°'),
+                                             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
+                                             ('pressure', 'p', 1 / PSI, ' psi')):
+                last = buf[name].last()
+                parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
+            readout.set_text('  '.join(parts))
+            g = chan.gains
+            gains_label.set_text('controller: ' + ', '.join(f'{k}={v:g}' for k, v in g.items()) if g
+                                 else 'controller: no parameters yet')
+            prog_label.set_text(node.program.progress(time.monotonic()) if node.program else '')
+
+        def refresh_status():
+            lines = []
+
+            def line(text, cls=''):
+                lines.append(f'<div class="{cls}">{html.escape(text)}</div>')
+            now = time.monotonic()
+            for c in node.channels.values():
+                mode = c.mode()
+                imu_age = now - c.last_rx.get('quaternion', -1e9)
+                if mode == 'no controller' and imu_age > 2.0:
+                    continue
+                cls = 'text-red-600 font-bold' if mode == 'FAULT' or imu_age >= 1.0 else (
+                    'text-green-700' if mode == 'active' else 'text-orange-600')
+                line(f'{c.ns}: controller {mode}; IMU ' + (
+                    'live' if imu_age < 1.0 else f'silent {imu_age:.0f} s' if imu_age < 1e6 else 'none'), cls)
+            if node.recorder_count is not None:
+                line(f'recorder: {node.recorder_count} messages, bag {node.bag_path or "?"}',
+                     'text-green-700' if now - node.recorder_rx < 2.0 else 'text-red-600 font-bold')
+            else:
+                line('recorder: not running', 'text-orange-600')
+            for name, (level, message, rx) in sorted(node.diagnostics.items()):
+                stale = now - rx > 5.0
+                line(f'{name}: {message}' + (' (stale)' if stale else ''),
+                     'text-red-600 font-bold' if stale else LEVEL_CLASS.get(level, ''))
+            line('nodes: ' + ', '.join(node.nodes), 'text-xs opacity-70')
+            status.set_content('<div class="font-bold">Status</div>' + ''.join(lines))
+            events.set_content(''.join(f'<div>{html.escape(e)}</div>' for e in node.events[-8:][::-1]))
+
+        def show_runs():
+            runs_panel.clear()
+            with runs_panel:
+                ui.button('Refresh', on_click=show_runs)
+                rs = list_runs(node.runs_dir)
+                if not rs:
+                    ui.label(f'no runs under {node.runs_dir}')
+                for r in rs:
+                    with ui.card().classes('w-full'):
+                        with ui.row().classes('items-center'):
+                            ui.label(r.name).classes('font-bold')
+                            ui.label(r.figures()).classes('text-xs')
+                            if r.bag is not None:
+                                ui.button('Open', on_click=lambda r=r: open_run(r)).props('dense')
+                        if r.plot is not None:
+                            ui.image(f'/runs-files/{r.name}/plot.png').classes('w-96')
+
+        async def open_run(r):
+            run_view.clear()
+            try:
+                curves = await run.io_bound(run_curves, r)
+            except Exception as exc:  # noqa: BLE001 - unreadable bag: say so on the page
+                with run_view:
+                    ui.label(f'{r.name}: cannot read the bag: {exc}').classes('text-red-600')
+                return
+            with run_view:
+                ui.label(f'{r.name}: curves from the bag').classes('font-bold')
+                for keys, unit in ((('rotation_deg', 'reference_deg'), '°'),
+                                   (('pressure_cmd_kpa', 'pressure_kpa'), 'kPa'), (('extension_mm',), 'mm')):
+                    present = [k for k in keys if k in curves]
+                    if not present:
+                        continue
+                    ui.echart({'animation': False, 'legend': {}, 'tooltip': {'trigger': 'axis'},
+                               'xAxis': {'type': 'value', 'name': 't (s)'},
+                               'yAxis': {'type': 'value', 'scale': True, 'name': unit},
+                               'series': [{'type': 'line', 'name': k, 'showSymbol': False,
+                                           'data': [[round(t, 4), round(y, 4)] for t, y in zip(*curves[k])]}
+                                          for k in present]}).classes('w-full h-64')
+
+        tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
+        ui.timer(1.0 / node.fps, refresh)
+        ui.timer(1.0, refresh_status)
+        refresh_status()
