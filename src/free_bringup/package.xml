@@ -22,6 +22,8 @@
   <exec_depend>free_control</exec_depend>
   <exec_depend>free_drivers</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- image_compressor and the report frames: OpenCV (pip: opencv-python-headless) -->
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -33,6 +33,7 @@ setup(
             'lockstep_composed = free_bringup.nodes.lockstep_composed:main',
             'free_bench = free_bringup.cli:main',
             'player = free_bringup.nodes.player_node:main',
+            'image_compressor = free_bringup.nodes.image_compressor:main',
         ],
     },
 )

@@ -124,6 +124,43 @@ def encode_image_cdr(sec: int, nanosec: int, frame_id: str, arr: np.ndarray, enc
     return b'\x00\x01\x00\x00' + bytes(out) + data
 
 
+def _read_cdr_string(data, off: int) -> tuple[str, int]:
+    off += (-(off - 4)) % 4
+    (n,) = _I.unpack_from(data, off)
+    if n == 0 or off + 4 + n > len(data):
+        raise ImageFormatError('truncated string in serialized Image')
+    return bytes(data[off + 4:off + 3 + n]).decode(errors='replace'), off + 4 + n
+
+
+def decode_image_cdr(data) -> tuple[int, int, str, np.ndarray, str]:
+    """(sec, nanosec, frame_id, array, encoding) of a serialized sensor_msgs/Image (XCDR1,
+    little endian): the inverse of :func:`encode_image_cdr`, without rclpy's slow
+    deserialisation.  Raises :class:`ImageFormatError` on a malformed message."""
+    try:
+        if len(data) < 12 or bytes(data[:2]) != b'\x00\x01':
+            raise ImageFormatError('not a little-endian CDR sensor_msgs/Image')
+        sec, nsec = struct.unpack_from('<iI', data, 4)
+        frame_id, off = _read_cdr_string(data, 12)
+        off += (-(off - 4)) % 4
+        h, w = struct.unpack_from('<II', data, off)
+        enc, off = _read_cdr_string(data, off + 8)
+        off += 1                                            # is_bigendian
+        off += (-(off - 4)) % 4
+        step, n = struct.unpack_from('<II', data, off)
+        off += 8
+    except struct.error as exc:
+        raise ImageFormatError(f'truncated serialized Image ({exc})') from None
+    if enc not in ENCODINGS:
+        raise ImageFormatError(f'unsupported image encoding {enc!r}')
+    ch, dtype = ENCODINGS[enc]
+    item = np.dtype(dtype).itemsize
+    if n != h * step or off + n > len(data) or step < w * ch * item:
+        raise ImageFormatError(f'Image {w}x{h} step {step}: {n} data bytes do not fit')
+    buf = np.frombuffer(data, dtype=np.uint8, count=n, offset=off).reshape(h, step)[:, :w * ch * item]
+    arr = buf.copy().view(np.dtype(dtype).newbyteorder('<')).reshape((h, w, ch) if ch > 1 else (h, w))
+    return sec, nsec, frame_id, arr, enc
+
+
 # ------------------------------------------------------------------ CompressedImage
 COMPRESSED_FORMATS = ('jpeg', 'png')
 

@@ -18,6 +18,8 @@ counted the same way.
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray
@@ -65,8 +67,13 @@ class CameraTrackerNode(Node):
                   'frames (offline re-processing of a file: raise it so that no frame is skipped)',
                   lo=1, hi=1000, read_only=True)
         diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.05, hi=60.0, read_only=True)
+        wait = d('calibration_wait', 0.0, 'wait up to this long for the calibration file to appear at start '
+                 '(SIL: the simulated camera writes it when it starts), s', lo=0.0, hi=600.0, read_only=True)
         if not path:
             raise ValueError("parameter 'calibration' (YAML path) is required")
+        deadline = time.monotonic() + wait
+        while wait > 0 and not os.path.exists(path) and time.monotonic() < deadline:
+            time.sleep(0.05)
         try:
             self.cal = load_calibration(path)
         except CalibrationError as exc:

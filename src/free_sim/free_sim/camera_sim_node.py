@@ -64,8 +64,10 @@ class CameraSimNode(Node):
 
             import yaml
             Path(out).parent.mkdir(parents=True, exist_ok=True)
-            Path(out).write_text('# simulated camera (stand-in): exact calibration\n'
-                                 + yaml.safe_dump(true_calibration(cam), sort_keys=False))
+            tmp = Path(out).with_name(Path(out).name + '.tmp')   # atomic: a tracker may be waiting for it
+            tmp.write_text('# simulated camera (stand-in): exact calibration\n'
+                           + yaml.safe_dump(true_calibration(cam), sort_keys=False))
+            tmp.replace(out)
         self.info = CameraInfo()
         self.info.header.frame_id = self.frame_id
         self.info.width, self.info.height = cam.width, cam.height

@@ -30,7 +30,7 @@ from free_bringup.bag.reader import read_bag
 from free_common.units import PSI
 
 from .metrics import DEG, experiment_time_zero, run_metrics
-from .signals import extension_signal, pressure_signal, rotation_signal
+from .signals import COMPRESSED_IMAGES, camera_imu_fused, extension_signal, pressure_signal, rotation_signal
 
 SCHEMA = 'free_bench.metrics/1'
 
@@ -74,6 +74,9 @@ def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None)
         plots = [('plot', plot_run)]
         if metrics.get('sweep'):
             plots = [('plot', _plot_sweep), ('timeseries', plot_run)]
+        td = bag.topic(COMPRESSED_IMAGES)
+        if td is not None and len(td):
+            plots.append(('frames', plot_frames))
         for key, fn in plots:
             png = out / f'{key}.png'
             try:
@@ -172,6 +175,14 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
         ax_r.plot(tr, xr, color='red', lw=1.2, label='reference')
     if rot is not None:
         ax_r.plot(*decimate(rot[0] - t0, np.degrees(rot[1])), color='C0', lw=1.5, label=f'measured ({rot[2]})')
+    cam = camera_imu_fused(bag)
+    if 'camera' in cam:     # a camera run: camera vs IMU (drifting) vs fused rotation
+        styles = {'imu': dict(color='C2', lw=0.9, ls='--', label='IMU (imu/data, zeroed)'),
+                  'fused': dict(color='C3', lw=0.9, label='fused (imu/fused)'),
+                  'camera': dict(color='k', lw=0, marker='.', ms=2.5, label='camera (camera/rotation)')}
+        for key in ('imu', 'fused', 'camera'):
+            if key in cam:
+                ax_r.plot(*decimate(cam[key][0] - t0, np.degrees(cam[key][1])), **styles[key])
     ax_r.set_xlabel('Time (s)')
     ax_r.set_ylabel('Rotation (°)')
     ax_r.legend(loc='best', fontsize=8)
@@ -203,6 +214,39 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
     if metrics.get('partial'):
         title += '   [PARTIAL: damaged bag]'
     fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png)
+
+
+def plot_frames(bag, metrics: dict, png: Path, n: int = 6) -> None:
+    """``n`` recorded camera frames (camera/image_raw/compressed) spread over the run, each
+    with its time and the tracked angle (camera/rotation nearest in time) drawn as a line
+    through the image centre (direction only: the tracker works in the rectified image)."""
+    from free_common.image_msg import compressed_to_numpy
+    td = bag.topic(COMPRESSED_IMAGES)
+    msgs = td.messages or []
+    idx = [i for i in np.linspace(0, len(msgs) - 1, min(n, len(msgs))).round().astype(int) if msgs[i] is not None]
+    if not idx:
+        raise ValueError('no decodable compressed frames')
+    t0 = metrics.get('time_zero_s', experiment_time_zero(bag)) or 0.0
+    rot = bag.topic('camera/rotation')
+    fig, axes = new_figure(len(idx), 1, size=(2.8 * len(idx), 3.2))
+    for ax, i in zip(axes[0], idx):
+        img = compressed_to_numpy(msgs[i])
+        ax.imshow(img, cmap='gray' if img.ndim == 2 else None, vmin=0, vmax=255)
+        label = f't = {td.t[i] - t0:.2f} s'
+        if rot is not None and len(rot) and 'rotation' in rot:
+            j = int(np.argmin(np.abs(rot.t - td.t[i])))
+            if abs(rot.t[j] - td.t[i]) < 0.2:
+                phi = float(rot['rotation'][j])
+                h, w = img.shape[:2]
+                r = 0.3 * min(h, w)
+                ax.plot([w / 2 - r * np.cos(phi), w / 2 + r * np.cos(phi)],
+                        [h / 2 + r * np.sin(phi), h / 2 - r * np.sin(phi)], color='red', lw=1.2)
+                label += f', φ_cam = {np.degrees(phi):.1f}°'
+        ax.set_title(label, fontsize=8)
+        ax.set_axis_off()
+    fig.suptitle(f'camera frames ({COMPRESSED_IMAGES}, {len(msgs)} recorded)', fontsize=9)
     fig.tight_layout()
     fig.savefig(png)
 

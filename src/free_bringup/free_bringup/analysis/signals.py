@@ -47,3 +47,23 @@ def pressure_signal(bag: BagData, which: str = 'pressure'):
         return None
     return td.t, td['fluid_pressure'], td.topic
 
+
+
+COMPRESSED_IMAGES = 'camera/image_raw/compressed'
+
+
+def camera_imu_fused(bag: BagData) -> dict:
+    """The rotation traces of a camera run, each ``(t, φ)``: ``camera`` (camera/rotation,
+    vs its calibrated zero), ``imu`` (imu/data twist, zeroed at its first sample: the drift
+    shows) and ``fused`` (imu/fused twist).  Only those in the bag."""
+    out = {}
+    td = bag.topic('camera/rotation')
+    if td is not None and len(td) and 'rotation' in td:
+        out['camera'] = (td.t, td['rotation'])
+    for key, topic in (('imu', 'imu/data'), ('fused', 'imu/fused')):
+        td = bag.topic(topic)
+        if td is None or not len(td) or 'orientation.w' not in td:
+            continue
+        phi = quaternion_yaw(td['orientation.w'], td['orientation.x'], td['orientation.y'], td['orientation.z'])
+        out[key] = (td.t, phi - phi[0] if key == 'imu' else phi)
+    return out

@@ -115,7 +115,8 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
     cmd = pressure_signal(bag, 'pressure_cmd')
     if cmd is None:
         raise ValueError('the bag has no pressure_cmd topic: not a sweep recording')
-    rot = rotation_signal(bag, prefer=('rotation', 'sim/state', 'imu/data'))
+    # a camera run (camera: true) measures with the camera, as the thesis's Fig. 4.10 photos
+    rot = rotation_signal(bag, prefer=('camera/rotation', 'rotation', 'sim/state', 'imu/data'))
     ext = extension_signal(bag)
     meas = pressure_signal(bag, 'pressure')
     holds = find_holds(cmd[0], cmd[1])

@@ -66,8 +66,15 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
     # (a driver that failed to open its DAQ never subscribes: the run stops here)
     # (composed: both hot topics are handed over in-process, without subscriptions)
     expected = [] if composed else [(f'{ns}/pressure_cmd', 'simulator' if graph == 'sim' else 'regulator')]
+    camera = any(s.executable == 'rotation_fusion' for s in nodes)
     if (not exp.open_loop or lockstep) and not composed:   # open loop reads imu/data only for the stamps
-        expected.append((f'{ns}/imu/data', commander))
+        # camera: true — the controller reads imu/fused (the open-loop schedule still imu/data)
+        expected.append((f'{ns}/imu/fused' if camera and not exp.open_loop else f'{ns}/imu/data', commander))
+    if camera:
+        expected += [(f'{ns}/imu/data', 'rotation_fusion'), (f'{ns}/camera/cap_pose', 'rotation_fusion'),
+                     (f'{ns}/camera/image_raw', 'camera_tracker')]
+        if graph == 'sim':
+            expected.append((f'{ns}/sim/state', 'camera_sim'))
     expected.append((command_topic, commander))
     for rec in (s for s in nodes if s.name == 'recorder'):
         expected += [(t, 'recorder') for t in rec.parameters.get('topics') or []

@@ -41,6 +41,7 @@ import uuid
 
 from free_common.contract import DEFAULT_IMU_RATE, channel_namespace, sensor_timeout_for
 
+from . import camera as camera_mod
 from .spec import NodeSpec, merged, recorder_spec
 
 IMU_DRIVERS = {'razor': 'razor_imu', 'bno055': 'bno055_imu', 'vmu931': 'vmu931_imu',
@@ -138,7 +139,12 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
     ctl = merged({'trigger': 'timer', 'sensor_timeout': sensor_timeout_for(imu_rate(cfg))},
                  merged(_common(cfg), cfg.get('controller')))
     specs.append(NodeSpec('free_control', 'controller', 'controller', ns, ctl))
-    specs += _recorder(cfg, [f'{ns}/{t}' for t in RIG_TOPICS] + [DIAGNOSTICS],
+    topics = list(RIG_TOPICS)
+    if camera_mod.enabled(cfg):   # camera (device) → camera_tracker → rotation_fusion → controller
+        specs[-1].remappings.append(camera_mod.FUSED_REMAP)
+        specs += camera_mod.camera_chain(cfg, ns, simulated=False, use_sim_time=_common(cfg)['use_sim_time'])
+        topics += camera_mod.CAMERA_TOPICS
+    specs += _recorder(cfg, [f'{ns}/{t}' for t in topics] + [DIAGNOSTICS],
                        [f'{ns}/{t}' for t in RIG_OPTIONAL])
     return specs
 

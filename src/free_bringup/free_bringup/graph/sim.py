@@ -2,8 +2,11 @@
 controller; a timed pressure program), each with the recorder.  No rclpy import."""
 from __future__ import annotations
 
+import sys
+
 from free_common.contract import channel_namespace, sensor_timeout_for
 
+from . import camera as camera_mod
 from .spec import NodeSpec, merged, recorder_spec
 
 SIM_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'sim/state', 'extension',
@@ -33,6 +36,18 @@ def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
     specs = [NodeSpec('free_sim', 'simulator', 'simulator', ns, sim),
              NodeSpec('free_control', commander, commander, ns, cmd)]
     composed = bool(cfg.get('composed', False)) and lockstep and commander == 'controller'
+    if camera_mod.enabled(cfg):
+        # camera: true — camera_sim (stand-in) → camera_tracker → rotation_fusion; the
+        # controller closes the loop on imu/fused.  The composed process hosts only the
+        # simulator, controller and recorder: the camera chain needs the distributed graph.
+        if composed:
+            print('camera: true: the composed lockstep process has no camera chain; running the '
+                  'distributed lockstep graph (separate processes over DDS) instead', file=sys.stderr, flush=True)
+            composed = False
+        if commander == 'controller':
+            specs[1].remappings.append(camera_mod.FUSED_REMAP)
+        specs += camera_mod.camera_chain(cfg, ns, simulated=True, use_sim_time=lockstep)
+        topics = list(topics) + [t for t in camera_mod.CAMERA_TOPICS if t not in topics]
     if composed:
         topics = [t for t in topics if t not in COMPOSED_TOPICS]
     if cfg.get('record', True):

@@ -39,6 +39,7 @@ _HEADER_TYPES = {
     'trajectory_msgs/msg/JointTrajectory', 'diagnostic_msgs/msg/DiagnosticArray',
     'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/PoseStamped',
     'geometry_msgs/msg/QuaternionStamped', 'std_msgs/msg/Header', 'sensor_msgs/msg/Temperature',
+    'sensor_msgs/msg/CompressedImage', 'sensor_msgs/msg/Image', 'geometry_msgs/msg/PoseWithCovarianceStamped',
 }
 _STAMP = struct.Struct('<iI')
 DRAIN_BATCH = 500   # queued messages taken per callback before other topics/timers get a turn
