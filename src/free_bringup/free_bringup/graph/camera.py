@@ -74,4 +74,9 @@ def camera_chain(cfg: dict, ns: str, simulated: bool, use_sim_time: bool = False
     if cfg.get('record', True):
         specs.append(NodeSpec('free_bringup', 'image_compressor', 'image_compressor', ns,
                               merged(common, cfg.get('image_compressor'))))
+    # a camera (or tracker, compressor) that stops is not the end of the run: the fusion
+    # degrades to IMU only (warning, diagnostics WARN) and the controller goes on; the
+    # fusion itself is required — the controller reads imu/fused
+    for spec in specs:
+        spec.required = spec is fusion
     return specs

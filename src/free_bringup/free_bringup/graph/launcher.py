@@ -425,6 +425,9 @@ GRAPH_SETTINGS = {
     'record': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
     'use_sim_time': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
     'rig_run': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+    # the camera chain (graph.camera): camera(_sim) → camera_tracker → rotation_fusion → controller
+    'camera': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+    'camera_calibration': lambda v: None if isinstance(v, str) and v else f'must be a YAML path, got {v!r}',
 }
 
 
