@@ -23,6 +23,10 @@ class _Decoded:
     messages: list | None = None
 
 
+# decoded per message (TopicData.messages): variable-size payloads such as recorded images
+PER_MESSAGE_TYPES = {'sensor_msgs/msg/CompressedImage', 'sensor_msgs/msg/Image'}
+
+
 def decode_segment(ts, conn: Conn, seg: Segment, warns: list, verify: bool) -> list:
     """Decode a segment into a list of _Decoded groups (each with its own row set)."""
     if seg.st.size == 0:
@@ -41,6 +45,8 @@ def decode_segment(ts, conn: Conn, seg: Segment, warns: list, verify: bool) -> l
     if not ensure_type(ts, conn):
         warns.append(f'{conn.topic}: message type {conn.msgtype} unknown and no usable schema in the bag; skipped')
         return []
+    if conn.msgtype in PER_MESSAGE_TYPES:   # payloads (images) are wanted, not columns
+        return [_decode_slow(ts, conn, seg, np.arange(seg.st.size), warns)]
     out = []
     lengths = np.unique(seg.ln)
     all_rows = np.arange(seg.st.size)

@@ -60,7 +60,7 @@ class ImageCompressorNode(Node):
             self._bad(str(exc))
             return
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        self.next_due = t + period if self.next_due is None else max(self.next_due + period, t)
+        self.next_due = t + period          # at least 1/rate apart (skipped input frames are not made up)
         self.pub.publish(msg)
         self.count += 1
 
