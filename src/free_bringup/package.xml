@@ -17,11 +17,14 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>free_sim</exec_depend>
   <exec_depend>free_control</exec_depend>
   <exec_depend>free_drivers</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- image_compressor and the report frames: OpenCV (pip: opencv-python-headless) -->
+  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -34,6 +34,7 @@ setup(
             'free_bench = free_bringup.cli:main',
             'player = free_bringup.nodes.player_node:main',
             'console = free_bringup.console.node:main',
+            'image_compressor = free_bringup.nodes.image_compressor:main',
         ],
     },
 )
