@@ -164,6 +164,8 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
         page.get_by_role('button', name='Re-arm').click()
         wait_until(lambda: 're-armed' in page.inner_text('body'), WAIT, 're-arm')
+        # re-arm closes the loop on the controller's own state (a sample after the enable reply)
+        assert '/free0: enabled, control active' in page.inner_text('body'), page.inner_text('body')
         page.get_by_label('set-point (°)').fill('20')
         page.get_by_role('button', name='Send set-point').click()
         wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')

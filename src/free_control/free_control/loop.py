@@ -220,6 +220,10 @@ class ControlLoop:
             self.last_command = None
             self.driver_saturated = False
             self._gap_since = None
+            # the sensor check did not run in FAULT: its state is from before the fault and
+            # must not confirm (or excuse) a silence across it; checking starts over
+            self._silence_seen = False
+            self._last_check_ns = None
             self.log('info', 're-enabled by request')
         return 'enabled'
 

@@ -222,3 +222,51 @@ def test_a_regulator_lagging_a_step_is_not_driver_saturation():
     _saturate(c, 4 * MS2, 1.0, regulator)
     assert c.driver_saturations == 0
     assert c.pid.state.output == pytest.approx(P_MAX)
+
+
+# ---------------------------------------------------------------- console re-arm (issue 14)
+def _tick_run(c, t0_ns, n, period=MS2, phi=0.0):
+    outs = []
+    for k in range(n):
+        t = t0_ns + k * period
+        assert c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        outs.append(c.tick(t))
+    return outs
+
+
+def test_rearm_after_a_long_vent_restores_control_every_time():
+    """Vent (disable) → seconds of FAULT with samples flowing → enable: the timer loop
+    controls again at once and stays active (no stale sensor-check state across the fault)."""
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, log=log,
+                    nominal_period=0.002, sensor_timeout=2.0)
+    t = 0
+    for _cycle in range(20):
+        _tick_run(c, t, 50)
+        t += 50 * MS2
+        c.check_sensor(t)                       # a check just before the vent
+        c.fault('disabled by request')
+        outs = _tick_run(c, t, 3000, period=MS2)   # 6 s latched: 0 Pa every cycle
+        assert all(o.safe and o.pressure == 0.0 for o in outs)
+        t += 3000 * MS2
+        c.enable()
+        c.set_setpoint(t, 0.3)
+        outs = _tick_run(c, t, 500)
+        t += 500 * MS2
+        assert c.mode == MODE_ACTIVE and not any(o.safe for o in outs)
+        assert outs[-1].pressure > 0.0
+    assert c.faults == 20 and c.late_wakeups == 0
+
+
+def test_a_real_silence_right_after_enable_is_a_sensor_fault_not_a_late_wakeup():
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0), 1.0, log=log, nominal_period=0.002, sensor_timeout=0.5)
+    _tick_run(c, 0, 10)
+    c.check_sensor(10 * MS2)
+    c.fault('disabled by request')
+    c.enable()                                  # the IMU stopped meanwhile (last sample at 18 ms)
+    t = 5 * S
+    c.tick(t)
+    c.tick(t + MS2)
+    assert c.mode == MODE_FAULT and c.faults == 2 and c.late_wakeups == 0
+    assert any('IMU silent' in m for _, m in log)

@@ -61,6 +61,7 @@ GAINS = ('kp', 'ki', 'kd', 'p_max', 'feedforward_gain')
 MODES = {0.0: 'waiting', 1.0: 'active', 2.0: 'FAULT'}
 SERVICE_TIMEOUT = 3.0
 VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
+REARM_CONFIRM = 3.0    # s, re-arm waits this long for the controller's state to say active
 
 
 class Channel:
@@ -327,13 +328,36 @@ class ConsoleNode(Node):
         for chan in self.channels.values():
             chan.pub_setpoint.publish(Float64(data=0.0))
             if chan.cli_enable.service_is_ready():
-                resp = self.call(chan.cli_enable, SetBool.Request(data=True))
-                replies.append(f'{chan.ns}: {resp.message if resp else "no reply"}')
+                replies.append(f'{chan.ns}: {self._enable_and_confirm(chan)}')
         self.latch.rearm()
         self._vent_gc.trigger()
         msg = 're-armed (set-point 0 rad): ' + ('; '.join(replies) or 'no controller')
         self.log_event(msg)
         return msg
+
+    def _enable_and_confirm(self, chan: Channel, timeout: float = REARM_CONFIRM) -> str:
+        """``~/enable`` true, then wait for a ``controller/state`` sample taken *after* the
+        reply that says active (the controller really controls again); a FAULT seen then is
+        enabled once more.  The vent's own disable requests were sent asynchronously before
+        (same client, so the controller serves them first); this closes the loop on what
+        the controller does, not on what it replied."""
+        resp = None
+        for attempt in range(2):
+            resp = self.call(chan.cli_enable, SetBool.Request(data=True))
+            t_reply = time.monotonic()
+            deadline = t_reply + timeout
+            mode = None
+            while time.monotonic() < deadline:
+                last = chan.buf.series['terms'].last()
+                if last is not None and chan.last_rx.get('terms', 0.0) > t_reply + 0.05:
+                    mode = MODES.get(last[5], '?')
+                    if mode == 'active':
+                        return f'{resp.message if resp else "no reply"}, control active' + (
+                            ' (second enable)' if attempt else '')
+                time.sleep(0.02)
+            if mode is None:        # no state sample: nothing to confirm (e.g. a silent controller)
+                return f'{resp.message if resp else "no reply"}, no controller state seen'
+        return f'{resp.message if resp else "no reply"}, but the controller still reports {mode}'
 
     # ------------------------------------------------------------ operate
     def call(self, client, request, timeout: float = SERVICE_TIMEOUT):
