@@ -11,7 +11,7 @@ from free_bringup.console.jointstate import decode_joint_state
 from free_bringup.console.program import ExperimentProgram
 from free_bringup.console.runs import list_runs
 from free_bringup.console.safety import Refused, TokenGuard, VentLatch, is_loopback, parse_number
-from free_bringup.schedule import Experiment, step_sequence
+from free_bringup.experiment.schedules import Experiment, step_sequence
 from free_common.cdr import CdrError, JointStateEncoder
 
 

@@ -434,7 +434,7 @@ class ConsoleNode(Node):
         self.guard.check(token, 'experiment')
         self.latch.check_may_pressurise('experiment')
         from free_bringup.experiment.config import ExperimentError, load_experiments, resolve
-        from free_bringup.schedule import from_config
+        from free_bringup.experiment.schedules import from_config
         try:
             exp_name, entry = resolve(str(name), load_experiments())
             exp = from_config(exp_name, entry)

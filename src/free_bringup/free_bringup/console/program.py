@@ -1,7 +1,7 @@
 """A named experiment run by the console against the graph that is already running.
 
 ``./free experiment`` starts its own graph; the console instead sends the experiment's
-commands (``free_bringup.schedule``) to the running controller itself, each at its start
+commands (``free_bringup.experiment.schedules``) to the running controller itself, each at its start
 time on the console's clock, so a *stop* simply cancels what has not been sent yet and
 holds the current reference.  The experiment's gains are applied first (through the
 controller's parameter services, by the node).  Open-loop sweeps need the open-loop graph
@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from free_bringup.console.safety import Refused
-from free_bringup.schedule import Command, Experiment
+from free_bringup.experiment.schedules import Command, Experiment
 
 
 @dataclass
