@@ -60,8 +60,20 @@ def _start_console(tmp_path, *extra):
     return con, url
 
 
-def _rotation_deg(states):
-    return math.degrees(states[-1][1].position[1]) if states else None
+def _sim_deg(probe):
+    """The simulated FREE's rotation now (ground truth) from a fresh best-effort reader:
+    on a loaded machine a long-lived reliable reader of a 500 Hz topic was seen to stop
+    delivering while others went on (its last sample then is minutes old)."""
+    from rclpy.qos import qos_profile_sensor_data
+    out = []
+    t0 = time.time()
+    sub = probe.node.create_subscription(JointState, '/free0/sim/state',
+                                         lambda m: out.append((time.time(), m)), qos_profile_sensor_data)
+    try:
+        wait_until(lambda: out and out[-1][0] > t0, WAIT, 'a fresh /free0/sim/state sample')
+    finally:
+        probe.node.destroy_subscription(sub)    # the probe must keep up with its other readers
+    return math.degrees(out[-1][1].position[1])
 
 
 def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
@@ -70,18 +82,17 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
                   '--out', str(tmp_path / 'runs' / 'live')], tmp_path / 'graph.log')
     con = None
     try:
-        states = probe.collect(JointState, '/free0/sim/state')
         cmds = probe.collect(FluidPressure, '/free0/pressure_cmd')
         cmds1 = probe.collect(FluidPressure, '/free1/pressure_cmd')
         meas = probe.collect(FluidPressure, '/free0/pressure')
         rot = probe.collect(JointState, '/free0/rotation')      # what the controller measures
-        wait_until(lambda: len(states) > 50, WAIT, 'the sim graph streaming')
+        wait_until(lambda: len(rot) > 50, WAIT, 'the sim graph streaming')
         con, url = _start_console(tmp_path)
         page = browser.new_page(viewport={'width': 1400, 'height': 1100})
         page.goto(url)
         page.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
 
-        rest = _rotation_deg(states)
+        rest = _sim_deg(probe)
         # the plot updates: the rotation chart's pixels change while the FREE moves
         page.get_by_label('set-point (°)').fill('40')
         page.get_by_role('button', name='Send set-point').click()
@@ -91,7 +102,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
         # a set-point typed into the page moves the simulated FREE (checked on the topic)
         wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
-        assert _rotation_deg(states) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
+        assert _sim_deg(probe) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
         assert 'φ=' in page.inner_text('body')
 
         # a gain change appears as the controller's parameter
@@ -158,7 +169,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         n0 = len(cmds)
         time.sleep(2.0)
         assert len(cmds) - n0 > 100 and all(m.fluid_pressure == 0.0 for _, m in cmds[n0:])
-        assert abs(_rotation_deg(states) - rest) < 5.0, 'the vented FREE did not return to rest'
+        assert abs(_sim_deg(probe) - rest) < 5.0, 'the vented FREE did not return to rest'
         assert 'VENTED' in page.inner_text('body')
 
         # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
@@ -169,7 +180,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         page.get_by_label('set-point (°)').fill('20')
         page.get_by_role('button', name='Send set-point').click()
         wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
-        assert _rotation_deg(states) - rest > 12.0
+        assert _sim_deg(probe) - rest > 12.0
         assert 'Traceback' not in con.output(), con.output()
     except AssertionError as exc:
         logs = ''
