@@ -35,6 +35,8 @@
   <!-- console (free_bringup.console): -->
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-nicegui-pip</exec_depend>
+  <exec_depend>python3-fastapi</exec_depend>
+  <exec_depend>python3-uvicorn</exec_depend>
   <test_depend>python3-playwright-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
