@@ -1,5 +1,10 @@
 """``./free play BAG``: play a bag into a live ROS 2 graph (for labs without rosbag2).
 
+Safety: command topics (``pressure_cmd``, ``rotation_setpoint``, ``rotation_trajectory``,
+``pressure_schedule``, ``motion``) are not replayed while a driver is on the graph (a driver node,
+or any non-bench subscriber of a command topic); the player says which it left out, and
+``--allow-commands`` replays them.
+
 Features (the rosbag2 ``play`` options a bench needs): topic selection (``--topics``,
 ``--exclude``, ``--regex``), remapping (``--remap FROM:=TO``, FROM an exact topic or a
 namespace prefix such as ``/free0:=/free1``), ``--rate`` factor, ``--loop``,
@@ -66,6 +71,37 @@ def select_topics(available: Iterable[str], topics=None, exclude=None, regex: st
         if missing:
             raise BagError(f'topics not in the bag: {", ".join(missing)} (have: {", ".join(avail)})')
     return chosen
+
+
+# ---------------------------------------------------------------------------- command guard
+# Topics that move the rig: replayed into a live rig they would drive the regulators from a
+# recording.  Refused by default while a driver is on the graph (``--allow-commands`` replays them).
+COMMAND_TOPICS = (contract.PRESSURE_CMD, contract.ROTATION_SETPOINT, contract.ROTATION_TRAJECTORY,
+                  contract.PRESSURE_SCHEDULE, 'motion')
+# Nodes that act on hardware (bench node names) ...
+DRIVER_NODES = ('regulator', 'regulator_driver', 'module_commander', 'arduino_bridge')
+# ... and bench nodes that may subscribe to a command topic without touching hardware themselves.
+NON_ACTUATING_NODES = ('recorder', 'simulator', 'controller', 'pressure_schedule')
+
+
+def is_command_topic(topic: str) -> bool:
+    return any(topic == '/' + c or topic.endswith('/' + c) for c in COMMAND_TOPICS)
+
+
+def find_drivers(nodes: Iterable[tuple[str, str]], subscribers: dict, own: str) -> list[str]:
+    """Drivers on a graph: driver-named nodes, and any other node subscribing to a command topic.
+
+    ``nodes`` are (name, namespace) pairs; ``subscribers`` maps command topics on the graph
+    to the (name, namespace) pairs of their subscribers.  Returns fully qualified names.
+    """
+    def fq(name, ns):
+        return f'{ns.rstrip("/")}/{name}'
+    found = {fq(n, ns) for n, ns in nodes if n in DRIVER_NODES}
+    for topic, subs in subscribers.items():
+        for n, ns in subs:
+            if n not in NON_ACTUATING_NODES and n != own and not n.startswith('_'):
+                found.add(f'{fq(n, ns)} (subscribes to {topic})')
+    return sorted(found)
 
 
 # ---------------------------------------------------------------------------- timing core
@@ -256,6 +292,9 @@ class PlayOptions:
     qos_depth: int = 100
     wait_for_subscribers: float = 0.0            # s to wait until every publisher is matched
     delay: float = 0.0                           # s before the first message
+    allow_commands: bool = False                 # replay command topics even with a driver on the graph
+    discovery: float = 2.0                       # s (from the node's creation) to discover the graph before
+                                                 # the command check: 1 s was too short on a loaded machine
 
 
 class PlayerNode:
@@ -272,6 +311,9 @@ class PlayerNode:
         if o.clock_hz:
             names = [t for t in names if t != '/clock']   # we publish our own clock
         self.topics = names
+        self.command_topics = [t for t in names if is_command_topic(t) or is_command_topic(remap_topic(t, self.remaps))]
+        self.blocked: set = set()
+        self.node_name = node_name
         owner = self
 
         class _PlayerRosNode(Node):
@@ -293,6 +335,7 @@ class PlayerNode:
                 owner.reader.close()
 
         self.node = _PlayerRosNode(node_name, context=context)
+        self._created = time.monotonic()
         self.publishers = {}
         self.out_names = {}
         for t in names:
@@ -306,6 +349,8 @@ class PlayerNode:
             from rosgraph_msgs.msg import Clock
             self.clock_pub = self.node.create_publisher(Clock, '/clock', contract.CLOCK_QOS)
         self.node.create_subscription(Bool, '~/pause', self._on_pause, 10)
+        if self.command_topics and not o.allow_commands:
+            self.node.create_timer(0.25, self._guard_commands)   # a driver that joins later is caught too
         starts = [self._first_time()]
         self.playback = Playback(self._source, self._publish, rate=o.rate, start_offset=o.start_offset,
                                  loop=o.loop, clock=self._publish_clock if o.clock_hz else None,
@@ -323,10 +368,37 @@ class PlayerNode:
         return lo
 
     def _source(self):
-        return ((t, topic, data) for t, topic, _, data in self.reader.iter_raw(self.topics))
+        return ((t, topic, data) for t, topic, _, data in self.reader.iter_raw(self.topics)
+                if topic not in self.blocked)
 
     def _publish(self, topic: str, data: bytes):
+        if topic in self.blocked:
+            return
         self.publishers[topic].publish(data)
+
+    def drivers_on_graph(self) -> list[str]:
+        node = self.node
+        subs = {}
+        for topic, _types in node.get_topic_names_and_types():
+            if is_command_topic(topic):
+                infos = node.get_subscriptions_info_by_topic(topic)
+                subs[topic] = [(i.node_name, i.node_namespace) for i in infos]
+        return find_drivers(node.get_node_names_and_namespaces(), subs, self.node_name)
+
+    def _guard_commands(self) -> list[str]:
+        """Block the command topics while a driver is on the graph; says so once. Returns the drivers."""
+        if self.options.allow_commands or not self.command_topics or self.blocked:
+            return []
+        try:
+            drivers = self.drivers_on_graph()
+        except Exception:  # noqa: BLE001 - graph query during shutdown
+            return []
+        if drivers:
+            self.blocked = set(self.command_topics)
+            outs = ', '.join(self.out_names.get(t, t) for t in self.command_topics)
+            print(f'play: not replaying command topics {outs}: a driver is on the graph ({"; ".join(drivers)}); '
+                  'pass --allow-commands to replay them', file=sys.stderr, flush=True)
+        return drivers
 
     def _publish_clock(self, t_ns: int):
         from builtin_interfaces.msg import Time
@@ -361,7 +433,7 @@ class PlayerNode:
     def wait_for_subscribers(self, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
+            if all(p.get_subscription_count() > 0 for t, p in self.publishers.items() if t not in self.blocked):
                 return True
             time.sleep(0.02)
         return False
@@ -370,6 +442,11 @@ class PlayerNode:
         self._stopping = False
         self._spin()
         try:
+            if self.command_topics and not self.options.allow_commands:
+                end = self._created + max(self.options.discovery, 0.0)
+                while time.monotonic() < end and not self.blocked:   # wait for discovery
+                    self._guard_commands()
+                    time.sleep(0.05)
             if self.options.wait_for_subscribers > 0:
                 self.wait_for_subscribers(self.options.wait_for_subscribers)
             if self.options.delay > 0:
@@ -434,10 +511,13 @@ def main(argv=None) -> int:
                     help='wait up to S s until every topic has a subscriber')
     ap.add_argument('--qos-depth', type=int, default=100)
     ap.add_argument('--no-keyboard', action='store_true', help='ignore the terminal keys')
+    ap.add_argument('--allow-commands', action='store_true',
+                    help='replay command topics (pressure_cmd, rotation_setpoint, rotation_trajectory, '
+                         'pressure_schedule, motion) even when a driver is on the graph')
     a = ap.parse_args(argv)
     opts = PlayOptions(topics=a.topics, exclude=a.exclude, regex=a.regex, remap=a.remap, rate=a.rate, loop=a.loop,
                        start_offset=a.start_offset, clock_hz=a.clock, paused=a.paused, qos_depth=a.qos_depth,
-                       wait_for_subscribers=a.wait_subscribers, delay=a.delay)
+                       wait_for_subscribers=a.wait_subscribers, delay=a.delay, allow_commands=a.allow_commands)
     from free_common.node_main import run_node
     done = threading.Event()
 

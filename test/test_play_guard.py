@@ -1,0 +1,80 @@
+"""Issue 9: ``./free play`` into a live rig does not replay command topics onto the drivers.
+
+Real processes, real DDS: the rig graph with its stand-ins (simulated DAQ backend, whose AO
+writes are logged) and a foreign subscriber of ``pressure_cmd`` (another lab's valve node).
+Command topics are refused by default while a driver is on the graph, the player says which,
+and ``--allow-commands`` replays them.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from free_bringup.bag import synth as sb
+
+sys.path.insert(0, os.path.dirname(__file__))
+from test_lifetime import FrontEnd, graph_pids, rig_simulated, volts_rows  # noqa: E402
+
+pytestmark = pytest.mark.system
+CLI = [sys.executable, '-m', 'free_bringup.cli']
+PSI = 6894.757
+
+
+def _cmd_bag(path, n=150, rate=100.0, psi=5.0):
+    t = 1.0 + np.arange(n) / rate
+    sb.write_series_bag(path, pressure_cmd=(t, np.full(n, psi * PSI)), rotation=(t, np.zeros(n)))
+
+
+def _play(bag, *extra, timeout=90):
+    return subprocess.run(CLI + ['play', str(bag), '--no-keyboard', '--delay', '0.2', *extra],
+                          capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def test_play_refuses_commands_into_the_rig_unless_allowed(ros_domain, tmp_path):
+    bag = tmp_path / 'bag'
+    _cmd_bag(bag)
+    out = tmp_path / 'run'
+    vlog = tmp_path / 'volts.log'
+    fe = FrontEnd(['launch', 'rig', '--config', rig_simulated(), '--no-record', '--out', str(out),
+                   '--set', f'regulator.sim_volts_log={vlog}'])
+    try:
+        fe.wait_for(lambda: 'graph running' in fe.text(), 120.0, 'the rig graph running')
+        r = _play(bag)
+        assert r.returncode == 0, r.stderr
+        assert 'not replaying command topics /free0/pressure_cmd' in r.stderr, r.stderr
+        assert '/regulator' in r.stderr and '--allow-commands' in r.stderr and 'Traceback' not in r.stderr
+        assert 'published 150 messages' in r.stderr, r.stderr      # the other topics were played
+        time.sleep(0.5)
+        assert not any(v > 0.1 for _, c, v, e in volts_rows(vlog) if e == 'write'), 'a replayed command reached the AO'
+        r = _play(bag, '--allow-commands', '--wait-subscribers', '10')
+        assert r.returncode == 0 and 'not replaying' not in r.stderr, r.stderr
+        fe.wait_for(lambda: any(v > 0.1 for _, c, v, e in volts_rows(vlog) if e == 'write'), 10.0,
+                    'the replayed command on the AO (--allow-commands)')
+    finally:
+        fe.kill()
+    assert not graph_pids(str(out))
+
+
+def test_play_refuses_commands_with_a_foreign_subscriber(rclpy_context, tmp_path):
+    """Not a bench node: another tool subscribing to pressure_cmd counts as a driver."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import FluidPressure
+    bag = tmp_path / 'bag'
+    _cmd_bag(bag, n=50)
+    r = _play(bag)             # no driver on the graph: everything is played
+    assert r.returncode == 0 and 'not replaying' not in r.stderr and 'published 100 messages' in r.stderr, r.stderr
+    node = Node('lab_valve', namespace='/free0', context=rclpy_context)
+    node.create_subscription(FluidPressure, 'pressure_cmd', lambda m: None, 10)
+    try:
+        r = _play(bag)
+    finally:
+        node.destroy_node()
+    assert r.returncode == 0, r.stderr
+    assert 'not replaying command topics /free0/pressure_cmd' in r.stderr, r.stderr
+    assert '/free0/lab_valve (subscribes to /free0/pressure_cmd)' in r.stderr, r.stderr
+    assert 'published 50 messages' in r.stderr, r.stderr
