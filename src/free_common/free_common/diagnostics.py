@@ -156,6 +156,11 @@ class RateLimitedLog:
             if len(self._next) > 256:
                 self._next.clear()
             self._next[key] = now + self.period
-            (self._l.warning if level == 'warn' else self._l.error)(msg)
+            # one call site per severity: rclpy's logger keys its state by the caller's line and
+            # raises "Logger severity cannot be changed between calls" on a second severity
+            if level == 'warn':
+                self._l.warning(msg)
+            else:
+                self._l.error(msg)
         else:
             self._l.info(msg)

@@ -140,6 +140,9 @@ class ControlLoop:
         self.bad_samples = 0
         self.refused_goals = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
+        self._last_check_ns: Optional[int] = None   # clock of the previous sensor check
+        self._stalled_ns = 0                        # our own stalls since the newest sample
+        self._stalled_for: Optional[int] = None      # ... whose rx time this is
         self.nominal_period = None if not nominal_period else float(nominal_period)
         self.long_period_factor = float(long_period_factor)
         self.long_periods = 0        # control periods not integrated over (see module docstring)
@@ -337,10 +340,20 @@ class ControlLoop:
         executor runs the overdue timer *before* the IMU samples that queued up meanwhile,
         so the first check sees a silence that is really our own stall.  Those samples are
         taken right after that callback: silence at the next check too is the sensor's.
+        Nor is the time this process itself was stopped (a SIGSTOP, swapping: two checks
+        more than a timeout apart; checks run at least twice per timeout) counted as
+        silence: the hot-loop thread may check twice right after such a stall, before the executor thread has taken the queued
+        samples.  Silence is the time since the newest sample minus our own stalls since.
         Call once per check (timer tick)."""
+        clock_ns = int(clock_ns)
+        prev, self._last_check_ns = self._last_check_ns, clock_ns
         if self.last_sample_rx is None:
             return False
-        silent = (clock_ns - self.last_sample_rx) * 1e-9 > self.sensor_timeout
+        if self._stalled_for != self.last_sample_rx:
+            self._stalled_for, self._stalled_ns = self.last_sample_rx, 0
+        if prev is not None and (clock_ns - prev) * 1e-9 > self.sensor_timeout:   # checks run every <= timeout/2
+            self._stalled_ns += clock_ns - max(prev, self.last_sample_rx)
+        silent = (clock_ns - self.last_sample_rx - self._stalled_ns) * 1e-9 > self.sensor_timeout
         confirmed = silent and self._silence_seen
         self._silence_seen = silent
         return confirmed

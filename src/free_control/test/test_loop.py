@@ -222,3 +222,40 @@ def test_a_regulator_lagging_a_step_is_not_driver_saturation():
     _saturate(c, 4 * MS2, 1.0, regulator)
     assert c.driver_saturations == 0
     assert c.pid.state.output == pytest.approx(P_MAX)
+
+
+def test_our_own_stall_is_not_sensor_silence():
+    """After a 1 s SIGSTOP of the controller the hot loop checks twice (2 ms apart) before
+    the executor takes the queued IMU samples: not a silent IMU (the controller faulted)."""
+    c = _timer_loop(log=Log())
+    _run(c, 0, 3)
+    c.sensor_timeout = 0.5
+    t = 4 * MS2
+    for k in range(10):                  # checks every 2 ms while samples arrive
+        assert not c.check_sensor(t + k * MS2)
+    t_stop = t + 9 * MS2
+    t = t_stop + S                       # stopped for 1 s
+    assert not c.check_sensor(t) and not c.check_sensor(t + MS2) and not c.check_sensor(t + 2 * MS2)
+    assert c.mode == MODE_ACTIVE
+    # a sensor still silent a timeout after our stall is reported
+    k = 3
+    while not c.check_sensor(t + k * MS2):
+        k += 1
+        assert k < 1000
+    running = (t_stop - 2 * MS2) + k * MS2     # silence while we ran: before the stop and after it
+    assert c.mode == MODE_FAULT and 0.5 * S < running <= 0.5 * S + 3 * MS2
+
+
+def test_a_dead_sensor_is_found_however_the_checks_jitter():
+    """Checks at timeout/2 with jitter (the executor's sensor timer): never taken for stalls."""
+    c = _timer_loop(log=Log())
+    _run(c, 0, 3)
+    c.sensor_timeout = 0.5
+    t, last = 4 * MS2, 2 * MS2
+    tripped = None
+    for _ in range(10):
+        t += int(0.26 * S)
+        if c.check_sensor(t):
+            tripped = t
+            break
+    assert tripped is not None and (tripped - last) * 1e-9 < 0.5 + 2 * 0.26
