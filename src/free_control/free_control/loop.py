@@ -343,7 +343,8 @@ class ControlLoop:
         Nor is the time this process itself was stopped (a SIGSTOP, swapping: two checks
         more than a timeout apart; checks run at least twice per timeout) counted as
         silence: the hot-loop thread may check twice right after such a stall, before the
-        executor thread has taken the queued samples.  Silence is the time since the newest sample minus our own stalls since.
+        executor thread has taken the queued samples.  Silence is the time since the newest
+        sample minus our own stalls since.
         Call once per check (timer tick)."""
         clock_ns = int(clock_ns)
         prev, self._last_check_ns = self._last_check_ns, clock_ns
