@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from free_bringup.analysis.metrics import experiment_time_zero, interp, zoh
+from free_common.units import positive_finite
 
 from .data import BagError, Conn
 from .mcap_scan import McapScan
@@ -197,7 +198,7 @@ def export_main(argv=None) -> int:
     ap.add_argument('-o', '--out', help='CSV file (default: stdout)')
     g = ap.add_mutually_exclusive_group()
     g.add_argument('--base', help='time base = the sample times of this topic (default: the busiest topic)')
-    g.add_argument('--rate', type=float, help='time base = a uniform grid at this rate, Hz')
+    g.add_argument('--rate', type=positive_finite, help='time base = a uniform grid at this rate, Hz')
     ap.add_argument('--method', choices=['zoh', 'linear'], default='zoh',
                     help='resampling of the other topics (default zoh: last sample, never invented)')
     ap.add_argument('--absolute', action='store_true', help='bag time instead of experiment time')

@@ -31,7 +31,7 @@ from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupte
 from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
 from free_common import contract
-from free_common.units import PSI
+from free_common.units import PSI, positive_finite
 
 from .config import ExperimentError, build_config, experiment_overrides, load_experiments, resolve
 from .orchestrator import Orchestrator
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
                     'rig: rig_bucknell.yaml = real hardware; rig_simulated = stand-ins)')
     ap.add_argument('--out', help='run directory (default runs/<name>-<time>)')
     ap.add_argument('--storage', choices=['mcap', 'sqlite3'])
-    ap.add_argument('--rate', type=float, help='sample/control rate, Hz')
+    ap.add_argument('--rate', type=positive_finite, help='sample/control rate, Hz')
     ap.add_argument('--imu-profile', choices=['ideal', 'bno055', 'razor', 'vmu931'])
     ap.add_argument('--regulator', choices=['ideal', 'enfield_tr'])
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',

@@ -35,6 +35,7 @@ from typing import Callable, Iterable, Iterator
 from free_bringup.bag.data import BagError
 from free_bringup.bag.reader import BagReader
 from free_common import contract
+from free_common.units import positive_finite
 
 
 # ---------------------------------------------------------------------------- selection
@@ -500,7 +501,7 @@ def main(argv=None) -> int:
     ap.add_argument('--regex', help='only topics matching this regular expression')
     ap.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO',
                     help='rename a topic or a namespace prefix, e.g. /free0:=/free1')
-    ap.add_argument('-r', '--rate', type=float, default=1.0, help='rate factor (2 = twice as fast)')
+    ap.add_argument('-r', '--rate', type=positive_finite, default=1.0, help='rate factor (2 = twice as fast)')
     ap.add_argument('-l', '--loop', action='store_true')
     ap.add_argument('--start-offset', type=float, default=0.0, help='start this many s into the bag')
     ap.add_argument('--clock', nargs='?', type=float, const=100.0, default=0.0, metavar='HZ',
