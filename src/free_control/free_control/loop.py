@@ -140,6 +140,9 @@ class ControlLoop:
         self.bad_samples = 0
         self.refused_goals = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
+        self._last_check_ns: Optional[int] = None   # clock of the previous sensor check
+        self._stalled_ns = 0                        # our own stalls since the newest sample
+        self._stalled_for: Optional[int] = None      # ... whose rx time this is
         self.nominal_period = None if not nominal_period else float(nominal_period)
         self.long_period_factor = float(long_period_factor)
         self.long_periods = 0        # control periods not integrated over (see module docstring)
@@ -152,8 +155,7 @@ class ControlLoop:
         self._gap_since: Optional[int] = None     # command above measured + tolerance since
         self.driver_saturated = False
         self.driver_saturations = 0
-        self._last_check_ns: Optional[int] = None   # caller clock of the previous sensor check
-        self.late_wakeups = 0        # silences explained by the controller's own late wake-up
+        self.late_wakeups = 0        # checks that found the controller itself had not run for a timeout
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -344,24 +346,28 @@ class ControlLoop:
         so the first check sees a silence that is really our own stall.  Those samples are
         taken right after that callback: silence at the next check too is the sensor's.
 
-        The sensor, not the scheduler: a silence seen by a check that itself woke up more
-        than ``sensor_timeout`` after the previous check is the controller's own late
-        wake-up (it was not there to take the samples; they may still be queued) — logged
-        as such with the sample's stamp and reception ages, never a fault, and the
-        confirmation starts over.  Call once per check (timer tick)."""
-        prev, self._last_check_ns = self._last_check_ns, int(clock_ns)
+        The sensor, not the scheduler: the time this process itself was not scheduled (a
+        SIGSTOP, swapping, a loaded machine: two checks more than a timeout apart; checks run
+        at least twice per timeout) is not counted as silence — the hot-loop thread may check
+        right after such a stall, before the samples that queued up meanwhile are taken.
+        Such a late wake-up is counted (``late_wakeups``) and logged with the last sample's
+        stamp and reception ages; silence is the time since the newest sample minus our own
+        stalls since.  Call once per check (timer tick)."""
+        clock_ns = int(clock_ns)
+        prev, self._last_check_ns = self._last_check_ns, clock_ns
         if self.last_sample_rx is None:
             return False
-        silent = (clock_ns - self.last_sample_rx) * 1e-9 > self.sensor_timeout
-        if silent and prev is not None and (clock_ns - prev) * 1e-9 > self.sensor_timeout:
+        if self._stalled_for != self.last_sample_rx:
+            self._stalled_for, self._stalled_ns = self.last_sample_rx, 0
+        if prev is not None and (clock_ns - prev) * 1e-9 > self.sensor_timeout:   # checks run every <= timeout/2
+            self._stalled_ns += clock_ns - max(prev, self.last_sample_rx)
             self.late_wakeups += 1
             self.log('warn', f'controller woke up {(clock_ns - prev) * 1e-9:.3f} s after its previous check '
                      f'(scheduling, not the sensor): last IMU sample stamped '
                      f'{(clock_ns - (self.last_sample_ns or 0)) * 1e-9:.3f} s ago, '
-                     f'received {(clock_ns - self.last_sample_rx) * 1e-9:.3f} s ago; no sensor fault '
-                     f'({self.late_wakeups} late wake-ups so far)')
-            self._silence_seen = False
-            return False
+                     f'received {(clock_ns - self.last_sample_rx) * 1e-9:.3f} s ago; not counted as '
+                     f'sensor silence ({self.late_wakeups} late wake-ups so far)')
+        silent = (clock_ns - self.last_sample_rx - self._stalled_ns) * 1e-9 > self.sensor_timeout
         confirmed = silent and self._silence_seen
         self._silence_seen = silent
         return confirmed
