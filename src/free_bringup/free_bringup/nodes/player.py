@@ -241,7 +241,8 @@ class Playback:
                     continue
                 if not self._wait_until(t_ns):
                     break
-                self.publish(topic, data)
+                if self.publish(topic, data) is False:   # held back (the player's command guard)
+                    continue
                 self.stats.published += 1
                 self.stats.per_topic[topic] = self.stats.per_topic.get(topic, 0) + 1
             if first or not self.loop or self._stop.is_set():
@@ -314,6 +315,8 @@ class PlayerNode:
         self.topics = names
         self.command_topics = [t for t in names if is_command_topic(t) or is_command_topic(remap_topic(t, self.remaps))]
         self.blocked: set = set()
+        self.held = 0                     # command messages held back: a matched reader not yet identified
+        self._matched: dict = {}          # command topic -> (matched readers, all identified as non-drivers)
         self.node_name = node_name
         owner = self
 
@@ -324,6 +327,7 @@ class PlayerNode:
                 owner._executor = executor
                 stats = owner.play()
                 print(f'published {stats.published} messages in {stats.wall_s:.2f} s'
+                      + (f', {owner.held} command messages held (reader not identified yet)' if owner.held else '')
                       + (f', {stats.loops} loops' if stats.loops else '') + (' (stopped)' if stats.stopped else ''),
                       file=sys.stderr)
                 return 0
@@ -374,8 +378,32 @@ class PlayerNode:
 
     def _publish(self, topic: str, data: bytes):
         if topic in self.blocked:
-            return
-        self.publishers[topic].publish(data)
+            return False
+        pub = self.publishers[topic]
+        if topic in self.command_topics and not self.options.allow_commands and not self._readers_known(topic, pub):
+            self.held += 1
+            return False
+        pub.publish(data)
+        return True
+
+    def _readers_known(self, topic: str, pub) -> bool:
+        """A command message goes out only to readers we have identified: whenever the number
+        of matched readers changes, the graph is checked again (a driver among them blocks the
+        topic); while DDS has matched a reader the graph does not show yet, hold the message.
+        Discovery on a loaded machine can take seconds, so a timer alone is not enough."""
+        n = pub.get_subscription_count()
+        state = self._matched.get(topic)
+        if state is None or state[0] != n or not state[1]:
+            self._guard_commands()
+            if topic in self.blocked:
+                return False
+            try:
+                seen = len(self.node.get_subscriptions_info_by_topic(self.out_names.get(topic, topic)))
+            except Exception:  # noqa: BLE001 - graph query during shutdown
+                seen = 0
+            state = (n, seen >= n)
+            self._matched[topic] = state
+        return state[1]
 
     def drivers_on_graph(self) -> list[str]:
         node = self.node
