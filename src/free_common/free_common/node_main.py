@@ -28,7 +28,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-FLUSH_TIMEOUT = 3.0   # s; below the launcher's SIGINT grace (5 s)
+FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
 PARENT_POLL = 0.2                # s between parent-pid checks
 _PR_SET_PDEATHSIG = 1
@@ -221,12 +221,14 @@ def run_node(factory, name: str, args=None,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        _shut_down(nodes)
+        # one flush budget for the whole process (a composed process hosts several nodes):
+        # the launcher's stop and "no node outlives its launcher by 5 s" both count on it
+        _shut_down(nodes, time.monotonic() + FLUSH_TIMEOUT)
         rclpy.try_shutdown()
     return rc
 
 
-def _shut_down(nodes: list) -> None:
+def _shut_down(nodes: list, flush_deadline: float) -> None:
     """``on_exit`` (or ``stop``) of every node in order, then flush and destroy each —
     all of them, even when one raises (the first exception is re-raised at the end)."""
     if not nodes:
@@ -238,9 +240,9 @@ def _shut_down(nodes: list) -> None:
             if on_exit is not None:
                 on_exit()
         finally:
-            _shut_down(rest)
+            _shut_down(rest, flush_deadline)
     finally:
-        flush_publishers(node, FLUSH_TIMEOUT)
+        flush_publishers(node, max(0.0, flush_deadline - time.monotonic()))
         node.destroy_node()
 
 
