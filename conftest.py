@@ -6,10 +6,12 @@ host never share a domain) and localhost-only discovery.
 """
 import os
 import tempfile
+import time
 
 import pytest
 
 _DOMAIN_DIR = os.path.join(tempfile.gettempdir(), 'free-bench-domains')
+DOMAIN_COOLDOWN = 30.0   # s
 
 
 def _allocate_domain():
@@ -21,12 +23,17 @@ def _allocate_domain():
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
-            # stale lock from a dead process?
+            # in use, recently released (its graph may still be shutting down), or stale?
             try:
-                pid = int(open(path).read().strip() or 0)
+                text = open(path).read().strip()
+                if text.startswith('released '):
+                    if time.time() - float(text.split()[1]) < DOMAIN_COOLDOWN:
+                        continue
+                    raise ValueError('cooled down')
+                pid = int(text or 0)
                 os.kill(pid, 0)
                 continue
-            except (ValueError, ProcessLookupError, PermissionError):
+            except (ValueError, IndexError, ProcessLookupError, PermissionError, FileNotFoundError):
                 try:
                     os.unlink(path)
                 except FileNotFoundError:
@@ -48,9 +55,12 @@ def ros_domain(monkeypatch):
     try:
         yield dom
     finally:
+        # not reused for DOMAIN_COOLDOWN s: a test's graph that is still shutting down must
+        # not meet the next test's graph (which would refuse it as a second bench)
         try:
-            os.unlink(path)
-        except FileNotFoundError:
+            with open(path, 'w') as fh:
+                fh.write(f'released {time.time():.3f}')
+        except OSError:
             pass
 
 
