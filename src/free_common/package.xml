@@ -12,6 +12,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <test_depend>rosgraph_msgs</test_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- image_msg's JPEG/PNG (CompressedImage) only: pip opencv-python-headless -->
   <exec_depend>python3-opencv</exec_depend>
