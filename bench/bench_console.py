@@ -7,8 +7,9 @@ Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + 
 no recorder, so the figures are the console's):
   A  graph alone: CPU of the graph's processes;
   B  graph + console + one headless Chromium tab on the page: CPU of the graph's processes
-     again, of the console process and of the browser; page update rate (WebSocket frames
-     per second the page received) and the console's sampled rates (its /diagnostics);
+     again and of the console process; the page's update rate as the browser counts it
+     (live frames applied to the chart per second of the browser's clock) and the
+     console's sampled rates (its /diagnostics);
   C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (500 Hz IMU), console on
      all four channels with a tab open: per-channel sampled rates, update rate, console CPU.
 CPU is given in % of one core.  The machine is shared: the load average is printed.
@@ -129,28 +130,30 @@ class ConsoleDiag:
         rclpy.shutdown()
 
 
-def page_rate(browser_ctx, url: str, seconds: float):
-    """Open the page, count WebSocket frames received per second (page updates)."""
+def page_rate(browser_ctx, url: str):
+    """Open the page; the delivered update rate is what the browser counts itself: live
+    frames applied to the chart (``freeLive.frames``, console/livefeed.py)."""
     page = browser_ctx.new_page(viewport={'width': 1400, 'height': 1000})
     page.set_default_timeout(120000)
     page.goto(url, timeout=180000)
     page.get_by_role('button', name='VENT ALL').wait_for()
-    time.sleep(3.0)
-    # page updates = changes of the live readout's text, counted in the browser
-    page.evaluate("""() => { window.__updates = 0;
-        const el = [...document.querySelectorAll('div,span')].find(e => e.children.length === 0
-                                                                    && e.textContent.startsWith('φ='));
-        new MutationObserver(() => window.__updates++).observe(el, {characterData: true, childList: true,
-                                                                    subtree: true}); }""")
-    return page, _Updates(page)
+    page.wait_for_function('() => window.freeLive && window.freeLive.frames > 5', timeout=120000)
+    time.sleep(2.0)
+    return page, _Frames(page)
 
 
-class _Updates:
+class _Frames:
+    """Frames applied in the browser and the browser's own clock (performance.now, ms)."""
+
     def __init__(self, page):
         self.page = page
 
-    def __len__(self):
-        return int(self.page.evaluate('() => window.__updates'))
+    def read(self):
+        return tuple(self.page.evaluate('() => [window.freeLive.frames, performance.now()]'))
+
+    @staticmethod
+    def rate(a, b) -> float:
+        return (b[0] - a[0]) / max((b[1] - a[1]) / 1000.0, 1e-6)
 
 
 def main():
@@ -180,16 +183,14 @@ def main():
             url = wait_url(tmp / 'console.log')
             time.sleep(3.0)
             res['B0_console_cpu_no_page'] = measure({'console': con.pid}, a.seconds / 2)['console']
-            page, frames = page_rate(browser, url, a.seconds)
-            n0, t0 = len(frames), time.monotonic()
-            browser_pgid = os.getpgid(browser.process.pid) if hasattr(browser, 'process') else None
+            page, frames = page_rate(browser, url)
+            f0 = frames.read()
             groups = {'graph': graph.pid, 'console': con.pid}
             m = measure(groups, a.seconds)
-            res['B_fps'] = (len(frames) - n0) / (time.monotonic() - t0)
+            res['B_fps'] = frames.rate(f0, frames.read())
             res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
             res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
             res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
-            del browser_pgid
             page.close()
             stop(con)
             # C: four FREEs
@@ -200,10 +201,10 @@ def main():
                           '0', '1', '2', '3'], tmp / 'console4.log')
             procs.append(con4)
             url = wait_url(tmp / 'console4.log')
-            page, frames = page_rate(browser, url, a.seconds)
-            n0, t0 = len(frames), time.monotonic()
+            page, frames = page_rate(browser, url)
+            f0 = frames.read()
             m = measure({'console': con4.pid}, a.seconds)
-            res['C_fps'] = (len(frames) - n0) / (time.monotonic() - t0)
+            res['C_fps'] = frames.rate(f0, frames.read())
             res['C_console_cpu'] = m['console']
             res['C_console_rates'] = {k: v for k, v in diag.values.items()
                                       if k.endswith(('quaternion_hz', 'pressure_hz'))}
@@ -220,7 +221,7 @@ def main():
           f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
-    print(f"    page updates {res['B_fps']:.1f} frames/s (target ≥ 20); sampled: {res['B_console_rates']}")
+    print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); sampled: {res['B_console_rates']}")
     print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
           f"page {res['C_fps']:.1f} frames/s")
     print(f"    sampled per channel: {res['C_console_rates']}")

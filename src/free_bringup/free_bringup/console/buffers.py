@@ -49,6 +49,22 @@ class RollingSeries:
             k = self._n % self.capacity
             return np.concatenate((self._data[k:], self._data[:k]))
 
+    @property
+    def appended(self) -> int:
+        """Rows ever appended (a cursor for :meth:`since`)."""
+        return self._n
+
+    def since(self, cursor: int) -> tuple[np.ndarray, int]:
+        """Rows appended after ``cursor`` (a former :attr:`appended`), oldest first, and the
+        new cursor.  Rows already overwritten by the ring are gone: at most ``capacity``."""
+        with self._lock:
+            n = self._n
+            k = min(n - max(int(cursor), 0), self.capacity, n)
+            if k <= 0:
+                return self._data[:0].copy(), n
+            idx = np.arange(n - k, n) % self.capacity
+            return self._data[idx], n
+
     def window(self, seconds: float, now: float | None = None, max_points: int = 400) -> np.ndarray:
         """Rows with t ≥ now − seconds (now: newest t), thinned to ≤ ``max_points`` rows
         (every k-th row, newest kept)."""

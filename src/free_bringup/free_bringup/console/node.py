@@ -157,7 +157,7 @@ class ConsoleNode(Node):
                      read_only=True)
         self.sample_rate = d(self, 'sample_rate', 50.0, 'live-view sampling rate per topic, Hz',
                              lo=1.0, hi=500.0, read_only=True)
-        self.fps = d(self, 'fps', 20.0, 'page refresh rate, Hz', lo=1.0, hi=60.0, read_only=True)
+        self.fps = d(self, 'fps', 25.0, 'live frames per second sent to each page, Hz', lo=1.0, hi=60.0, read_only=True)
         self.p_max = d(self, 'p_max', 10.0 * PSI, "the drivers' pressure limit, Pa: the console refuses a "
                        'controller p_max above it', lo=0.0, hi=145.0 * PSI, read_only=True)
         runs_dir = d(self, 'runs_dir', '', 'run directories listed on the Runs tab (empty: $FREE_ROOT/runs '

@@ -3,8 +3,9 @@
 Every open page (tab) gets its own view (channel shown, window, pause) and reads the one
 shared state of the node (buffers, latch, gains, events), so a second tab sees the same
 bench.  Operate buttons run the node's methods in a worker thread (service calls wait for
-the executor) and show the node's reply or refusal.  No chart or 3D code of our own: the
-page only hands ECharts options and a scene-object rotation to NiceGUI.
+the executor) and show the node's reply or refusal.  The live charts and the end cap are
+fed by :mod:`.livefeed` (only the new samples, one small message per frame and tab); the
+labels are sent only when their text changed.
 """
 from __future__ import annotations
 
@@ -14,49 +15,13 @@ import time
 
 from nicegui import app, run, ui
 
+from free_bringup.console.livefeed import LIVE_JS, LiveFeed, chart_options
 from free_bringup.console.runs import list_runs, run_curves
 from free_bringup.console.safety import Refused
-from free_common.units import PSI
 
 LEVEL_CLASS = {0: 'text-green-700', 1: 'text-orange-600 font-bold', 2: 'text-red-600 font-bold',
                3: 'text-red-600 font-bold'}
-CHARTS = (   # (key, title, y unit, [(series, column, scale, legend)])
-    ('rot', 'rotation', '°', [('rotation', 1, 180.0 / math.pi, 'φ'), ('reference', 1, 180.0 / math.pi, 'φ_d')]),
-    ('p', 'pressure', 'kPa', [('pressure_cmd', 1, 1e-3, 'command'), ('pressure', 1, 1e-3, 'measured')]),
-    ('ext', 'extension', 'mm', [('extension', 1, 1e3, 's')]),
-    ('pid', 'controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
-                                        ('terms', 4, 1e-3, 'FF')]),
-)
-MAX_POINTS = 150
-
-
-def quat_to_R(w, x, y, z):
-    """Rotation matrix of a unit quaternion (for the scene object's rotate_R)."""
-    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-
-
-def _chart_options(window):
-    """One ECharts instance, four stacked grids (one update message per frame)."""
-    n = len(CHARTS)
-    h = 100.0 / n
-    opts = {'animation': False, 'title': [], 'legend': [], 'grid': [], 'xAxis': [], 'yAxis': [], 'series': []}
-    for i, (_key, title, unit, series) in enumerate(CHARTS):
-        top = i * h
-        opts['title'].append({'text': f'{title} ({unit})', 'top': f'{top:.1f}%', 'left': 55,
-                              'textStyle': {'fontSize': 12}})
-        opts['legend'].append({'top': f'{top:.1f}%', 'right': 10, 'data': [s[3] for s in series]})
-        opts['grid'].append({'left': 55, 'right': 15, 'top': f'{top + 4.5:.1f}%', 'height': f'{h - 9:.1f}%'})
-        opts['xAxis'].append({'type': 'value', 'gridIndex': i, 'min': -window, 'max': 0,
-                              'axisLabel': {'show': i == n - 1}})
-        opts['yAxis'].append({'type': 'value', 'gridIndex': i, 'scale': True})
-        for _name, _col, _scale, legend in series:
-            opts['series'].append({'type': 'line', 'name': legend, 'xAxisIndex': i, 'yAxisIndex': i,
-                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}})
-    return opts
+LABEL_PERIOD = 0.2     # s, banner / gains / experiment labels (sent only when changed)
 
 
 def register(node):
@@ -68,6 +33,7 @@ def register(node):
     @ui.page('/')
     def index(token: str = ''):
         view = {'ch': min(node.channels), 'window': 10.0, 'paused': False}
+        client = ui.context.client
         node.pages += 1
         ui.context.client.on_disconnect(lambda: setattr(node, 'pages', node.pages - 1))
         cred = {'token': token}
@@ -98,6 +64,7 @@ def register(node):
             t_runs = ui.tab('Runs')
         with ui.tab_panels(tabs, value=t_live).classes('w-full'):
             with ui.tab_panel(t_live):
+                ui.add_body_html(LIVE_JS)
                 with ui.row().classes('items-center gap-4'):
                     ui.toggle({c: f'/free{c}' for c in node.channels}, value=view['ch'],
                               on_change=lambda e: view.__setitem__('ch', e.value)).props('aria-label=channel')
@@ -108,7 +75,7 @@ def register(node):
                     readout = ui.label('').classes('font-mono')
                 with ui.row().classes('w-full no-wrap'):
                     with ui.column().classes('w-3/5'):
-                        chart = ui.echart(_chart_options(view['window'])).classes('w-full').style(
+                        chart = ui.echart(chart_options(view['window'])).classes('w-full').style(
                             'height: 760px').props('data-chart=live')
                     with ui.column().classes('w-2/5'):
                         scene = ui.scene(width=360, height=220, grid=(10, 10)).classes('border')
@@ -171,46 +138,28 @@ def register(node):
             view['paused'] = not view['paused']
             pause_btn.set_text('Resume' if view['paused'] else 'Pause')
 
-        last_q = {'R': None}
+        feed = LiveFeed(node, view, client.run_javascript, {'chart': chart.id, 'readout': readout.id, 'scene': scene.id,
+                                             'cap': cap.id})
+        shown = {}
 
-        def refresh():
+        def set_once(key, el, text, cls=None):
+            """Send an element update only when its text or class changed."""
+            if shown.get(key) != (text, cls):
+                shown[key] = (text, cls)
+                el.set_text(text)
+                if cls is not None:
+                    el.classes(replace=cls)
+
+        def refresh_labels():
             latched = node.latch.latched
-            banner.set_text('VENTED — latched until re-armed' if latched else
-                            (node.program.progress(time.monotonic()) if node.program else ''))
-            banner.classes(replace='text-lg font-bold ' + ('text-red-400' if latched else 'text-green-300'))
-            chan = node.channels[view['ch']]
-            buf = chan.buf.series
-            if not view['paused']:
-                now = chan.buf.latest_time()
-                if now is not None and (now, view['ch'], view['window']) != last_q.get('drawn'):
-                    last_q['drawn'] = (now, view['ch'], view['window'])
-                    k = 0
-                    for i, (_key, _title, _unit, series) in enumerate(CHARTS):
-                        for name, col, scale, _lg in series:
-                            rows = buf[name].window(view['window'], now, MAX_POINTS)
-                            chart.options['series'][k]['data'] = [
-                                [round(r[0] - now, 3), round(r[col] * scale, 4)] for r in rows]
-                            k += 1
-                        chart.options['xAxis'][i]['min'] = -view['window']
-                    chart.update()
-                q = buf['quaternion'].last()
-                if q is not None:
-                    R = quat_to_R(*q[1:])
-                    if last_q['R'] != R:
-                        cap.rotate_R(R)
-                        last_q['R'] = R
-            parts = []
-            deg = 180 / math.pi
-            for name, label, scale, unit in (('rotation', 'φ', deg, '°'), ('reference', 'φ_d', deg, '°'),
-                                             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
-                                             ('pressure', 'p', 1 / PSI, ' psi')):
-                last = buf[name].last()
-                parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
-            readout.set_text('  '.join(parts))
-            g = chan.gains
-            gains_label.set_text('controller: ' + ', '.join(f'{k}={v:g}' for k, v in g.items()) if g
-                                 else 'controller: no parameters yet')
-            prog_label.set_text(node.program.progress(time.monotonic()) if node.program else '')
+            prog = node.program
+            set_once('banner', banner, 'VENTED — latched until re-armed' if latched else
+                     (prog.progress(time.monotonic()) if prog else ''),
+                     'text-lg font-bold ' + ('text-red-400' if latched else 'text-green-300'))
+            g = node.channels[view['ch']].gains
+            set_once('gains', gains_label, 'controller: ' + ', '.join(f'{k}={v:g}' for k, v in g.items()) if g
+                     else 'controller: no parameters yet')
+            set_once('prog', prog_label, prog.progress(time.monotonic()) if prog else '')
 
         def refresh_status():
             lines = []
@@ -280,6 +229,7 @@ def register(node):
                                           for k in present]}).classes('w-full h-64')
 
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
-        ui.timer(1.0 / node.fps, refresh)
+        ui.timer(1.0 / node.fps, feed.frame)
+        ui.timer(LABEL_PERIOD, refresh_labels)
         ui.timer(1.0, refresh_status)
         refresh_status()

@@ -1,0 +1,179 @@
+"""The live view's feed to one open page: only the new samples, one message per frame.
+
+Each frame (``fps``, 20/s) a tab gets one small JavaScript call, ``freeLive.push(ids, m)``,
+carrying only the rows appended to the shown channel's buffers since the previous frame
+(a cursor per series, :meth:`RollingSeries.since`), the newest time and window, the
+readout text (when it changed) and the end cap's rotation (when it changed).  The browser
+keeps the points of the rolling window, drops older ones and hands the series to ECharts
+(``setOption`` with data only: no option set is rebuilt or re-sent).  A channel or window
+change, and the first frame, send the whole window once (``reset``), thinned to
+``RESET_POINTS`` per series.  Nothing new: nothing sent.  Paused: nothing sent; on resume
+the rows since the pause follow (the ring keeps ``capacity`` rows, 120 s at 50 Hz).
+
+The browser counts applied frames (``freeLive.frames``): that is the delivered update rate
+that the benchmark and the tests read.  Plain Python + numpy; the page (NiceGUI) only
+supplies the client whose ``run_javascript`` sends the call.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+DEG = 180.0 / math.pi
+CHARTS = (   # (title, y unit, [(series, column, scale, legend)]) -- one grid each
+    ('rotation', '°', [('rotation', 1, DEG, 'φ'), ('reference', 1, DEG, 'φ_d')]),
+    ('pressure', 'kPa', [('pressure_cmd', 1, 1e-3, 'command'), ('pressure', 1, 1e-3, 'measured')]),
+    ('extension', 'mm', [('extension', 1, 1e3, 's')]),
+    ('controller terms', 'kPa', [('terms', 1, 1e-3, 'P'), ('terms', 2, 1e-3, 'I'), ('terms', 3, 1e-3, 'D'),
+                                 ('terms', 4, 1e-3, 'FF')]),
+)
+SERIES = [s for _t, _u, ss in CHARTS for s in ss]
+RESET_POINTS = 1500
+R_EPS = 1e-3          # end cap: rotation matrix entries changing less than this are not re-sent
+
+# The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
+LIVE_JS = '''<script>
+window.freeLive = {
+  frames: 0, now: 0, data: null, t0: performance.now(),
+  push(ids, m) {
+    const el = getElement(ids.chart);
+    if (!el || !el.chart) return;
+    if (m.reset || !this.data || this.data.length !== m.series.length) this.data = m.series.map(() => []);
+    m.series.forEach((pts, k) => { const d = this.data[k]; for (const p of pts) d.push(p); });
+    const lo = m.now - m.window;
+    for (const d of this.data) {
+      let i = 0;
+      while (i < d.length && d[i][0] < lo) i++;
+      if (i) d.splice(0, i);
+    }
+    this.now = m.now;
+    el.chart.setOption({xAxis: Array.from({length: m.grids}, () => ({min: lo, max: m.now})),
+                        series: this.data.map(d => ({data: d}))});
+    if (m.readout !== undefined) {
+      const r = document.getElementById('c' + ids.readout);
+      if (r) r.textContent = m.readout;
+    }
+    if (m.R) {
+      const s = getElement(ids.scene);
+      if (s && s.rotate) s.rotate(ids.cap, m.R);
+    }
+    this.frames++;
+  },
+};
+</script>'''
+
+
+def chart_options(window: float) -> dict:
+    """One ECharts instance, one grid per chart; x is the sample time, labelled relative
+    to the newest sample (``freeLive.now``)."""
+    n = len(CHARTS)
+    h = 100.0 / n
+    opts = {'animation': False, 'title': [], 'legend': [], 'grid': [], 'xAxis': [], 'yAxis': [], 'series': []}
+    for i, (title, unit, series) in enumerate(CHARTS):
+        top = i * h
+        opts['title'].append({'text': f'{title} ({unit})', 'top': f'{top:.1f}%', 'left': 55,
+                              'textStyle': {'fontSize': 12}})
+        opts['legend'].append({'top': f'{top:.1f}%', 'right': 10, 'data': [s[3] for s in series]})
+        opts['grid'].append({'left': 55, 'right': 15, 'top': f'{top + 4.5:.1f}%', 'height': f'{h - 9:.1f}%'})
+        opts['xAxis'].append({'type': 'value', 'gridIndex': i, 'min': -window, 'max': 0,
+                              'axisLabel': {'show': i == n - 1,
+                                            ':formatter': 'v => (v - window.freeLive.now).toFixed(1)'}})
+        opts['yAxis'].append({'type': 'value', 'gridIndex': i, 'scale': True})
+        for _name, _col, _scale, legend in series:
+            opts['series'].append({'type': 'line', 'name': legend, 'xAxisIndex': i, 'yAxisIndex': i,
+                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5},
+                                   'sampling': 'lttb'})
+    return opts
+
+
+def quat_to_R(w, x, y, z):
+    """Rotation matrix of a unit quaternion (for the scene object's rotation)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def readout_text(series) -> str:
+    from free_common.units import PSI
+    parts = []
+    for name, label, scale, unit in (('rotation', 'φ', DEG, '°'), ('reference', 'φ_d', DEG, '°'),
+                                     ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
+                                     ('pressure', 'p', 1 / PSI, ' psi')):
+        last = series[name].last()
+        parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
+    return '  '.join(parts)
+
+
+def _points(rows: np.ndarray, col: int, scale: float) -> list:
+    if not len(rows):
+        return []
+    return np.column_stack((np.round(rows[:, 0], 3), np.round(rows[:, col] * scale, 4))).tolist()
+
+
+class LiveFeed:
+    """Per open tab: the cursors into the shown channel's buffers and the last sent state.
+
+    ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``send(code)`` runs
+    JavaScript in that tab (NiceGUI's ``client.run_javascript``); ``ids`` names the page's
+    elements (chart, readout, scene, cap)."""
+
+    def __init__(self, node, view: dict, send, ids: dict):
+        self.node = node
+        self.view = view
+        self.send = send
+        self.ids = json.dumps(ids)
+        self.key = None               # (channel, window) the browser holds
+        self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
+        self.readout = None
+        self.R = None
+        self.sent = 0                 # frames sent
+
+    def payload(self) -> dict | None:
+        """The next frame for this tab, or None (paused, or nothing new)."""
+        view = self.view
+        if view['paused']:
+            return None
+        chan = self.node.channels[view['ch']]
+        bufs = chan.buf.series
+        key = (view['ch'], float(view['window']))
+        reset = key != self.key
+        new_rows = {}
+        for name in {s[0] for s in SERIES}:
+            rows, n = bufs[name].since(0 if reset else self.cursor.get(name, 0))
+            new_rows[name] = rows
+            self.cursor[name] = n
+        if not reset and not any(len(r) for r in new_rows.values()):
+            return None
+        ends = [r[-1, 0] for r in new_rows.values() if len(r)]
+        now = max(ends) if ends else chan.buf.latest_time()
+        if now is None:
+            return None
+        window = key[1]
+        if reset:
+            for name, rows in new_rows.items():
+                rows = rows[rows[:, 0] >= now - window]
+                if len(rows) > RESET_POINTS:
+                    rows = rows[::-1][::int(math.ceil(len(rows) / RESET_POINTS))][::-1]
+                new_rows[name] = rows
+            self.key = key
+        m = {'reset': reset, 'now': round(float(now), 3), 'window': window, 'grids': len(CHARTS),
+             'series': [_points(new_rows[name], col, scale) for name, col, scale, _lg in SERIES]}
+        text = readout_text(bufs)
+        if text != self.readout:
+            m['readout'] = self.readout = text
+        q = bufs['quaternion'].last()
+        if q is not None:
+            R = quat_to_R(*q[1:])
+            if self.R is None or reset or max(abs(a - b) for ra, rb in zip(R, self.R) for a, b in zip(ra, rb)) > R_EPS:
+                m['R'] = self.R = R
+        return m
+
+    def frame(self) -> None:
+        m = self.payload()
+        if m is not None:
+            self.send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})')
+            self.sent += 1
