@@ -221,7 +221,8 @@ def main():
           f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
-    print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); sampled: {res['B_console_rates']}")
+    print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); "
+          f"sampled: {res['B_console_rates']}")
     print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
           f"page {res['C_fps']:.1f} frames/s")
     print(f"    sampled per channel: {res['C_console_rates']}")

@@ -1,7 +1,8 @@
 """Bench console system tests: the page in real headless Chromium (Debian's chromium via
 Playwright's ``executable_path``) against a live realtime sim graph over real DDS.
 
-The test's own rclpy probe checks on the topics what the page did.  A screenshot of the
+The live test's ROS probe runs in a process of its own (test/ros_probe.py) and checks on
+the topics what the page did.  A screenshot of the
 running console is saved (``console.png`` in the test's tmp dir; also to
 ``$FREE_CONSOLE_SCREENSHOT`` when set, which is how docs/console.png was made).
 """
@@ -14,7 +15,7 @@ import time
 
 import pytest
 from rcl_interfaces.srv import GetParameters
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import FluidPressure
 
 sys.path.insert(0, os.path.dirname(__file__))
 from console_helpers import Probe, Proc, ensure_chromium, wait_until  # noqa: E402
@@ -60,78 +61,98 @@ def _start_console(tmp_path, *extra):
     return con, url
 
 
-def _sim_deg(probe):
-    """The simulated FREE's rotation now (ground truth) from a fresh best-effort reader:
-    on a loaded machine a long-lived reliable reader of a 500 Hz topic was seen to stop
-    delivering while others went on (its last sample then is minutes old)."""
-    from rclpy.qos import qos_profile_sensor_data
-    out = []
+LIVE_TOPICS = {          # the live test's probe (a process of its own: test/ros_probe.py)
+    'cmd0': ('/free0/pressure_cmd', 'pressure'),
+    'cmd1': ('/free1/pressure_cmd', 'pressure'),
+    'meas': ('/free0/pressure', 'pressure'),
+    'rot': ('/free0/rotation', 'joints'),            # what the controller measures
+    'sim': ('/free0/sim/state', 'joints', 'best_effort'),   # ground truth
+}
+
+
+def _fresh(probe, key, what):
+    """The first ``key`` sample that arrives after now (not one taken before)."""
     t0 = time.time()
-    sub = probe.node.create_subscription(JointState, '/free0/sim/state',
-                                         lambda m: out.append((time.time(), m)), qos_profile_sensor_data)
-    try:
-        wait_until(lambda: out and out[-1][0] > t0, WAIT, 'a fresh /free0/sim/state sample')
-    finally:
-        probe.node.destroy_subscription(sub)    # the probe must keep up with its other readers
-    return math.degrees(out[-1][1].position[1])
+    got = {}
+
+    def cond():
+        e = probe.last(key)
+        if e is not None and e[0] > t0:
+            got['e'] = e
+            return True
+        return False
+    wait_until(cond, WAIT, what)
+    return got['e']
 
 
-# Not in the default run (pytest.ini deselects `live_console`): on a loaded 2-core machine the
-# test's own single-threaded probe (five 500 Hz topics in Python) falls behind and the test
-# fails at a different step each time (3 of 3 runs at load 5-7), although the page, the
-# set-point, the gain change and the vent were seen working in those runs.  Run it with
-# `./free test -m live_console test/test_console.py`; making it reliable is open (issue 14).
+def _sim_deg(probe):
+    """The simulated FREE's rotation now (ground truth: sim/state position[1])."""
+    return math.degrees(_fresh(probe, 'sim', 'a fresh /free0/sim/state sample')[2][1])
+
+
+def _rot_deg(probe):
+    e = probe.last('rot')
+    return math.degrees(e[2][0]) if e else float('nan')
+
+
+def _retry_click(page, fill, button, expect, attempts=3):
+    """Fill, click and wait for ``expect`` on the page; a starved page server on a loaded
+    machine was seen to drop one click, so the action is repeated (it is idempotent)."""
+    for attempt in range(attempts):
+        if fill:
+            page.get_by_label(fill[0]).fill(fill[1])
+        page.get_by_role('button', name=button).click()
+        try:
+            wait_until(lambda: expect in page.inner_text('body'), WAIT / 2, f'{expect!r} on the page')
+            return
+        except AssertionError:
+            if attempt == attempts - 1:
+                raise
+
+
 @pytest.mark.live_console
-def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
+def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
+    from ros_probe import RosProbe
     (tmp_path / 'runs').mkdir()
+    probe = RosProbe(LIVE_TOPICS)
     graph = Proc(['launch', 'sim', '--set', 'clock_mode=realtime', '--set', 'controller.sensor_timeout=2.0',
                   '--out', str(tmp_path / 'runs' / 'live')], tmp_path / 'graph.log')
     con = None
+    page = None
     try:
-        cmds = probe.collect(FluidPressure, '/free0/pressure_cmd')
-        cmds1 = probe.collect(FluidPressure, '/free1/pressure_cmd')
-        meas = probe.collect(FluidPressure, '/free0/pressure')
-        rot = probe.collect(JointState, '/free0/rotation')      # what the controller measures
-        wait_until(lambda: len(rot) > 50, WAIT, 'the sim graph streaming')
+        graph.wait_line('sim graph running', 3 * WAIT)
+        wait_until(lambda: probe.count('rot') > 50, WAIT, 'the sim graph streaming')
         con, url = _start_console(tmp_path)
         page = browser.new_page(viewport={'width': 1400, 'height': 1100})
         page.goto(url)
         page.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
+        page.wait_for_function('() => window.freeLive && window.freeLive.frames > 3')
 
         rest = _sim_deg(probe)
-        # the plot updates: the rotation chart's pixels change while the FREE moves
-        page.get_by_label('set-point (°)').fill('40')
-        page.get_by_role('button', name='Send set-point').click()
+        _retry_click(page, ('set-point (°)', '40'), 'Send set-point', 'set-point 40')
+        # the plot updates: live frames arrive and the rotation chart's pixels change
         chart = page.locator('[data-chart=live]')
-        wait_until(lambda: 'set-point 40' in page.inner_text('body'), WAIT, 'the set-point acknowledged')
+        f0 = page.evaluate('() => window.freeLive.frames')
         shot1 = chart.screenshot()
         wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
-        # a set-point typed into the page moves the simulated FREE (checked on the topic)
-        wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 40.0) < 3.0, WAIT, 'the FREE at 40°')
+        wait_until(lambda: page.evaluate('() => window.freeLive.frames') > f0 + 10, WAIT, 'live frames')
+        # a set-point typed into the page moves the simulated FREE (checked on the topics)
+        wait_until(lambda: abs(_rot_deg(probe) - 40.0) < 3.0, WAIT, 'the FREE at 40° (controller/rotation)')
         assert _sim_deg(probe) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
-        assert 'φ=' in page.inner_text('body')
+        wait_until(lambda: 'φ=  3' in page.inner_text('body') or 'φ=  4' in page.inner_text('body'), WAIT,
+                   'the readout near 40°')
 
         # a gain change appears as the controller's parameter
         page.get_by_label('kp').fill('12000')
         page.get_by_role('button', name='Apply gains').click()
         wait_until(lambda: probe.param('/free0/controller', 'kp') == 12000.0, WAIT, 'kp = 12000 on the node')
-        # a refused gain shows the node's reason; text and NaN are refused by the console
-        page.get_by_label('kp').fill('-5')
-        page.get_by_role('button', name='Apply gains').click()
-        wait_until(lambda: 'controller refused kp=-5' in page.inner_text('body'), WAIT, 'the refusal')
+        # a refused gain shows the node's reason (rclpy's range check); text and NaN are refused
+        _retry_click(page, ('kp', '-5'), 'Apply gains', 'controller refused kp=-5')
         body = page.inner_text('body')
-        assert 'range' in body.split('controller refused kp=-5')[1][:200].lower(), body   # rclpy's reason
+        assert 'range' in body.split('controller refused kp=-5')[1][:200].lower(), body
         assert probe.param('/free0/controller', 'kp') == 12000.0
         for bad, why in (('abc', 'is not a number'), ('nan', 'not a finite number')):
-            for attempt in range(3):     # a starved page server may drop one click on a loaded machine
-                page.get_by_label('kp').fill(bad)
-                page.get_by_role('button', name='Apply gains').click()
-                try:
-                    wait_until(lambda w=why: w in page.inner_text('body'), WAIT / 2, f'refusal of {bad!r}')
-                    break
-                except AssertionError:
-                    if attempt == 2:
-                        raise
+            _retry_click(page, ('kp', bad), 'Apply gains', why)
         page.get_by_label('kp').fill('')
         assert con.proc.poll() is None
 
@@ -146,36 +167,32 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
             shutil.copy(tmp_path / 'console.png', os.environ['FREE_CONSOLE_SCREENSHOT'])
 
         # vent-all: 0 Pa on every pressure_cmd within 100 ms, measured pressure follows, latched
-        assert max(m.fluid_pressure for _, m in cmds[-50:]) > 0.5 * PSI   # it was pressurised
+        n_before = probe.count('cmd0')
+        assert max(e[2] for e in probe.since('cmd0', n_before - 50)) > 0.5 * PSI   # it was pressurised
         page.evaluate('''() => document.addEventListener('click', e => {
             const b = e.target.closest('button');
             if (b && b.innerText.includes('VENT ALL')) window.__ventClick = Date.now() / 1000; }, true)''')
         page.get_by_role('button', name='VENT ALL').click()
         t_click = page.evaluate('() => window.__ventClick')    # the browser's click event (same host clock)
         wait_until(lambda: 'VENTED' in page2.inner_text('body'), WAIT, 'the second tab showing the latch')
-        time.sleep(3.0)
         t_server = float(con.wait_line('console: vent-all at ', WAIT).split()[-1])
-        # publish times (header stamps, wall clock in a realtime graph), not arrival here
-        stamps = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.fluid_pressure) for _, m in cmds]
-        nonzero = [t for t, p in stamps if t > t_click - 0.5 and p != 0.0]
-        last_nonzero = max(nonzero) - t_click if nonzero else 0.0
-        print(f'vent-all: click→server {(t_server - t_click) * 1e3:.0f} ms; last non-zero pressure_cmd '
-              f'published {last_nonzero * 1e3:.0f} ms after the click')
-        # the node's part (click received → no non-zero command from anyone) is the issue's 100 ms;
-        # the browser→node hop gets a margin for a loaded shared machine (typically 5-80 ms here)
-        assert last_nonzero - (t_server - t_click) <= 0.100, \
-            f'non-zero pressure_cmd {(last_nonzero - (t_server - t_click)) * 1e3:.0f} ms after the node vented'
-        assert last_nonzero <= 0.250, f'non-zero pressure_cmd {last_nonzero * 1e3:.0f} ms after the click'
-        assert any(t > t_click and m.fluid_pressure == 0.0 for t, m in cmds1), 'no 0 Pa on /free1'
-        assert meas[-1][1].fluid_pressure < 0.05 * PSI, 'measured pressure did not follow'
+        wait_until(lambda: (probe.last('cmd0') or (0,))[0] > t_click + 1.0, WAIT, '1 s of commands after the vent')
+        cmds = probe.since('cmd0', n_before)
+        # when each command was published (the writer's source timestamp), not its arrival here
+        nonzero = [e[3] for e in cmds if e[2] != 0.0]
+        last_nonzero = max(nonzero) - t_click if nonzero else float('-inf')
+        print(f'vent-all: click→node {(t_server - t_click) * 1e3:.0f} ms; last non-zero pressure_cmd published '
+              f'{last_nonzero * 1e3:.0f} ms after the click event; {len(cmds)} commands checked')
+        assert last_nonzero <= 0.100, f'non-zero pressure_cmd published {last_nonzero * 1e3:.0f} ms after the click'
+        assert any(e[3] > t_click and e[2] == 0.0 for e in probe.since('cmd1', 0)), 'no 0 Pa on /free1'
+        wait_until(lambda: probe.last('meas')[2] < 0.05 * PSI, WAIT, 'the measured pressure following (0 Pa)')
         # latched: the page refuses set-points, the controller stays disabled, nothing non-zero
-        page.get_by_label('set-point (°)').fill('60')
-        page.get_by_role('button', name='Send set-point').click()
-        wait_until(lambda: 'vent-all is latched' in page.inner_text('body'), WAIT, 'latched refusal')
-        n0 = len(cmds)
-        time.sleep(2.0)
-        assert len(cmds) - n0 > 100 and all(m.fluid_pressure == 0.0 for _, m in cmds[n0:])
-        assert abs(_sim_deg(probe) - rest) < 5.0, 'the vented FREE did not return to rest'
+        _retry_click(page, ('set-point (°)', '60'), 'Send set-point', 'vent-all is latched')
+        n0 = probe.count('cmd0')
+        t0 = time.time()
+        wait_until(lambda: probe.count('cmd0') - n0 > 100 and time.time() - t0 > 2.0, WAIT, '2 s of latched commands')
+        assert all(e[2] == 0.0 for e in probe.since('cmd0', n0)), 'a non-zero pressure_cmd while latched'
+        wait_until(lambda: abs(_sim_deg(probe) - rest) < 5.0, WAIT, 'the vented FREE back at rest')
         assert 'VENTED' in page.inner_text('body')
 
         # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
@@ -183,22 +200,23 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, probe, browser):
         wait_until(lambda: 're-armed' in page.inner_text('body'), WAIT, 're-arm')
         # re-arm closes the loop on the controller's own state (a sample after the enable reply)
         assert '/free0: enabled, control active' in page.inner_text('body'), page.inner_text('body')
-        page.get_by_label('set-point (°)').fill('20')
-        page.get_by_role('button', name='Send set-point').click()
-        wait_until(lambda: abs(math.degrees(rot[-1][1].position[0]) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
+        _retry_click(page, ('set-point (°)', '20'), 'Send set-point', 'set-point 20')
+        wait_until(lambda: abs(_rot_deg(probe) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
         assert _sim_deg(probe) - rest > 12.0
+        assert probe.bad() == 0
         assert 'Traceback' not in con.output(), con.output()
     except AssertionError as exc:
         logs = ''
         for f in sorted((tmp_path / 'runs' / 'live' / 'logs').glob('*.log')):
             logs += f'--- {f.name}\n' + ''.join(f.read_text(errors='replace').splitlines(True)[-8:])
-        body = page.inner_text('body')[:1500] if 'page' in locals() else ''
+        body = page.inner_text('body')[:1500] if page is not None else ''
         raise AssertionError(f'{exc}\n--- page:\n{body}\n{logs}\n--- console:\n'
                              + (con.output()[-1500:] if con else '')) from None
     finally:
         if con is not None:
             con.stop()
         graph.stop()
+        probe.close()
 
 
 def test_runs_tab_lists_metrics_and_opens_curves(ros_domain, tmp_path, browser):

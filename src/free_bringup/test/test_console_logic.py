@@ -30,6 +30,70 @@ def test_rolling_series_wraps_and_windows():
         s.append(0.0, 1.0, 2.0)
 
 
+def test_rolling_series_since_gives_each_row_once():
+    s = RollingSeries(('a',), capacity=100)
+    rows, cur = s.since(0)
+    assert len(rows) == 0 and cur == 0
+    for k in range(30):
+        s.append(k * 0.02, float(k))
+    rows, cur = s.since(0)
+    assert cur == 30 and rows[:, 1].tolist() == list(range(30))
+    s.append(0.6, 30.0)
+    rows, cur = s.since(cur)
+    assert cur == 31 and rows[:, 1].tolist() == [30.0]
+    assert len(s.since(cur)[0]) == 0
+    for k in range(31, 300):                 # the ring overwrote what was not taken: newest 100 only
+        s.append(k * 0.02, float(k))
+    rows, cur = s.since(31)
+    assert cur == 300 and rows[:, 1].tolist() == list(range(200, 300))
+
+
+def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
+    from free_bringup.console.livefeed import SERIES, LiveFeed
+    bufs = {0: ChannelBuffers(0), 1: ChannelBuffers(1)}
+    view = {'ch': 0, 'window': 10.0, 'paused': False}
+    sent = []
+    feed = LiveFeed(bufs, view, sent.append, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
+    assert feed.payload() is None                       # no data yet
+    b = bufs[0]
+    for k in range(1000):                               # 20 s at 50 Hz
+        t = k * 0.02
+        b.add('rotation', t, math.radians(10.0))
+        b.add('pressure', t, 1000.0 * k)
+        b.add('quaternion', t, 1.0, 0.0, 0.0, 0.0)
+    m = feed.payload()
+    k_rot = [s[0] for s in SERIES].index('rotation')
+    k_p = [s[0] for s in SERIES].index('pressure')
+    assert m['reset'] and m['now'] == pytest.approx(19.98)
+    pts = m['series'][k_rot]
+    assert pts[0][0] >= 19.98 - 10.0 - 1e-9 and len(pts) == 501 and pts[-1][1] == pytest.approx(10.0)
+    assert 'φ=  10.00°' in m['readout'] and m['R'] == [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    assert feed.payload() is None                       # nothing new: nothing to send
+    b.add('pressure', 20.0, 5000.0)
+    m = feed.payload()
+    assert not m['reset'] and m['series'][k_p] == [[20.0, 5.0]]          # kPa
+    assert all(not pts for k, pts in enumerate(m['series']) if k != k_p)
+    assert 'readout' in m and 'R' not in m              # the readout changed (p), the cap did not
+    view['paused'] = True
+    b.add('pressure', 20.02, 6000.0)
+    assert feed.payload() is None
+    view['paused'] = False
+    assert feed.payload()['series'][k_p] == [[20.02, 6.0]]   # what came while paused follows
+    view['ch'] = 1
+    bufs[1].add('rotation', 3.0, 0.0)
+    m = feed.payload()
+    assert m['reset'] and m['series'][k_rot] == [[3.0, 0.0]]
+    view['window'] = 5.0
+    assert feed.payload()['reset']
+    feed.frame()
+    assert sent == []                                   # nothing new since the reset
+    bufs[1].add('rotation', 3.02, 0.0)
+    feed.frame()
+    assert len(sent) == 1 and sent[0].startswith('freeLive.push({"chart": 1')
+    body = sent[0][sent[0].index('},') + 2:-1]
+    assert json.loads(body)['series'][k_rot] == [[3.02, 0.0]]
+
+
 def test_channel_buffers_latest_time():
     b = ChannelBuffers(0)
     assert b.latest_time() is None

@@ -117,12 +117,13 @@ def _points(rows: np.ndarray, col: int, scale: float) -> list:
 class LiveFeed:
     """Per open tab: the cursors into the shown channel's buffers and the last sent state.
 
-    ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``send(code)`` runs
-    JavaScript in that tab (NiceGUI's ``client.run_javascript``); ``ids`` names the page's
-    elements (chart, readout, scene, cap)."""
+    ``buffers``: channel -> :class:`~.buffers.ChannelBuffers` (the node's, shared by all
+    tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``send(code)``
+    runs JavaScript in that tab (NiceGUI's ``client.run_javascript``); ``ids`` names the
+    page's elements (chart, readout, scene, cap)."""
 
-    def __init__(self, node, view: dict, send, ids: dict):
-        self.node = node
+    def __init__(self, buffers: dict, view: dict, send, ids: dict):
+        self.buffers = buffers
         self.view = view
         self.send = send
         self.ids = json.dumps(ids)
@@ -137,8 +138,8 @@ class LiveFeed:
         view = self.view
         if view['paused']:
             return None
-        chan = self.node.channels[view['ch']]
-        bufs = chan.buf.series
+        cbuf = self.buffers[view['ch']]
+        bufs = cbuf.series
         key = (view['ch'], float(view['window']))
         reset = key != self.key
         new_rows = {}
@@ -149,7 +150,7 @@ class LiveFeed:
         if not reset and not any(len(r) for r in new_rows.values()):
             return None
         ends = [r[-1, 0] for r in new_rows.values() if len(r)]
-        now = max(ends) if ends else chan.buf.latest_time()
+        now = max(ends) if ends else cbuf.latest_time()
         if now is None:
             return None
         window = key[1]

@@ -186,7 +186,10 @@ class ConsoleNode(Node):
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._slow_tick, clock=steady)
-        self.create_timer(VENT_PERIOD, self._fast_tick, clock=steady)
+        # the 0 Pa stream and experiment commands; runs only while latched or an experiment
+        # runs (an idle 20 Hz executor timer alone costs ~1 % of a core)
+        self._fast = self.create_timer(VENT_PERIOD, self._fast_tick, clock=steady)
+        self._fast.cancel()
         self._vent_gc = self.create_guard_condition(self._sync_echo)
         self.loop.start_periodic(1.0 / self.sample_rate, self._sample)
         self.server = None
@@ -271,6 +274,9 @@ class ConsoleNode(Node):
             if prog.finished(now) and not prog.stopped:
                 self.log_event(prog.progress(now))
                 self.program = None
+        with self._lock:          # vent_all / start_experiment set their state and reset under it
+            if not self.latch.latched and self.program is None:
+                self._fast.cancel()
 
     # ------------------------------------------------------------ vent
     def _publish_zero(self, chan: Channel, stamp=None):
@@ -302,7 +308,9 @@ class ConsoleNode(Node):
         """Latch, 0 Pa on every channel now, disable every controller (no token needed:
         anyone may make the bench safe)."""
         t_wall = time.time()
-        first = self.latch.vent(by)
+        with self._lock:
+            first = self.latch.vent(by)
+            self._fast.reset()
         for chan in self.channels.values():
             self._publish_zero(chan)
         if self.program is not None:
@@ -447,7 +455,9 @@ class ConsoleNode(Node):
         for gname, val in exp.controller.items():
             if gname in GAINS:
                 self.set_gain(ch, gname, val, token)
-        self.program = prog
+        with self._lock:
+            self.program = prog
+            self._fast.reset()
         return self.log_event(f'experiment {exp.name} started ({exp.duration:g} s): {exp.description}')
 
     def stop_experiment(self, token) -> str:

@@ -138,8 +138,8 @@ def register(node):
             view['paused'] = not view['paused']
             pause_btn.set_text('Resume' if view['paused'] else 'Pause')
 
-        feed = LiveFeed(node, view, client.run_javascript, {'chart': chart.id, 'readout': readout.id, 'scene': scene.id,
-                                             'cap': cap.id})
+        feed = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view, client.run_javascript,
+                        {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id})
         shown = {}
 
         def set_once(key, el, text, cls=None):

@@ -11,7 +11,7 @@ going safe: e.g. the regulator venting after a controller crash), then stops the
 and exits non-zero.  The run directory is checked (writable, disk space) before any
 node starts.
 
-    ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR] [--paused]
+    ./free launch sim [--config FILE] [--set controller.kp=20000] [--out DIR] [--paused] [--console]
 
 The sim graph runs at once (realtime, sim.yaml) and records into a fresh run directory
 ``runs/<graph>-<time>``; ``--paused`` waits for ``sim/run`` (std_msgs/Bool, transient
@@ -34,7 +34,7 @@ import yaml
 
 from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
-from free_bringup.graph.spec import NodeSpec
+from free_bringup.graph.spec import NodeSpec, console_spec
 
 # Shutdown order (design: controller first, regulator vents, recorder closes the bag last):
 # the commanders stop first (no new pressure commands), then every other node (the drivers
@@ -485,6 +485,9 @@ def main(argv=None) -> int:
                          'drivers streaming (default 15)')
     ap.add_argument('--allow-degraded', action='store_true',
                     help='keep the graph running (and say so) when a driver did not come up')
+    ap.add_argument('--console', action='store_true',
+                    help='also start the bench console (/console, http://127.0.0.1:8080; its parameters '
+                         'with --set console.port=8081 etc., see docs/console.md); it stops with the graph')
     a = ap.parse_args(argv)
     with FrontEndSignals(raising=True) as sigs:
         try:
@@ -502,6 +505,8 @@ def _launch(a, sigs: FrontEndSignals) -> int:
         try:
             sets = list(a.set) + (['paused=true'] if a.paused else [])
             cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
+            if getattr(a, 'console', False):
+                specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
             probe = GraphProbe()
             other = find_other_bench(probe.node, specs, spin=probe.spin)
