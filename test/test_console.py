@@ -8,6 +8,7 @@ running console is saved (``console.png`` in the test's tmp dir; also to
 """
 import math
 import os
+import re
 import shutil
 import signal
 import sys
@@ -95,6 +96,11 @@ def _rot_deg(probe):
     return math.degrees(e[2][0]) if e else float('nan')
 
 
+def _readout_deg(page) -> float:
+    m = re.search(r'φ=\s*(-?[0-9.]+)°', page.inner_text('body'))
+    return float(m.group(1)) if m else float('nan')
+
+
 def _retry_click(page, fill, button, expect, attempts=3):
     """Fill, click and wait for ``expect`` on the page; a starved page server on a loaded
     machine was seen to drop one click, so the action is repeated (it is idempotent)."""
@@ -130,17 +136,20 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
 
         rest = _sim_deg(probe)
         _retry_click(page, ('set-point (°)', '40'), 'Send set-point', 'set-point 40')
-        # the plot updates: live frames arrive and the rotation chart's pixels change
-        chart = page.locator('[data-chart=live]')
-        f0 = page.evaluate('() => window.freeLive.frames')
-        shot1 = chart.screenshot()
-        wait_until(lambda: chart.screenshot() != shot1, WAIT, 'the live chart changing')
-        wait_until(lambda: page.evaluate('() => window.freeLive.frames') > f0 + 10, WAIT, 'live frames')
+        # the plot updates: live frames arrive, ECharts draws them, and the rotation series
+        # (the chart library's own state) ends at a newer sample each time
+        last_x = '() => { const o = getElement(document.querySelector("[data-chart=live]")).chart.getOption(); ' \
+                 'const d = o.series[0].data; return d.length ? d[d.length - 1][0] : null; }'
+        f0 = page.evaluate('() => [window.freeLive.frames, window.freeLive.rendered]')
+        x0 = page.evaluate(last_x)
+        wait_until(lambda: page.evaluate(last_x) != x0, WAIT, 'the rotation chart taking new samples')
+        wait_until(lambda: all(a > b + 10 for a, b in zip(
+            page.evaluate('() => [window.freeLive.frames, window.freeLive.rendered]'), f0)), WAIT,
+            'live frames applied and drawn')
         # a set-point typed into the page moves the simulated FREE (checked on the topics)
         wait_until(lambda: abs(_rot_deg(probe) - 40.0) < 3.0, WAIT, 'the FREE at 40° (controller/rotation)')
         assert _sim_deg(probe) - rest > 30.0, 'the simulated FREE (ground truth) did not turn'
-        wait_until(lambda: 'φ=  3' in page.inner_text('body') or 'φ=  4' in page.inner_text('body'), WAIT,
-                   'the readout near 40°')
+        wait_until(lambda: abs(_readout_deg(page) - 40.0) < 3.0, WAIT, 'the readout near 40°')
 
         # a gain change appears as the controller's parameter
         page.get_by_label('kp').fill('12000')
@@ -197,7 +206,7 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
 
         # re-arm: the controller runs again (set-point 0 rad), then a set-point works again
         page.get_by_role('button', name='Re-arm').click()
-        wait_until(lambda: 're-armed' in page.inner_text('body'), WAIT, 're-arm')
+        wait_until(lambda: 're-armed (set-point 0 rad)' in page.inner_text('body'), WAIT, 're-arm')
         # re-arm closes the loop on the controller's own state (a sample after the enable reply)
         assert '/free0: enabled, control active' in page.inner_text('body'), page.inner_text('body')
         _retry_click(page, ('set-point (°)', '20'), 'Send set-point', 'set-point 20')
@@ -205,12 +214,15 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
         assert _sim_deg(probe) - rest > 12.0
         assert probe.bad() == 0
         assert 'Traceback' not in con.output(), con.output()
-    except AssertionError as exc:
+    except Exception as exc:  # noqa: BLE001 - AssertionError or Playwright's TimeoutError: add the context
         logs = ''
         for f in sorted((tmp_path / 'runs' / 'live' / 'logs').glob('*.log')):
             logs += f'--- {f.name}\n' + ''.join(f.read_text(errors='replace').splitlines(True)[-8:])
-        body = page.inner_text('body')[:1500] if page is not None else ''
-        raise AssertionError(f'{exc}\n--- page:\n{body}\n{logs}\n--- console:\n'
+        try:
+            body = page.inner_text('body', timeout=10000)[:1500] if page is not None else ''
+        except Exception as e2:  # noqa: BLE001 - the page itself may be what failed
+            body = f'(page unreadable: {e2})'
+        raise AssertionError(f'{type(exc).__name__}: {exc}\n--- page:\n{body}\n{logs}\n--- console:\n'
                              + (con.output()[-1500:] if con else '')) from None
     finally:
         if con is not None:

@@ -1,5 +1,6 @@
 """Console logic without rclpy: rolling buffers, vent latch, token, page input, JointState CDR,
 experiment program, runs listing."""
+import asyncio
 import json
 import math
 
@@ -53,7 +54,10 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     bufs = {0: ChannelBuffers(0), 1: ChannelBuffers(1)}
     view = {'ch': 0, 'window': 10.0, 'paused': False}
     sent = []
-    feed = LiveFeed(bufs, view, sent.append, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
+
+    async def send(code):
+        sent.append(code)
+    feed = LiveFeed(bufs, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
     assert feed.payload() is None                       # no data yet
     b = bufs[0]
     for k in range(1000):                               # 20 s at 50 Hz
@@ -85,10 +89,9 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     assert m['reset'] and m['series'][k_rot] == [[3.0, 0.0]]
     view['window'] = 5.0
     assert feed.payload()['reset']
-    feed.frame()
-    assert sent == []                                   # nothing new since the reset
+    assert not asyncio.run(feed.frame()) and sent == []   # nothing new since the reset
     bufs[1].add('rotation', 3.02, 0.0)
-    feed.frame()
+    assert asyncio.run(feed.frame())
     assert len(sent) == 1 and sent[0].startswith('freeLive.push({"chart": 1')
     body = sent[0][sent[0].index('},') + 2:-1]
     assert json.loads(body)['series'][k_rot] == [[3.02, 0.0]]

@@ -10,9 +10,12 @@ change, and the first frame, send the whole window once (``reset``), thinned to
 ``RESET_POINTS`` per series.  Nothing new: nothing sent.  Paused: nothing sent; on resume
 the rows since the pause follow (the ring keeps ``capacity`` rows, 120 s at 50 Hz).
 
-The browser counts applied frames (``freeLive.frames``): that is the delivered update rate
-that the benchmark and the tests read.  Plain Python + numpy; the page (NiceGUI) only
-supplies the client whose ``run_javascript`` sends the call.
+The browser counts applied frames (``freeLive.frames``) and frames ECharts finished
+drawing (``freeLive.rendered``): the delivered update rate that the benchmark and the tests
+read.  Plain Python + numpy; the page (NiceGUI) only supplies the client whose
+``run_javascript`` sends the call and reports when the browser has run it: a tab has at
+most one frame in flight (a busy browser gets fewer frames carrying more rows each, never
+a backlog).
 """
 from __future__ import annotations
 
@@ -36,10 +39,14 @@ R_EPS = 1e-3          # end cap: rotation matrix entries changing less than this
 # The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
 LIVE_JS = '''<script>
 window.freeLive = {
-  frames: 0, now: 0, data: null, t0: performance.now(),
+  frames: 0, rendered: 0, now: 0, data: null,
   push(ids, m) {
     const el = getElement(ids.chart);
     if (!el || !el.chart) return;
+    if (!el.chart.__freeCounted) {         // frames ECharts really drew (its 'finished' event)
+      el.chart.__freeCounted = true;
+      el.chart.on('finished', () => this.rendered++);
+    }
     if (m.reset || !this.data || this.data.length !== m.series.length) this.data = m.series.map(() => []);
     m.series.forEach((pts, k) => { const d = this.data[k]; for (const p of pts) d.push(p); });
     const lo = m.now - m.window;
@@ -83,8 +90,7 @@ def chart_options(window: float) -> dict:
         opts['yAxis'].append({'type': 'value', 'gridIndex': i, 'scale': True})
         for _name, _col, _scale, legend in series:
             opts['series'].append({'type': 'line', 'name': legend, 'xAxisIndex': i, 'yAxisIndex': i,
-                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5},
-                                   'sampling': 'lttb'})
+                                   'showSymbol': False, 'data': [], 'lineStyle': {'width': 1.5}})
     return opts
 
 
@@ -119,8 +125,9 @@ class LiveFeed:
 
     ``buffers``: channel -> :class:`~.buffers.ChannelBuffers` (the node's, shared by all
     tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``send(code)``
-    runs JavaScript in that tab (NiceGUI's ``client.run_javascript``); ``ids`` names the
-    page's elements (chart, readout, scene, cap)."""
+    runs JavaScript in that tab and returns an awaitable that completes when the browser
+    has run it (NiceGUI's ``client.run_javascript``); ``ids`` names the page's elements
+    (chart, readout, scene, cap)."""
 
     def __init__(self, buffers: dict, view: dict, send, ids: dict):
         self.buffers = buffers
@@ -132,6 +139,7 @@ class LiveFeed:
         self.readout = None
         self.R = None
         self.sent = 0                 # frames sent
+        self.timeouts = 0             # frames the browser did not acknowledge in time
 
     def payload(self) -> dict | None:
         """The next frame for this tab, or None (paused, or nothing new)."""
@@ -173,8 +181,16 @@ class LiveFeed:
                 m['R'] = self.R = R
         return m
 
-    def frame(self) -> None:
+    async def frame(self) -> bool:
+        """Send the next frame and wait until the browser has applied it (flow control: one
+        frame in flight per tab, so a slow or starved browser gets fewer, bigger frames
+        instead of a growing backlog that would freeze the page).  True when one was sent."""
         m = self.payload()
-        if m is not None:
-            self.send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})')
-            self.sent += 1
+        if m is None:
+            return False
+        self.sent += 1
+        try:
+            await self.send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})')
+        except TimeoutError:      # the browser did not answer in time: the next frame follows anyway
+            self.timeouts += 1
+        return True

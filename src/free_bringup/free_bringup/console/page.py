@@ -22,6 +22,8 @@ from free_bringup.console.safety import Refused
 LEVEL_CLASS = {0: 'text-green-700', 1: 'text-orange-600 font-bold', 2: 'text-red-600 font-bold',
                3: 'text-red-600 font-bold'}
 LABEL_PERIOD = 0.2     # s, banner / gains / experiment labels (sent only when changed)
+FRAME_TIMEOUT = 5.0    # s, a live frame not acknowledged by the browser by then: send the next one
+SCENE_FPS = 10         # the 3D end cap's render rate (software WebGL in a headless browser is costly)
 
 
 def register(node):
@@ -78,7 +80,7 @@ def register(node):
                         chart = ui.echart(chart_options(view['window'])).classes('w-full').style(
                             'height: 760px').props('data-chart=live')
                     with ui.column().classes('w-2/5'):
-                        scene = ui.scene(width=360, height=220, grid=(10, 10)).classes('border')
+                        scene = ui.scene(width=360, height=220, grid=(10, 10), fps=SCENE_FPS).classes('border')
                         with scene:
                             scene.cylinder(0.3, 0.3, 1.2).rotate(math.pi / 2, 0, 0).move(0, 0, 0.6).material('#888')
                             cap = scene.box(0.9, 0.5, 0.2).move(0, 0, 1.3).material('#d97706')
@@ -138,7 +140,8 @@ def register(node):
             view['paused'] = not view['paused']
             pause_btn.set_text('Resume' if view['paused'] else 'Pause')
 
-        feed = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view, client.run_javascript,
+        feed = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view,
+                        lambda code: client.run_javascript(code, timeout=FRAME_TIMEOUT),
                         {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id})
         shown = {}
 
@@ -229,7 +232,10 @@ def register(node):
                                           for k in present]}).classes('w-full h-64')
 
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
-        ui.timer(1.0 / node.fps, feed.frame)
+        async def frame():
+            if await feed.frame():
+                node.frames_sent += 1
+        ui.timer(1.0 / node.fps, frame)
         ui.timer(LABEL_PERIOD, refresh_labels)
         ui.timer(1.0, refresh_status)
         refresh_status()
