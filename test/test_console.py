@@ -121,14 +121,19 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
     from ros_probe import RosProbe
     (tmp_path / 'runs').mkdir()
     probe = RosProbe(LIVE_TOPICS)
+    # The controller runs with its real-time loop priority, as on the rig (loop_priority: SCHED_FIFO
+    # for its threads): at load 15 on 2 cores a normally scheduled controller was seen off-CPU long
+    # enough to publish a non-zero command 213 ms after the click, which no console can shorten.
+    # The console's vent listener likewise (vent_priority); the page server stays normal.
     graph = Proc(['launch', 'sim', '--set', 'clock_mode=realtime', '--set', 'controller.sensor_timeout=2.0',
-                  '--out', str(tmp_path / 'runs' / 'live')], tmp_path / 'graph.log')
+                  '--set', 'controller.loop_priority=20', '--out', str(tmp_path / 'runs' / 'live')],
+                 tmp_path / 'graph.log')
     con = None
     page = None
     try:
         graph.wait_line('sim graph running', 3 * WAIT)
         wait_until(lambda: probe.count('rot') > 50, WAIT, 'the sim graph streaming')
-        con, url = _start_console(tmp_path)
+        con, url = _start_console(tmp_path, '--set', 'vent_priority=20')
         page = browser.new_page(viewport={'width': 1400, 'height': 1100})
         page.goto(url)
         page.get_by_role('button', name='VENT ALL').wait_for(timeout=WAIT * 1000)
@@ -214,6 +219,9 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
         assert _sim_deg(probe) - rest > 12.0
         assert probe.bad() == 0
         assert 'Traceback' not in con.output(), con.output()
+        assert 'SCHED_FIFO' not in con.output(), con.output()          # printed only when refused
+        ctl_log = (tmp_path / 'runs' / 'live' / 'logs' / 'free0__controller.log').read_text(errors='replace')
+        assert 'SCHED_FIFO priority 20' in ctl_log, ctl_log[-2000:]
     except Exception as exc:  # noqa: BLE001 - AssertionError or Playwright's TimeoutError: add the context
         logs = ''
         for f in sorted((tmp_path / 'runs' / 'live' / 'logs').glob('*.log')):

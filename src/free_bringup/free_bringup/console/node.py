@@ -160,6 +160,9 @@ class ConsoleNode(Node):
         self.fps = d(self, 'fps', 25.0, 'live frames per second sent to each page, Hz', lo=1.0, hi=60.0, read_only=True)
         self.p_max = d(self, 'p_max', 10.0 * PSI, "the drivers' pressure limit, Pa: the console refuses a "
                        'controller p_max above it', lo=0.0, hi=145.0 * PSI, read_only=True)
+        self.vent_priority = d(self, 'vent_priority', 0, "SCHED_FIFO priority of the vent listener's thread "
+                               '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99,
+                               read_only=True)
         runs_dir = d(self, 'runs_dir', '', 'run directories listed on the Runs tab (empty: $FREE_ROOT/runs '
                      'or ./runs)', read_only=True)
         self.recorder_name = d(self, 'recorder', '/recorder', 'recorder node (count, bag path)',
@@ -507,7 +510,7 @@ class ConsoleNode(Node):
         port = sock.getsockname()[1]
         from free_bringup.console.vent_server import VentServer
         try:
-            self.vent_server = VentServer(self.bind, self.vent_all).start()
+            self.vent_server = VentServer(self.bind, self.vent_all, priority=self.vent_priority).start()
         except OSError as exc:
             raise NodeExit(f'cannot open the vent listener on {self.bind}: {exc}', 2) from None
         app = FastAPI()

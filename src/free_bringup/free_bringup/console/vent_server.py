@@ -8,12 +8,19 @@ anyone may make the bench safe; re-arming does (through the page).  Plain stdlib
 """
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 
 class VentServer:
-    def __init__(self, bind: str, on_vent, port: int = 0):
+    """``priority`` > 0: the listener's thread (and the threads it starts per request) run
+    SCHED_FIFO at that priority (like ``chrt -f``; needs root or CAP_SYS_NICE, else normal
+    scheduling and ``fifo_error`` says why), so a loaded machine cannot delay a vent by
+    descheduling the console; the rest of the console keeps normal scheduling."""
+
+    def __init__(self, bind: str, on_vent, port: int = 0, priority: int = 0):
         on = on_vent
 
         class Handler(BaseHTTPRequestHandler):
@@ -37,8 +44,19 @@ class VentServer:
             __import__('socket').AF_INET
         self.httpd = ThreadingHTTPServer((bind, port), Handler)
         self.port = self.httpd.server_address[1]
-        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={'poll_interval': 0.2},
-                                       name='console_vent', daemon=True)
+        self.priority = int(priority)
+        self.fifo_error = ''
+        self.thread = threading.Thread(target=self._serve, name='console_vent', daemon=True)
+
+    def _serve(self):
+        if self.priority > 0:      # threads started from this one (one per request) inherit it
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            except OSError as exc:
+                self.fifo_error = f'vent listener: SCHED_FIFO {self.priority} refused ({exc.strerror}); ' \
+                                  'normal scheduling'
+                print(f'console: {self.fifo_error}', file=sys.stderr, flush=True)
+        self.httpd.serve_forever(poll_interval=0.2)
 
     def start(self):
         self.thread.start()
