@@ -121,13 +121,15 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
     from ros_probe import RosProbe
     (tmp_path / 'runs').mkdir()
     probe = RosProbe(LIVE_TOPICS)
-    # The controller runs with its real-time loop priority, as on the rig (loop_priority: SCHED_FIFO
-    # for its threads): at load 15 on 2 cores a normally scheduled controller was seen off-CPU long
-    # enough to publish a non-zero command 213 ms after the click, which no console can shorten.
-    # The console's vent listener likewise (vent_priority); the page server stays normal.
-    graph = Proc(['launch', 'sim', '--set', 'clock_mode=realtime', '--set', 'controller.sensor_timeout=2.0',
-                  '--set', 'controller.loop_priority=20', '--out', str(tmp_path / 'runs' / 'live')],
-                 tmp_path / 'graph.log')
+    # Controller and simulator run with their real-time loop priority (loop_priority: SCHED_FIFO for
+    # their threads), as a rig's controller does and as a physical plant never pauses: at load 15 on
+    # 2 cores a normally scheduled controller was seen off-CPU long enough to publish a non-zero
+    # command 213 ms after the click (which no console can shorten), and a normally scheduled
+    # realtime simulator stalled 2 s (IMU silent: the controller faulted).  The console's vent
+    # listener likewise (vent_priority); its page server and the browser stay normal.
+    graph = Proc(['launch', 'sim', '--set', 'clock_mode=realtime', '--set', 'controller.sensor_timeout=5.0',
+                  '--set', 'controller.loop_priority=20', '--set', 'simulator.loop_priority=20',
+                  '--out', str(tmp_path / 'runs' / 'live')], tmp_path / 'graph.log')
     con = None
     page = None
     try:
@@ -216,12 +218,14 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
         assert '/free0: enabled, control active' in page.inner_text('body'), page.inner_text('body')
         _retry_click(page, ('set-point (°)', '20'), 'Send set-point', 'set-point 20')
         wait_until(lambda: abs(_rot_deg(probe) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
-        assert _sim_deg(probe) - rest > 12.0
+        wait_until(lambda: _sim_deg(probe) - rest > 12.0, WAIT, 'the simulated FREE (ground truth) near 20°')
         assert probe.bad() == 0
         assert 'Traceback' not in con.output(), con.output()
         assert 'SCHED_FIFO' not in con.output(), con.output()          # printed only when refused
         ctl_log = (tmp_path / 'runs' / 'live' / 'logs' / 'free0__controller.log').read_text(errors='replace')
         assert 'SCHED_FIFO priority 20' in ctl_log, ctl_log[-2000:]
+        sim_log = (tmp_path / 'runs' / 'live' / 'logs' / 'free0__simulator.log').read_text(errors='replace')
+        assert 'SCHED_FIFO priority 20' in sim_log, sim_log[-2000:]
     except Exception as exc:  # noqa: BLE001 - AssertionError or Playwright's TimeoutError: add the context
         logs = ''
         for f in sorted((tmp_path / 'runs' / 'live' / 'logs').glob('*.log')):
