@@ -505,7 +505,7 @@ def _launch(a, sigs: FrontEndSignals) -> int:
         try:
             sets = list(a.set) + (['paused=true'] if a.paused else [])
             cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
-            if getattr(a, 'console', False):
+            if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
             probe = GraphProbe()
