@@ -211,11 +211,24 @@ def test_export_to_unwritable_or_full_path_says_one_line_and_leaves_no_partial_f
     (['channel=-1'], 'channel must be an integer'),
     (['clock_mode=fast'], "clock_mode must be 'lockstep' or 'realtime'"),
     (['record=[1'], 'not a YAML value'),
+    (['contoller.kp=3'], "unknown node section 'contoller' (did you mean 'controller'?)"),
+    (['paused=3'], 'paused must be true or false'),
+    (['controller=3'], 'controller is a node section'),
+    (['--config', 'experiments'], "unknown key 'fig6_16' -- this looks like the experiments table"),
+    (['--config', '{tmp}/list.yaml'], 'controller must be a mapping of controller parameters'),
+    (['--config', '{tmp}/typo.yaml'], "unknown key 'clock_mod' (did you mean 'clock_mode'?)"),
+    (['--config', '{tmp}/seq.yaml'], 'expected a mapping of graph settings and node sections, got a list'),
 ])
 def test_bad_graph_settings_refused_before_any_node_starts(tmp_path, sets, expect):
+    (tmp_path / 'list.yaml').write_text('controller: [1, 2]\n')
+    (tmp_path / 'typo.yaml').write_text('clock_mod: realtime\n')
+    (tmp_path / 'seq.yaml').write_text('- 1\n- 2\n')
+    sets = [s.format(tmp=tmp_path) for s in sets]
+    if sets[0] == '--config':
+        sets = [' '.join(sets)]
     argv = ['experiment', 'fig6.16', '--out', str(tmp_path / 'run')]
     for s in sets:
-        argv += ['--set', s]
+        argv += s.split(' ', 1) if s.startswith('--config ') else ['--set', s]
     r = subprocess.run(CLI + argv, capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and expect in r.stderr, r.stdout + r.stderr
     assert 'Traceback' not in r.stderr and not (tmp_path / 'run' / 'logs').exists()

@@ -28,6 +28,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from free_common.params import check_overrides
+
 FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
 PARENT_POLL = 0.2                # s between parent-pid checks
@@ -193,6 +195,8 @@ def run_node(factory, name: str, args=None,
             executor = make_executor()
             made = factory()
             nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+            for node in nodes:     # a parameter the node does not have is refused, not ignored
+                check_overrides(node)
         except NodeExit:
             raise
         except user_errors as exc:

@@ -16,6 +16,8 @@ and on later sets (``ros2 param set … kp 100``): :func:`coerce_integers` insta
 pre-set-parameters callback that turns an INTEGER (array) value into a DOUBLE (array)
 for parameters declared as DOUBLE (array).
 """
+import difflib
+
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -63,6 +65,35 @@ def _coerce_override(node, name, default) -> None:
           and isinstance(value, (list, tuple)) and value
           and all(isinstance(x, int) and not isinstance(x, bool) for x in value)):
         overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in value])
+
+
+# overrides rclpy itself consumes without a declaration (QoS overrides of a publisher or
+# subscription, declared when the entity is created with QoSOverridingOptions)
+_IMPLICIT_PREFIXES = ('qos_overrides.',)
+
+
+def undeclared_overrides(node) -> list[str]:
+    """Start-up overrides (``-p``, ``--params-file``, ``--set node.param=…``) of parameters
+    ``node`` never declared — rclpy drops them silently, so a typo (``kpp``) would run the
+    default; :func:`free_common.node_main.run_node` refuses them (configuration error)."""
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    return sorted(n for n in overrides
+                  if not node.has_parameter(n) and not n.startswith(_IMPLICIT_PREFIXES))
+
+
+def check_overrides(node) -> None:
+    """Raise ``ValueError`` (one line) naming every undeclared override of ``node``, with
+    the closest declared names as a hint."""
+    unknown = undeclared_overrides(node)
+    if not unknown:
+        return
+    declared = sorted(node.list_parameters([], 0).names)
+    hints = []
+    for n in unknown:
+        close = difflib.get_close_matches(n, declared, n=1, cutoff=0.6)
+        hints.append(f'{n!r} (did you mean {close[0]!r}?)' if close else repr(n))
+    raise ValueError(f'{node.get_fully_qualified_name()} has no parameter {", ".join(hints)}; '
+                     f'its parameters: {", ".join(declared)}')
 
 
 def declare(node, name, default, description, *, lo=None, hi=None, read_only=False, choices=None):

@@ -28,7 +28,7 @@ import yaml
 
 from free_bringup.graph import registry
 from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
-from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
+from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
 from free_bringup.graph.spec import hosted
 from free_common import contract
@@ -198,7 +198,7 @@ def _main(a) -> int:
         if a.out:
             out = Path(a.out).resolve()
         else:   # exclusive create: two runs started in the same second get two directories
-            out = unique_run_dir(Path('runs') / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+            out = unique_run_dir(runs_base() / f'{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)

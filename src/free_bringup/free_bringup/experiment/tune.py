@@ -153,7 +153,8 @@ def _default_out(args) -> Path:
         return Path(args.lockstep_out)
     if args.out:
         return Path(args.out) / 'lockstep'
-    return Path('runs') / f'tune-{args.params}-{_dt.datetime.now():%Y%m%d-%H%M%S}'
+    from free_bringup.graph.preflight import runs_base
+    return runs_base() / f'tune-{args.params}-{_dt.datetime.now():%Y%m%d-%H%M%S}'
 
 
 def _lockstep_check(params, gains, setpoints, nonlinear, args) -> int:

@@ -32,7 +32,16 @@ from pathlib import Path
 
 import yaml
 
-from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
+from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launcher's config API
+    DEFAULT_CONFIGS,
+    GRAPH_SETTINGS,
+    LaunchError,
+    apply_overrides,
+    config_dir,
+    load_config,
+    resolve_config,
+)
+from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec
 
@@ -127,10 +136,6 @@ def _make_child_setup():
 
 
 _child_setup = _make_child_setup()
-
-
-class LaunchError(RuntimeError):
-    pass
 
 
 def find_executable(package: str, executable: str) -> str:
@@ -320,77 +325,12 @@ def describe_death(p: NodeProcess) -> str:
 
 
 # ---------------------------------------------------------------------- config
-# Default config per graph.  ``rig`` and ``module`` default to the real Bucknell hardware:
-# the stand-ins (simulated DAQ, emulated IMU) are only ever used when asked for by name
-# (``--config rig_simulated``), never as a silent default.
-DEFAULT_CONFIGS = {'sim': 'sim.yaml', 'rig': 'rig_bucknell.yaml', 'module': 'rig_bucknell.yaml'}
-
-
-def config_dir() -> str:
-    from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory('free_bringup'), 'config')
-
-
-def resolve_config(path: str | None, graph: str) -> str:
-    """Path of a graph config: ``path`` if it is a file, else the shipped config of that
-    name (``rig_simulated`` or ``rig_simulated.yaml``), else the graph's default."""
-    if path is None:
-        return os.path.join(config_dir(), DEFAULT_CONFIGS.get(graph, f'{graph}.yaml'))
-    if os.path.exists(path) or os.sep in path:
-        return path
-    name = path if path.endswith(('.yaml', '.yml')) else f'{path}.yaml'
-    shipped = os.path.join(config_dir(), name)
-    if os.path.exists(shipped):
-        return shipped
-    avail = sorted(f[:-5] for f in os.listdir(config_dir()) if f.endswith('.yaml'))
-    raise LaunchError(f'config {path!r}: no such file, and no shipped config of that name '
-                      f'(shipped: {", ".join(avail)})')
-
-
-def load_config(path: str | None, graph: str) -> dict:
-    """Graph config: ``path`` (a file or a shipped config name), else the graph's default
-    (:data:`DEFAULT_CONFIGS`)."""
-    path = resolve_config(path, graph)
-    with open(path) as fh:
-        cfg = yaml.safe_load(fh) or {}
-    if not isinstance(cfg, dict):
-        raise LaunchError(f'{path}: expected a mapping')
-    return cfg
-
-
-def apply_overrides(cfg: dict, sets: list[str]) -> dict:
-    """``node.param=value`` (a node's parameter) or ``key=value`` (a graph setting such as
-    ``clock_mode``) overrides; values are parsed as YAML (1e4, true, [0,0,1], text)."""
-    for item in sets or []:
-        key, sep, value = item.partition('=')
-        if not sep or not key:
-            raise LaunchError(f'--set expects node.param=value or key=value, got {item!r}')
-        if '.' not in key:
-            if isinstance(cfg.get(key), dict):
-                raise LaunchError(f'--set {item!r}: {key} is a node section; use {key}.param=value')
-            if key not in cfg and key not in GRAPH_SETTINGS:
-                known = sorted(set(GRAPH_SETTINGS) | {k for k in cfg if not isinstance(cfg[k], dict)})
-                raise LaunchError(f'--set {item!r}: unknown graph setting {key!r} (known: {", ".join(known)})')
-            v = _yaml_value(item, value)
-            check = GRAPH_SETTINGS.get(key)
-            why = check(v) if check else None
-            if why:
-                raise LaunchError(f'--set {item!r}: {key} {why}')
-            cfg[key] = v
-            continue
-        node, param = key.split('.', 1)
-        cfg.setdefault(node, {})
-        if not isinstance(cfg[node], dict):
-            raise LaunchError(f'--set {item!r}: {node} is not a node section')
-        cfg[node][param] = _yaml_value(item, value)
-    return cfg
-
-
-def default_run_dir(graph: str, base: str | os.PathLike = 'runs') -> Path:
+def default_run_dir(graph: str, base: str | os.PathLike | None = None) -> Path:
     """A fresh run directory ``<base>/<graph>-<time>`` (absolute, created exclusively: two
     launches in the same second get ``…-2``, ``…-3``) — the default of ``./free launch`` and of
     the ``launch/*.launch.py`` files (``out:=`` unset)."""
-    return unique_run_dir(Path(base) / f'{graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+    base = Path(base) if base is not None else runs_base()
+    return unique_run_dir(base / f'{graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
 
 
 def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
@@ -404,31 +344,6 @@ def plan(graph: str, config: str | None = None, sets: list[str] | None = None, o
     elif cfg.get('record', True):
         cfg.setdefault('recorder', {}).setdefault('bag_path', str(run_dir / 'bag'))
     return cfg, run_dir, GRAPHS[graph](cfg)
-
-
-def _yaml_value(item: str, value: str):
-    try:
-        return yaml.safe_load(value)
-    except yaml.YAMLError as exc:
-        raise LaunchError(f'--set {item!r}: not a YAML value ({str(exc).splitlines()[0]})') from None
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-# Top-level graph settings the graph builders read (graph.sim / graph.rig), with their checks;
-# a typo (``clock_mod``) is refused instead of silently running the default.
-GRAPH_SETTINGS = {
-    'channel': lambda v: None if _is_int(v) and 0 <= v <= 99 else f'must be an integer 0-99, got {v!r}',
-    'clock_mode': lambda v: None if v in ('lockstep', 'realtime') else f"must be 'lockstep' or 'realtime', got {v!r}",
-    'record': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'use_sim_time': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'rig_run': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    # the camera chain (graph.camera): camera(_sim) → camera_tracker → rotation_fusion → controller
-    'camera': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'camera_calibration': lambda v: None if isinstance(v, str) and v else f'must be a YAML path, got {v!r}',
-}
 
 
 def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0,

@@ -151,6 +151,16 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
     def stop_waiting():
         return runner.dead_required() is not None or (should_stop is not None and should_stop())
     try:
+        # every node on the graph first: a node that refuses its configuration (exit 2) dies
+        # before it ever joins, so the launcher reports that instead of "graph running"
+        missing = _wait_joined(probe, runner, end, stop_waiting)
+        if stop_waiting():
+            return problems
+        for fq in missing:
+            p = next((q for q in runner.procs if fq in {n.fq_name for n in (q.spec.nodes or [q.spec])}), None)
+            why = _last_error(p) if p is not None else ''
+            problems.append(f'{fq} did not join the graph within {timeout:g} s' + (f': {why}' if why else '')
+                            + (f' — see {p.log_path}' if p is not None else ''))
         for p in runner.procs:
             if not p.spec.parameters.get('autostart'):
                 continue
@@ -178,6 +188,18 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
     finally:
         for s in subs:
             probe.node.destroy_subscription(s)
+
+
+def _wait_joined(probe: GraphProbe, runner, end: float, stop_waiting) -> list[str]:
+    """Wait until every node of ``runner``'s graph (the nodes a composed process hosts, each)
+    is discovered, until ``end`` or ``stop_waiting()``; the names still missing."""
+    want = {n.fq_name for p in runner.procs for n in (p.spec.nodes or [p.spec])}
+    while True:
+        live = {_fq(ns, n) for n, ns in probe.node.get_node_names_and_namespaces()}
+        missing = sorted(want - live)
+        if not missing or stop_waiting() or time.monotonic() >= end:
+            return missing
+        probe.spin(0.1)
 
 
 def _last_error(p) -> str:

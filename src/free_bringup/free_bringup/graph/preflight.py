@@ -77,6 +77,14 @@ def preflight(out: Path, cfg: dict, expected_messages: int = 0) -> None:
     check_free_space(bag.parent, int(need), why)
 
 
+def runs_base() -> Path:
+    """Where run directories go by default: ``$FREE_ROOT/runs`` (the bench checkout that
+    ``./free`` runs from, wherever it is called from), else ``./runs``.  Paths a user gives
+    (``--out``, bags) are relative to the directory the command was called from."""
+    root = os.environ.get('FREE_ROOT')
+    return Path(root) / 'runs' if root else Path('runs')
+
+
 def unique_run_dir(base: Path, max_suffix: int = 1000) -> Path:
     """Create a *new* run directory ``base`` (exclusive create) or, if it exists already
     (another run started in the same second), ``base-2``, ``base-3``, ...; returns it.
