@@ -160,6 +160,7 @@ def test_graph_stops_when_its_front_end_dies(ros_domain, tmp_path, front, graph,
                 break
             time.sleep(0.05)
         gone_after = time.monotonic() - t_sig
+        print(f"STOP {how}: gone after {gone_after:.2f} s: {exit_times}")
         left = graph_pids(str(out))
         assert not left, f'{len(left)} node(s) of the graph still running 30 s after {how}\n' + fe.text()
         assert gone_after <= GONE_WITHIN, f'graph gone only {gone_after:.2f} s after {how}: {exit_times}'
@@ -249,7 +250,8 @@ def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_
         d.mkdir(parents=True, exist_ok=True)
         (d / 'run.yaml').write_text('other run\n')
         taken.append(d)
-    fe = FrontEnd(['launch', 'sim', '--no-record'], cwd=str(tmp_path))
+    # default run directories go to $FREE_ROOT/runs (the checkout ./free runs from)
+    fe = FrontEnd(['launch', 'sim', '--no-record'], cwd=str(tmp_path), env=dict(os.environ, FREE_ROOT=str(tmp_path)))
     try:
         fe.wait_for(lambda: 'graph running' in fe.text(), 90.0, 'first bench running')
         logs = Path(fe.text().split('logs in ', 1)[1].split(';', 1)[0])

@@ -244,10 +244,24 @@ def _shut_down(nodes: list, flush_deadline: float) -> None:
             if on_exit is not None:
                 on_exit()
         finally:
+            # its readers go first: a peer's flush (below, in its own process) waits for every
+            # matched reliable reader, and a reader that no longer takes would hold it until
+            # the flush budget ran out — two stopping nodes waiting on each other's acks
+            # (controller ↔ simulator) made a graph's stop last seconds longer under load
+            _drop_subscriptions(node)
             _shut_down(rest, flush_deadline)
     finally:
         flush_publishers(node, max(0.0, flush_deadline - time.monotonic()))
         node.destroy_node()
+
+
+def _drop_subscriptions(node) -> None:
+    """Destroy ``node``'s subscriptions (after its loop stopped: nothing waits on them)."""
+    for sub in list(node.subscriptions):
+        try:
+            node.destroy_subscription(sub)
+        except Exception:  # noqa: BLE001 - already gone with its context: nothing to drop
+            pass
 
 
 def flush_publishers(node, timeout: float) -> bool:

@@ -2,8 +2,8 @@
 
 Starts every :class:`~free_bringup.graph.spec.NodeSpec` as its own process, finding the
 executable through the ament index the way ``ros2 run`` does, with its parameters in a
-generated ``--params-file``.  Ctrl-C / SIGTERM stop the graph (SIGINT to every node,
-then SIGTERM, then SIGKILL after a grace period); the recorder is stopped last, so the
+generated ``--params-file``.  Ctrl-C / SIGTERM / SIGHUP stop the graph (SIGINT to every
+node in order, SIGKILL to anything left 4.6 s later); the recorder is stopped last, so the
 bag holds the other nodes' final messages.  If a required node dies the launcher names
 it (with the last lines of its log), lets the rest run for ``--failure-grace`` seconds
 (default 1 s — longer than the drivers' command watchdogs, so the bag shows the graph
@@ -267,16 +267,22 @@ class GraphRunner:
     # head start of each stop stage (s): the next group gets its SIGINT when this one has
     # exited or after this long — by then the commanders' loops have stopped (no new
     # commands), and the recorder's drain still takes everything the others flush
-    STAGE_GAPS = (0.5, 1.0)
+    STAGE_GAPS = (0.5, 0.5)
+    # s from the first SIGINT: whatever is still running then gets SIGKILL, so no node outlives
+    # the stop by more than this (issue 9: "no process of the graph survives 5 s").  Within it:
+    # the stages (1 s), a node's flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the
+    # recorder's drain (drain_max, 2.5 s) from its own SIGINT, then the bag's close.
+    STOP_DEADLINE = 4.6
 
-    def stop(self, grace: float = 5.0) -> dict:
+    def stop(self, deadline: float | None = None) -> dict:
         """Stop the graph; returns {fq_name: returncode}.
 
         In order: the commanders (:data:`STOP_FIRST`), then every other node (drivers vent),
         then the recorders (:data:`STOP_LAST`), which record until the others are gone
         (their drain waits for quiet).  Each stage gets SIGINT once the previous one has
-        exited, or after its head start (:attr:`STAGE_GAPS`); then SIGTERM and SIGKILL for
-        whatever is left ``grace`` s after the last SIGINT.  Front-end signals arriving
+        exited, or after its head start (:attr:`STAGE_GAPS`); whatever is left
+        ``deadline`` s (:attr:`STOP_DEADLINE`) after the first SIGINT gets SIGKILL (a node
+        ignores a second SIGINT/SIGTERM while it shuts down).  Front-end signals arriving
         meanwhile are ignored, so the stop always completes.
         """
         def key(p):
@@ -284,6 +290,7 @@ class GraphRunner:
         first = [p for p in self.procs if key(p) in STOP_FIRST]
         middle = [p for p in self.procs if key(p) not in STOP_FIRST | STOP_LAST]
         last = [p for p in self.procs if key(p) in STOP_LAST]
+        end = time.monotonic() + (self.STOP_DEADLINE if deadline is None else deadline)
         with _Shielded():
             signalled = []
             for group, gap in zip((first, middle, last), self.STAGE_GAPS + (0.0,)):
@@ -292,13 +299,13 @@ class GraphRunner:
                 signalled += alive
                 self._wait(alive, gap)
             alive = [p for p in signalled if p.popen.poll() is None]
-            for sig, wait in ((None, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-                if sig is not None:
-                    self._signal(alive, sig)
-                self._wait(alive, wait)
-                alive = [p for p in alive if p.popen.poll() is None]
-                if not alive:
-                    break
+            self._wait(alive, end - time.monotonic())
+            alive = [p for p in alive if p.popen.poll() is None]
+            if alive:
+                _say('stop: ' + ', '.join(p.spec.fq_name for p in alive) + ' still running '
+                     f'{self.STOP_DEADLINE if deadline is None else deadline:g} s after the stop: killed')
+                self._signal(alive, signal.SIGKILL)
+                self._wait(alive, 2.0)
         return {p.spec.fq_name: p.popen.returncode for p in self.procs}
 
     @staticmethod

@@ -106,8 +106,8 @@ class RecorderNode(Node):
         fsync = ro('fsync', False, 'fsync at every flush (power-cut safety; may stall)')
         self.drain_quiet = ro('drain_quiet', 0.5, 'on stop: close after this long without messages, s',
                                    lo=0.0, hi=60.0)
-        self.drain_max = ro('drain_max', 4.0, 'on stop: close after at most this long, s '
-                                 '(keep below the launcher grace period, 5 s)', lo=0.0, hi=600.0)
+        self.drain_max = ro('drain_max', 2.5, 'on stop: close after at most this long, s (with the '
+                                 "launcher's 1 s of stages below its 4.6 s stop deadline)", lo=0.0, hi=600.0)
         discovery_period = ro('discovery_period', 0.2, 'graph scan period for new topics, s',
                                    lo=0.01, hi=60.0)
         if not bag_path:
