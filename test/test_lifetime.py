@@ -160,7 +160,6 @@ def test_graph_stops_when_its_front_end_dies(ros_domain, tmp_path, front, graph,
                 break
             time.sleep(0.05)
         gone_after = time.monotonic() - t_sig
-        print(f"STOP {how}: gone after {gone_after:.2f} s: {exit_times}")
         left = graph_pids(str(out))
         assert not left, f'{len(left)} node(s) of the graph still running 30 s after {how}\n' + fe.text()
         assert gone_after <= GONE_WITHIN, f'graph gone only {gone_after:.2f} s after {how}: {exit_times}'

@@ -73,27 +73,63 @@ class FrontEndSignals:
     """SIGINT, SIGTERM and SIGHUP of a front end: the first one stops the graph (in order),
     later ones are noted and ignored until it is stopped — a second Ctrl-C never orphans a
     node.  ``raising``: the first signal raises :class:`Interrupted` in the main thread
-    (to leave a wait); otherwise it only sets :attr:`signum`.  Main thread only."""
+    (to leave a wait); otherwise it only sets :attr:`signum`.  Main thread only.
+
+    Python runs a handler once for several deliveries of a signal that arrived before the
+    main thread got to it (a starved front end on a loaded machine, Ctrl-C twice): the
+    C-level handler's wakeup byte (:func:`signal.set_wakeup_fd`) is written per delivery,
+    so every signal is counted and the operator's second Ctrl-C is still acknowledged."""
 
     def __init__(self, raising: bool = False):
         self.raising = raising
         self.signum: int | None = None
         self._old = {}
+        self._pipe = None
+        self._old_fd = -1
 
     def __enter__(self):
         self._old = {s: signal.signal(s, self._handler) for s in FRONT_END_SIGNALS}
+        try:
+            r, w = os.pipe()
+            os.set_blocking(r, False)
+            os.set_blocking(w, False)
+            self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+            self._pipe = (r, w)
+        except (OSError, ValueError):   # not the main thread, or no pipe: count handler runs only
+            self._pipe = None
         return self
 
     def __exit__(self, *exc):
         for s, h in self._old.items():
             signal.signal(s, h)
+        if self._pipe is not None:
+            signal.set_wakeup_fd(self._old_fd)
+            for fd in self._pipe:
+                os.close(fd)
+            self._pipe = None
+
+    def _deliveries(self) -> int:
+        """How many front-end signals arrived since the last call (at least 1: this one)."""
+        if self._pipe is None:
+            return 1
+        got = b''
+        try:
+            while chunk := os.read(self._pipe[0], 64):
+                got += chunk
+        except BlockingIOError:
+            pass
+        wanted = {int(s) for s in FRONT_END_SIGNALS}
+        return max(1, sum(1 for b in got if b in wanted))
 
     def _handler(self, signum, frame):
-        if self.signum is not None:
+        n = self._deliveries()
+        first = self.signum is None
+        if first:
+            self.signum = signum
+            n -= 1
+        for _ in range(n):
             _say(f'stopping the graph, {signal.Signals(signum).name} ignored (wait for it to finish)')
-            return
-        self.signum = signum
-        if self.raising:
+        if first and self.raising:
             raise Interrupted(signum)
 
 
