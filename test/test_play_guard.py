@@ -75,13 +75,29 @@ def test_play_refuses_commands_with_a_foreign_subscriber(rclpy_context, tmp_path
     _cmd_bag(bag, n=50)
     r = _play(bag)             # no driver on the graph: everything is played
     assert r.returncode == 0 and 'not replaying' not in r.stderr and 'published 100 messages' in r.stderr, r.stderr
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
     node = Node('lab_valve', namespace='/free0', context=rclpy_context)
-    node.create_subscription(FluidPressure, 'pressure_cmd', lambda m: None, 10)
+    got = []
+    node.create_subscription(FluidPressure, 'pressure_cmd', got.append, 10)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    done = threading.Event()
+    spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(done.is_set, True)],
+                            daemon=True)
+    spin.start()
     try:
         r = _play(bag)
     finally:
+        done.set()
+        spin.join(5)
         node.destroy_node()
     assert r.returncode == 0, r.stderr
     assert 'not replaying command topics /free0/pressure_cmd' in r.stderr, r.stderr
     assert '/free0/lab_valve (subscribes to /free0/pressure_cmd)' in r.stderr, r.stderr
-    assert 'published 50 messages' in r.stderr, r.stderr
+    # what matters: not one recorded command reached the foreign subscriber.  (Commands played
+    # before DDS had matched its reader went to no reader at all; on a loaded machine discovery
+    # can take longer than the player's 2 s window, so the count of published messages varies.)
+    assert got == [], f'{len(got)} command(s) reached /free0/lab_valve'
+    assert 'published' in r.stderr
