@@ -27,32 +27,28 @@ CHILD = textwrap.dedent('''
 ''')
 
 
-def test_two_ctrl_c_during_c_code_are_both_acknowledged():
+def _signal_child(*signals) -> tuple[str, str]:
+    """Start :data:`CHILD`, send ``signals`` 0.3 s apart while it is in C code; its (stdout, stderr)."""
     p = subprocess.Popen([sys.executable, '-c', CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == 'ready'
-        time.sleep(0.3)
-        p.send_signal(signal.SIGINT)
-        time.sleep(0.3)
-        p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=120)
+        for sig in signals:
+            time.sleep(0.3)
+            p.send_signal(sig)
+        return p.communicate(timeout=120)
     finally:
         if p.poll() is None:
             p.kill()
+
+
+def test_two_ctrl_c_during_c_code_are_both_acknowledged():
+    out, err = _signal_child(signal.SIGINT, signal.SIGINT)
     assert 'interrupted by SIGINT' in out, out + err
     assert err.count('SIGINT ignored') == 1, err
     assert 'Traceback' not in err
 
 
 def test_one_signal_is_not_reported_as_ignored():
-    p = subprocess.Popen([sys.executable, '-c', CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert p.stdout.readline().strip() == 'ready'
-        time.sleep(0.3)
-        p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
+    out, err = _signal_child(signal.SIGTERM)
     assert 'interrupted by SIGTERM' in out, out + err
     assert 'ignored' not in err, err
