@@ -20,7 +20,7 @@ CHILD = textwrap.dedent('''
     with FrontEndSignals(raising=True) as sigs:
         try:
             print('ready', flush=True)
-            sum(range(10 ** 8))          # seconds in C: no Python handler runs meanwhile
+            sum(range(3 * 10 ** 8))      # seconds in C: no Python handler runs meanwhile
             print('not interrupted', flush=True)
         except Interrupted as exc:
             print(f'interrupted by {exc}', flush=True)
