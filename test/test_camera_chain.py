@@ -254,11 +254,6 @@ def test_camera_sim_tracker_fusion_publish_the_true_rotation(spawn, probe, tmp_p
     assert 'Traceback' not in sim.log() + fusion.log()
 
 
-# Not in the default run (pytest.ini deselects `live_camera`): in the final fresh-clone run the
-# simulated camera stopped delivering before the stop was injected (the experiment's wiring
-# check then timed out on camera_sim's sim/state subscription) — cause not found yet (issue 13).
-# Run it with `./free test -m live_camera`.
-@pytest.mark.live_camera
 def test_camera_that_stops_degrades_fusion_to_imu_only(spawn, probe, tmp_path):
     cam = SimCamera(occlusion_probability=0.0)
     phi, offset = 0.4, 0.1
@@ -271,13 +266,6 @@ def test_camera_that_stops_degrades_fusion_to_imu_only(spawn, probe, tmp_path):
     pub_imu = probe.node.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
     fusion = spawn('free_drivers', 'rotation_fusion', {'camera_timeout': 0.5, 'diagnostics_period': 0.2})
     spawn('free_drivers', 'camera_tracker', {'calibration': str(calib)})
-    probe.collect(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE)
-    probe.wait_matched(contract.CAMERA_CAP_POSE)            # the tracker is up (and so matched by the fusion)
-    camera = spawn('free_drivers', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
-                                              'wait_for_subscribers': 1, 'diagnostics_period': 0.2})
-    missing = spawn('free_drivers', 'camera', {'source': 'device', 'device': '/dev/video-free-missing',
-                                               'reconnect_period': 0.2, 'diagnostics_period': 0.2},
-                    name='camera_missing')
     imu_angle = [phi + offset]
     nxt = [0.0]
 
@@ -291,7 +279,19 @@ def test_camera_that_stops_degrades_fusion_to_imu_only(spawn, probe, tmp_path):
         o = fused[-1].orientation
         return twist_angle((o.w, o.x, o.y, o.z))
 
-    probe.spin_until(lambda: _diag(diags, 'rotation fusion').get('mode') == 'fused' and fused, WAIT,
+    # The file is 1.5 s long: start it only once the fusion takes IMU samples and has matched
+    # the tracker's camera/cap_pose (its own diagnostics say so).  Before, the probe's match
+    # was taken as the fusion's: on a loaded machine the fusion matched late or had no IMU
+    # history yet, every frame of the file was rejected and "fused" never came.
+    probe.spin_until(lambda: len(fused) > 10 and int(_diag(diags, 'rotation fusion').get('camera_publishers', '0'))
+                     >= 1, WAIT, 'the fusion fed by the IMU and matched to the tracker', tick=tick)
+    camera = spawn('free_drivers', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
+                                              'wait_for_subscribers': 1, 'diagnostics_period': 0.2})
+    missing = spawn('free_drivers', 'camera', {'source': 'device', 'device': '/dev/video-free-missing',
+                                               'reconnect_period': 0.2, 'diagnostics_period': 0.2},
+                    name='camera_missing')
+
+    probe.spin_until(lambda: any(_diag([a], 'rotation fusion').get('mode') == 'fused' for a in diags), WAIT,
                      'fused mode', tick=tick)
     probe.spin_until(lambda: abs(fused_angle() - phi) < 0.3 * DEG, WAIT, 'fused angle = camera angle', tick=tick)
     # the file ends: the fusion warns, reports IMU only, and goes on from the IMU

@@ -97,11 +97,6 @@ def _child_pid(parent: int, name: str, timeout: float = 60.0) -> int:
     raise AssertionError(f'no {name} process under pid {parent}')
 
 
-# Not in the default run (pytest.ini deselects `live_camera`): in the final fresh-clone run the
-# simulated camera stopped delivering before the stop was injected (the experiment's wiring
-# check then timed out on camera_sim's sim/state subscription) — cause not found yet (issue 13).
-# Run it with `./free test -m live_camera`.
-@pytest.mark.live_camera
 def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain, rclpy_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -115,11 +110,23 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     node.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: modes.extend(
         (st.level, st.message, {kv.key: kv.value for kv in st.values}.get('mode')) for st in arr.status
         if 'rotation fusion' in st.name), contract.DIAG_QOS)
+    # The experiment's commands (latched) go out only once the runner has seen the graph wired.
+    # In realtime the simulator and the camera chain run before that, so "fused" can come
+    # first; killing camera_sim then (before the runner saw its sim/state subscription) made
+    # the wiring check time out — the earlier failure.  The camera is stopped mid-run only.
+    from trajectory_msgs.msg import JointTrajectory
+    started = []
+    node.create_subscription(JointTrajectory, f'{contract.channel_namespace(0)}/rotation_trajectory',
+                             started.append, contract.SCHEDULE_QOS)
     out = tmp_path / 'rt'
     proc = _experiment(out, '--clock', 'realtime', '--set', 'rotation_fusion.diagnostics_period=0.2')
     try:
-        end = time.monotonic() + 120
-        while not any(m[2] == 'fused' for m in modes):
+        end = time.monotonic() + 180
+        while not started:
+            assert time.monotonic() < end and proc.poll() is None, 'the experiment never started'
+            ex.spin_once(timeout_sec=0.05)
+        n = len(modes)
+        while not any(m[2] == 'fused' for m in modes[n:]):
             assert time.monotonic() < end and proc.poll() is None, 'fusion never fused'
             ex.spin_once(timeout_sec=0.05)
         cam_pid = _child_pid(proc.pid, 'camera_sim')
@@ -149,3 +156,14 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     cam = bag.topic('camera/rotation')
     assert ctl.t[-1] - cam.t[-1] > 1.0 and fused.t[-1] - cam.t[-1] > 1.0
     assert np.all(np.diff(ctl.t) < 0.5)                              # no gap: never faulted / stalled
+
+
+def test_a_camera_that_dies_before_the_run_is_one_clear_error(ros_domain, tmp_path):
+    """camera_sim refusing its configuration (fps 0): the run stops with the node's death and
+    its last log line, not after the 60 s wiring timeout naming camera_sim's subscription."""
+    out = tmp_path / 'dead'
+    proc = _experiment(out, '--set', 'camera_sim.fps=0')
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 1, log
+    assert 'camera_sim (free_sim/camera_sim) died: exit code 2, before the graph was wired' in log, log
+    assert 'fps out of range' in log and 'graph not wired' not in log and 'Traceback' not in log, log

@@ -74,9 +74,9 @@ class RotationFusionNode(Node):
         self.pub = self.create_publisher(Imu, contract.IMU_FUSED, contract.BENCH_QOS)
         self.pub_state = self.create_publisher(JointState, contract.FUSION_STATE, contract.BENCH_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
-        self.create_subscription(Imu, contract.IMU, self._on_imu, contract.BENCH_QOS)
-        self.create_subscription(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE, self._on_camera,
-                                 contract.BENCH_QOS)
+        self.sub_imu = self.create_subscription(Imu, contract.IMU, self._on_imu, contract.BENCH_QOS)
+        self.sub_cam = self.create_subscription(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE,
+                                                self._on_camera, contract.BENCH_QOS)
         self.create_timer(diag_period, self._diagnostics)
         self.get_logger().info(f'rotation fusion: {self.resolve_topic_name(contract.IMU)} + '
                                f'{self.resolve_topic_name(contract.CAMERA_CAP_POSE)} → '
@@ -140,7 +140,10 @@ class RotationFusionNode(Node):
 
     def _diagnostics(self):
         rate = self.rate.sample()
+        # matched publishers: 'camera_publishers' 0 = no tracker matched (wiring, not drift)
         vals = {'rate_hz': rate, 'camera_rate_hz': self.cam_rate.sample(), 'published': self.rate.total,
+                'imu_publishers': self.sub_imu.get_publisher_count(),
+                'camera_publishers': self.sub_cam.get_publisher_count(),
                 **self.fusion.status(), 'dropped': self.drops.total,
                 **{f'dropped_{k}': v for k, v in self.drops.as_dict().items()}}
         if self.last is not None:

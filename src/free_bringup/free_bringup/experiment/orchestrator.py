@@ -135,6 +135,12 @@ class Orchestrator:
                        if n not in {i.node_name for i in self.node.get_subscriptions_info_by_topic(t)}]
             if not missing:
                 return
+            # a node (required or not) that died before its subscriptions were seen: say so
+            # now, not as a wiring timeout naming its topic
+            for p in runner.procs:
+                if p.spec.name in {n for _, n in missing} and p.popen.poll() is not None:
+                    head, _, tail = describe_death(p).partition('\n')
+                    raise ExperimentError(f'{head}, before the graph was wired' + (f'\n{tail}' if tail else ''))
             self.spin(0.1)
         raise ExperimentError('graph not wired after %.0f s; missing subscriptions: %s' % (
             timeout, ', '.join(f'{n} on {t}' for t, n in missing)))
