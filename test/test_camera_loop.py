@@ -167,3 +167,32 @@ def test_a_camera_that_dies_before_the_run_is_one_clear_error(ros_domain, tmp_pa
     assert proc.returncode == 1, log
     assert 'camera_sim (free_sim/camera_sim) died: exit code 2, before the graph was wired' in log, log
     assert 'fps out of range' in log and 'graph not wired' not in log and 'Traceback' not in log, log
+
+
+def test_lockstep_camera_sweep_measures_every_level(ros_domain, tmp_path):
+    """``./free experiment sweep --set camera=true`` (lockstep, open loop): the camera is the
+    sweep's measurement (Fig. 4.10).  The simulator does not wait for the camera, so the
+    stand-in renders every frame due in state time (late if need be) and the run ends when
+    the last one is in: every hold's settle window has its frames (15 Hz × 0.75 s), and each
+    level's camera rotation is the true one (sim/state over the same window)."""
+    out = tmp_path / 'sweep'
+    cmd = [sys.executable, '-m', 'free_bringup.cli', 'experiment', 'sweep', '--out', str(out),
+           '--set', 'camera=true', '--set', 'sweep.repeats=1', '--set', 'sweep.n_steps=2', '--set', 'sweep.hold=1.5']
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stdout
+    assert 'camera frames of the last' not in r.stdout, r.stdout     # the camera caught up
+    metrics = json.loads((out / 'metrics.json').read_text())
+    sweep = metrics['sweep']
+    assert sweep['rotation_source'].endswith('camera/rotation'), sweep['rotation_source']
+    from free_bringup.bag.reader import read_bag
+    truth = read_bag(out / 'bag').topic('sim/state')
+    holds = sweep['holds']
+    assert len(holds) == 5
+    for h in holds:
+        a, b = h['window_s']
+        due = 15.0 * (b - a)                                         # frames due in the window
+        assert h['rotation_samples'] >= 0.75 * due, h               # ≤ 3 % occluded (+ rounding)
+        w = (truth.t >= a) & (truth.t < b)
+        err = math.degrees(h['rotation_mean'] - float(np.mean(truth['rotation'][w])))
+        assert abs(err) < 0.2, (h['pressure_cmd_pa'], err)
+    assert all(row['rotation_mean'] is not None for row in sweep['up'] + sweep['down'])

@@ -37,6 +37,18 @@ def test_sim_graph_camera_chain_and_fused_remap(tmp_path, capsys):
 def test_sweep_and_rig_graphs_with_camera(tmp_path):
     exe = _by_exe(sim_sweep_graph({'clock_mode': 'lockstep', 'camera': True, 'record': False}))
     assert 'camera_sim' in exe and 'image_compressor' not in exe and not exe['pressure_schedule'].remappings
+    # lockstep sweep: the camera is the measurement, every due frame is rendered and tracked
+    assert exe['camera_sim'].parameters['state_queue_depth'] == 10000
+    assert exe['camera_tracker'].parameters['queue_depth'] == 100
+    assert exe['rotation_fusion'].parameters['history'] == 60.0
+    over = _by_exe(sim_sweep_graph({'clock_mode': 'lockstep', 'camera': True, 'record': False,
+                                    'camera_sim': {'state_queue_depth': 1}}))
+    assert over['camera_sim'].parameters['state_queue_depth'] == 1          # a config section wins
+    # the closed loop (and realtime) keeps the newest-frame semantics: no frame shows an old state late
+    lock, rt = ({'clock_mode': m, 'camera': True, 'record': False} for m in ('lockstep', 'realtime'))
+    for e in (_by_exe(sim_graph(dict(lock))), _by_exe(sim_graph(dict(rt))), _by_exe(sim_sweep_graph(dict(rt)))):
+        assert 'state_queue_depth' not in e['camera_sim'].parameters
+        assert 'queue_depth' not in e['camera_tracker'].parameters
     with pytest.raises(ValueError, match='camera_calibration'):
         rig_graph({'camera': True, 'imu': {'driver': 'bno055', 'parameters': {'port': '/dev/null'}}})
     calib = tmp_path / 'cam.yaml'

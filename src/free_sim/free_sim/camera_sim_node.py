@@ -8,8 +8,12 @@ s of *state time*, the end cap at that state with :class:`free_sim.camera_render
 state's stamp, so the chain camera → tracker → fusion → controller runs in lockstep
 (sim time) and in realtime alike.  It subscribes keep-last 1: when rendering cannot keep
 up (a loaded machine) frames are dropped, as a real camera drops them — a frame never
-shows an old state late.  ``calibration_out`` writes the simulated camera's
-exact calibration YAML at start (what the tracker loads in SIL).
+shows an old state late.  ``state_queue_depth`` > 1 queues that many states instead:
+then every frame due in state time is rendered, late in wall time when the renderer is
+behind (a measurement-only lockstep run, e.g. the static sweep: the simulator does not
+wait for the camera, so without the queue a fast lockstep left holds without frames).
+``calibration_out`` writes the simulated camera's exact calibration YAML at start (what
+the tracker loads in SIL).
 
 All parameters are read-only (start-up configuration).
 """
@@ -58,6 +62,9 @@ class CameraSimNode(Node):
         out = d('calibration_out', '', 'write the exact calibration YAML here at start (\'\' = no)',
                 read_only=True)
         diag_period = d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.05, hi=60.0, read_only=True)
+        depth = d('state_queue_depth', 1, 'sim/state queue: 1 = render the newest state (drop frames when '
+                  'behind, realtime semantics); N = queue N states and render every due frame, late if '
+                  'need be (measurement-only lockstep runs)', lo=1, hi=100000, read_only=True)
         self.renderer = CapRenderer(cam, seed=seed)
         if out:
             from pathlib import Path
@@ -80,8 +87,9 @@ class CameraSimNode(Node):
         self.pub = self.create_publisher(Image, contract.CAMERA_IMAGE, IMAGE_QOS)
         self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, IMAGE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
-        # newest state only: a camera that cannot keep up drops frames, it never lags behind
-        self.create_subscription(JointState, contract.SIM_STATE, self._on_state, latest_qos(1))
+        # newest state only (depth 1): a camera that cannot keep up drops frames, it never lags
+        # behind; depth N: every due frame, lagging behind if need be
+        self.create_subscription(JointState, contract.SIM_STATE, self._on_state, latest_qos(depth))
         self.create_timer(diag_period, self._diagnostics)
         self.rate = RateMeter()
         self.index = 0
@@ -89,10 +97,12 @@ class CameraSimNode(Node):
         self.dropped = 0
         self.occluded = 0
         self.render_ms = 0.0
+        self.last_stamp = -1.0
         self.get_logger().info(
             f'simulated camera (stand-in): {cam.width}x{cam.height} @ {self.fps:g} Hz of state time, '
             f'tilt {math.degrees(cam.tilt):.1f}°, noise {cam.noise_sigma:g}, blur {cam.blur_sigma:g} px, '
-            f'occlusions {cam.occlusion_probability:g}' + (f'; calibration → {out}' if out else ''))
+            f'occlusions {cam.occlusion_probability:g}' + (f'; calibration → {out}' if out else '')
+            + ('' if depth == 1 else f'; every due frame rendered (sim/state queue {depth})'))
 
     def _on_state(self, msg: JointState):
         try:
@@ -122,11 +132,13 @@ class CameraSimNode(Node):
         self.pub.publish(encode_image_cdr(sec, nsec, self.frame_id, img, 'mono8'))
         self.info.header.stamp = msg.header.stamp
         self.info_pub.publish(self.info)
+        self.last_stamp = t
         self.rate.tick()
 
     def _diagnostics(self):
         rate = self.rate.sample()
         vals = {'rate_hz': rate, 'frames': self.rate.total, 'occluded_frames': self.occluded,
+                'last_frame_stamp': self.last_stamp,
                 'dropped_states': self.dropped, 'render_ms': self.render_ms, 'stand_in': True}
         level, msg = (OK, f'rendering {rate:.1f} Hz (stand-in)') if rate > 0 else (WARN, 'no sim/state')
         st = diag_status(f'{self.get_fully_qualified_name()}: simulated camera (stand-in)', level, msg, vals)

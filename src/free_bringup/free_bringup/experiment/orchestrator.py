@@ -100,6 +100,32 @@ class Orchestrator:
                 self.recorder_changed = time.monotonic()
         self.node.create_subscription(UInt64, f'{recorder_fq_name}/received', _on, 10)
 
+    def watch_camera(self, info_topic: str):
+        """Follow the stamps of the camera's frames (``camera/camera_info``: one per frame,
+        stamped like the frame, small — not the 300 kB images)."""
+        from sensor_msgs.msg import CameraInfo
+
+        from free_common.qos import IMAGE_QOS
+        self.camera_stamp = None
+        self.camera_changed = time.monotonic()
+
+        def _on(msg):
+            self.camera_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.camera_changed = time.monotonic()
+        self.node.create_subscription(CameraInfo, info_topic, _on, IMAGE_QOS)
+
+    def wait_camera_caught_up(self, stamp: float, alive, stalled: float = 30.0) -> str:
+        """Spin until a frame stamped ≥ ``stamp`` was seen; '' then, else why not (the
+        camera process is gone, ``alive()`` false, or no new frame for ``stalled`` s)."""
+        self.camera_changed = time.monotonic()
+        while self.camera_stamp is None or self.camera_stamp < stamp:
+            if not alive():
+                return 'the simulated camera is gone'
+            if time.monotonic() - self.camera_changed > stalled:
+                return f'no new camera frame for {stalled:.0f} s'
+            self.spin(0.05)
+        return ''
+
     def wait_recorder_quiet(self, quiet: float, timeout: float):
         """Spin until the recorder's message count has not changed for ``quiet`` s."""
         if not hasattr(self, 'recorder_count'):

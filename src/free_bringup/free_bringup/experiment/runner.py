@@ -82,6 +82,12 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         if (command_topic, 'recorder') not in expected:   # rig: recorded by regex
             expected.append((command_topic, 'recorder'))
     orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
+    # open-loop lockstep with the camera as the measurement: the stand-in renders every due
+    # frame, late if need be (graph.camera every_frame); the run ends when the last one is in
+    cam_sim = next((s for s in nodes if s.executable == 'camera_sim'), None) \
+        if lockstep and exp.open_loop else None
+    if cam_sim is not None:
+        orch.watch_camera(f'{ns}/camera/camera_info')
     orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
     for rec in (s for s in nodes if s.executable == 'recorder'):
         orch.watch_recorder(rec.fq_name)
@@ -129,7 +135,15 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
                                           f'(see logs in {out / "logs"})')
             elif time.monotonic() >= end_wall:
                 break
-        elapsed = time.monotonic() - t_start_wall   # the run itself (real-time factor), not the drain
+        if cam_sim is not None:
+            proc = next(p for p in runner.procs if p.spec.executable == 'camera_sim')
+            fps = float(cam_sim.parameters.get('fps', 15.0))
+            late = orch.wait_camera_caught_up(end_sim - 1.0 / fps - 2.0 / rate, lambda: proc.popen.poll() is None)
+            if late:
+                print(f'warning: camera frames of the last {orch.sim_time - (orch.camera_stamp or 0.0):.1f} s '
+                      f'of sim time missing ({late})', file=sys.stderr, flush=True)
+        # the run itself (real-time factor; with every_frame the camera's catch-up), not the drain
+        elapsed = time.monotonic() - t_start_wall
         if lockstep:  # nothing new is produced: wait until the recorder has taken everything
             orch.wait_recorder_quiet(quiet=0.6, timeout=30.0)
         else:

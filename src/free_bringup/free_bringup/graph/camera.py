@@ -11,6 +11,13 @@
   decimated to ``image_compressor.rate`` (5 Hz) — raw frames are never recorded.
 
 A controller in the graph reads ``imu/fused`` (remap ``imu/data:=imu/fused``).
+
+``every_frame`` (the open-loop lockstep sweep: the camera is the measurement, no loop is
+closed on it): the simulator does not wait for the camera, so the stand-in queues the
+states (``state_queue_depth``) and renders every frame due in state time, late in wall time
+when it is behind; the tracker queues the frames; the fusion (only recorded there) keeps a
+long IMU history and timeout so late frames are still fused.  The experiment runner waits
+at the end until the last due frame was rendered (``camera/camera_info`` stamps).
 Per-node parameters: config sections ``camera_sim``, ``camera_driver`` (the rig's camera node), ``camera_tracker``,
 ``rotation_fusion``, ``image_compressor``.
 """
@@ -48,12 +55,21 @@ def sim_calibration_path(cfg: dict) -> str:
     return os.path.join(tempfile.gettempdir(), f'free_sim_camera_{os.getpid()}.yaml')
 
 
-def camera_chain(cfg: dict, ns: str, simulated: bool, use_sim_time: bool = False) -> list[NodeSpec]:
+# every_frame: sim/state queued by the stand-in (10000 = 100 s of 100 Hz states behind), frames
+# by the tracker (100 x 300 kB), IMU history / camera timeout of the (recorded-only) fusion
+EVERY_FRAME = {'camera_sim': {'state_queue_depth': 10000}, 'camera_tracker': {'queue_depth': 100},
+               'rotation_fusion': {'history': 60.0, 'camera_timeout': 30.0}}
+
+
+def camera_chain(cfg: dict, ns: str, simulated: bool, use_sim_time: bool = False,
+                 every_frame: bool = False) -> list[NodeSpec]:
     common = {'use_sim_time': bool(use_sim_time)}
+    extra = EVERY_FRAME if every_frame and simulated else {}
     if simulated:
         calib = sim_calibration_path(cfg)
         source = NodeSpec('free_sim', 'camera_sim', 'camera_sim', ns,
-                          merged(merged(common, {'fps': 15.0, 'calibration_out': calib}), cfg.get('camera_sim')))
+                          merged(merged(common, {'fps': 15.0, 'calibration_out': calib, **extra.get('camera_sim', {})}),
+                                 cfg.get('camera_sim')))
         source.parameters['calibration_out'] = calib      # the tracker must read what the stand-in writes
         wait = 30.0                                        # the stand-in writes it at its start
     else:
@@ -66,10 +82,11 @@ def camera_chain(cfg: dict, ns: str, simulated: bool, use_sim_time: bool = False
                           merged(merged(common, {'source': 'device', 'calibration': calib}), cfg.get('camera_driver')))
         wait = 0.0
     tracker = NodeSpec('free_drivers', 'camera_tracker', 'camera_tracker', ns,
-                       merged(merged(common, {'calibration_wait': wait}), cfg.get('camera_tracker')))
+                       merged(merged(common, {'calibration_wait': wait, **extra.get('camera_tracker', {})}),
+                              cfg.get('camera_tracker')))
     tracker.parameters['calibration'] = calib
     fusion = NodeSpec('free_drivers', 'rotation_fusion', 'rotation_fusion', ns,
-                      merged(common, cfg.get('rotation_fusion')))
+                      merged(merged(common, extra.get('rotation_fusion', {})), cfg.get('rotation_fusion')))
     specs = [tracker, fusion, source]      # the tracker before the camera: no frame lost at start
     if cfg.get('record', True):
         specs.append(NodeSpec('free_bringup', 'image_compressor', 'image_compressor', ns,

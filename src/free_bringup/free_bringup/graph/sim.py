@@ -46,7 +46,9 @@ def _simulated(cfg: dict, commander: str, topics: list) -> list[NodeSpec]:
             composed = False
         if commander == 'controller':
             specs[1].remappings.append(camera_mod.FUSED_REMAP)
-        specs += camera_mod.camera_chain(cfg, ns, simulated=True, use_sim_time=lockstep)
+        # open loop in lockstep: the camera is the measurement; every due frame is rendered
+        specs += camera_mod.camera_chain(cfg, ns, simulated=True, use_sim_time=lockstep,
+                                         every_frame=lockstep and commander == 'pressure_schedule')
         topics = list(topics) + [t for t in camera_mod.CAMERA_TOPICS if t not in topics]
     if composed:
         topics = [t for t in topics if t not in COMPOSED_TOPICS]
