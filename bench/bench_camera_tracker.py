@@ -10,11 +10,16 @@ calibration procedure (checkerboard views → calibrateCamera, board on the cap 
 rest frames → ring scale + zero).  Figures: RMS / max error of rotation and extension
 over the tracked frames, detection rate, occluded frames rejected vs accepted.
 
+Tilt: the same frames (no occlusion) from cameras tilted 3°, 4° and 5° (the issue's mount
+tolerance) through the calibration from images (cap-plane pose from the board on the cap)
+and through one that ignores the tilt (camera assumed square to the cap): rotation RMS / max
+of each — what the plane pose removes, measured, not the α²/4 estimate.
+
 Speed: ``CapTracker.track`` on one core (``cv2.setNumThreads(1)``), 640x480 mono8,
 frames per second of process CPU time and of wall time (the wall figure drops with the
 machine's load; the CPU figure much less).
 
-    python bench/bench_camera_tracker.py [--frames 400] [--speed-frames 300]
+    python bench/bench_camera_tracker.py [--frames 400] [--speed-frames 300] [--tilt-frames 120]
 Targets: rotation ≤ 0.2° RMS, extension ≤ 0.05 mm RMS, ≥ 60 frames/s.
 """
 from __future__ import annotations
@@ -102,9 +107,28 @@ def accuracy(cam, cal, n, seed, s_of_phi):
             er.append(res.rotation - phi)
             es.append(res.extension - s)
     er, es = np.degrees(er), np.array(es) * 1e3
+    if not len(er):
+        er = es = np.array([math.nan])
     return {'tracked': len(er), 'frames': n, 'rot_rms': math.sqrt(np.mean(er ** 2)), 'rot_max': np.abs(er).max(),
             'ext_rms': math.sqrt(np.mean(es ** 2)), 'ext_max': np.abs(es).max(), 'occ_rejected': occ_rejected,
             'occ_accepted': occ_accepted, 'clean_missed': clean_missed, 'counts': tr.counts.as_dict()}
+
+
+def tilt_figures(n, seed, s_of_phi) -> bool:
+    """Rotation error with the plane pose vs a calibration that ignores the tilt, 3-5°."""
+    ok = True
+    for tilt in (3.0, 4.0, 5.0):
+        cam = SimCamera(tilt=tilt * DEG, blur_sigma=1.2, noise_sigma=3.0, light_gain_amplitude=0.25,
+                        light_gradient=0.2, occlusion_probability=0.0)
+        naive = calibration_from_dict(true_calibration(cam.replace(tilt=0.0, roll=cam.roll)))
+        m = accuracy(cam, procedure_calibration(cam), n, seed, s_of_phi)
+        u = accuracy(cam, naive, n, seed, s_of_phi)
+        ok &= m['rot_rms'] <= 0.2 and m['ext_rms'] <= 0.05
+        print(f'tilt {tilt:g}°: calibrated from images (plane pose): rotation RMS {m["rot_rms"]:.4f}° '
+              f'(max {m["rot_max"]:.4f}°), extension RMS {m["ext_rms"]:.4f} mm, tracked {m["tracked"]}/{n}; '
+              f'tilt ignored: rotation RMS {u["rot_rms"]:.4f}° (max {u["rot_max"]:.4f}°), extension RMS '
+              f'{u["ext_rms"]:.4f} mm, tracked {u["tracked"]}/{n}')
+    return ok
 
 
 def speed(cam, cal, n):
@@ -130,6 +154,7 @@ def main(argv=None):
     ap.add_argument('--frames', type=int, default=400)
     ap.add_argument('--speed-frames', type=int, default=300)
     ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--tilt-frames', type=int, default=120, help='frames per tilt (3°, 4°, 5°)')
     a = ap.parse_args(argv)
     print(machine_line())
     cam = SimCamera(tilt=4 * DEG, blur_sigma=1.2, noise_sigma=3.0, light_gain_amplitude=0.25,
@@ -149,13 +174,14 @@ def main(argv=None):
               f'{m["ext_rms"]:.4f} mm (max {m["ext_max"]:.4f} mm); tracked {m["tracked"]}/{m["frames"]}; '
               f'occluded frames rejected {m["occ_rejected"]}, accepted {m["occ_accepted"]}; clean frames missed '
               f'{m["clean_missed"]}; not found {m["counts"]}')
+    ok &= tilt_figures(a.tilt_frames, a.seed + 1, s_of_phi)
     fps_cpu, fps_wall, med, p99 = speed(cam, calibration_from_dict(true_calibration(cam)), a.speed_frames)
     print(f'tracker speed, 640x480, one core: {fps_cpu:.0f} frames/s of CPU time, {fps_wall:.0f} frames/s wall '
           f'(median {med:.2f} ms, p99 {p99:.2f} ms per frame)')
     ok &= fps_cpu >= 60
     print(machine_line())
     print('targets (≤ 0.2° RMS, ≤ 0.05 mm RMS, ≥ 60 frames/s): ' + ('met' if ok else 'NOT met'))
-    return 0
+    return 0 if ok else 1
 
 
 if __name__ == '__main__':
