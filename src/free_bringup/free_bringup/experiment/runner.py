@@ -138,7 +138,8 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         if cam_sim is not None:
             proc = next(p for p in runner.procs if p.spec.executable == 'camera_sim')
             fps = float(cam_sim.parameters.get('fps', 15.0))
-            late = orch.wait_camera_caught_up(end_sim - 1.0 / fps - 2.0 / rate, lambda: proc.popen.poll() is None)
+            late = orch.wait_camera_caught_up(end_sim - 1.0 / fps - max(2.0 / rate, 0.02),
+                                              lambda: proc.popen.poll() is None)
             if late:
                 print(f'warning: camera frames of the last {orch.sim_time - (orch.camera_stamp or 0.0):.1f} s '
                       f'of sim time missing ({late})', file=sys.stderr, flush=True)
