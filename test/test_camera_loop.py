@@ -97,11 +97,6 @@ def _child_pid(parent: int, name: str, timeout: float = 60.0) -> int:
     raise AssertionError(f'no {name} process under pid {parent}')
 
 
-# Not in the default run (pytest.ini deselects `live_camera`): in the final fresh-clone run the
-# simulated camera stopped delivering before the stop was injected (the experiment's wiring
-# check then timed out on camera_sim's sim/state subscription) — cause not found yet (issue 13).
-# Run it with `./free test -m live_camera`.
-@pytest.mark.live_camera
 def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain, rclpy_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -115,11 +110,23 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     node.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: modes.extend(
         (st.level, st.message, {kv.key: kv.value for kv in st.values}.get('mode')) for st in arr.status
         if 'rotation fusion' in st.name), contract.DIAG_QOS)
+    # The experiment's commands (latched) go out only once the runner has seen the graph wired.
+    # In realtime the simulator and the camera chain run before that, so "fused" can come
+    # first; killing camera_sim then (before the runner saw its sim/state subscription) made
+    # the wiring check time out — the earlier failure.  The camera is stopped mid-run only.
+    from trajectory_msgs.msg import JointTrajectory
+    started = []
+    node.create_subscription(JointTrajectory, f'{contract.channel_namespace(0)}/rotation_trajectory',
+                             started.append, contract.SCHEDULE_QOS)
     out = tmp_path / 'rt'
     proc = _experiment(out, '--clock', 'realtime', '--set', 'rotation_fusion.diagnostics_period=0.2')
     try:
-        end = time.monotonic() + 120
-        while not any(m[2] == 'fused' for m in modes):
+        end = time.monotonic() + 180
+        while not started:
+            assert time.monotonic() < end and proc.poll() is None, 'the experiment never started'
+            ex.spin_once(timeout_sec=0.05)
+        n = len(modes)
+        while not any(m[2] == 'fused' for m in modes[n:]):
             assert time.monotonic() < end and proc.poll() is None, 'fusion never fused'
             ex.spin_once(timeout_sec=0.05)
         cam_pid = _child_pid(proc.pid, 'camera_sim')
@@ -149,3 +156,43 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     cam = bag.topic('camera/rotation')
     assert ctl.t[-1] - cam.t[-1] > 1.0 and fused.t[-1] - cam.t[-1] > 1.0
     assert np.all(np.diff(ctl.t) < 0.5)                              # no gap: never faulted / stalled
+
+
+def test_a_camera_that_dies_before_the_run_is_one_clear_error(ros_domain, tmp_path):
+    """camera_sim refusing its configuration (fps 0): the run stops with the node's death and
+    its last log line, not after the 60 s wiring timeout naming camera_sim's subscription."""
+    out = tmp_path / 'dead'
+    proc = _experiment(out, '--set', 'camera_sim.fps=0')
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 1, log
+    assert 'camera_sim (free_sim/camera_sim) died: exit code 2, before the graph was wired' in log, log
+    assert 'fps out of range' in log and 'graph not wired' not in log and 'Traceback' not in log, log
+
+
+def test_lockstep_camera_sweep_measures_every_level(ros_domain, tmp_path):
+    """``./free experiment sweep --set camera=true`` (lockstep, open loop): the camera is the
+    sweep's measurement (Fig. 4.10).  The simulator does not wait for the camera, so the
+    stand-in renders every frame due in state time (late if need be) and the run ends when
+    the last one is in: every hold's settle window has its frames (15 Hz × 0.75 s), and each
+    level's camera rotation is the true one (sim/state over the same window)."""
+    out = tmp_path / 'sweep'
+    cmd = [sys.executable, '-m', 'free_bringup.cli', 'experiment', 'sweep', '--out', str(out),
+           '--set', 'camera=true', '--set', 'sweep.repeats=1', '--set', 'sweep.n_steps=2', '--set', 'sweep.hold=1.5']
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stdout
+    assert 'camera frames of the last' not in r.stdout, r.stdout     # the camera caught up
+    metrics = json.loads((out / 'metrics.json').read_text())
+    sweep = metrics['sweep']
+    assert sweep['rotation_source'].endswith('camera/rotation'), sweep['rotation_source']
+    from free_bringup.bag.reader import read_bag
+    truth = read_bag(out / 'bag').topic('sim/state')
+    holds = sweep['holds']
+    assert len(holds) == 5
+    for h in holds:
+        a, b = h['window_s']
+        due = 15.0 * (b - a)                                         # frames due in the window
+        assert h['rotation_samples'] >= 0.75 * due, h               # ≤ 3 % occluded (+ rounding)
+        w = (truth.t >= a) & (truth.t < b)
+        err = math.degrees(h['rotation_mean'] - float(np.mean(truth['rotation'][w])))
+        assert abs(err) < 0.2, (h['pressure_cmd_pa'], err)
+    assert all(row['rotation_mean'] is not None for row in sweep['up'] + sweep['down'])
