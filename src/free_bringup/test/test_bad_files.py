@@ -226,3 +226,53 @@ def test_sweep_sizes_are_bounded(tmp_path):
                               'sweep.n_steps=100000000'], capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and 'sweep.n_steps must be a number in [1, 1000]' in r.stderr, r.stdout + r.stderr
     assert 'Traceback' not in r.stderr
+
+
+# ------------------------------------------------------------ malformed metadata.yaml
+MALFORMED = {'list': '- 1\n', 'yaml_error': ': : garbage [\n', 'empty': '',
+             'no_key': 'rosbag2_bagfile_information: 3\n', 'binary': b'\x89\xff\x00garbage'}
+
+
+def _rosbags_count(bag: Path) -> int:
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as r:
+        return sum(1 for _ in r.messages())
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.parametrize('kind', sorted(MALFORMED))
+def test_malformed_metadata_is_reported_malformed_never_missing(tmp_path, capsys, storage, kind):
+    """metadata.yaml present but not a rosbag2 metadata file: info / export / report say it
+    is malformed and to run recover -- never that it is missing; recover rewrites it."""
+    from free_bringup.analysis import report as report_mod
+    bag = tmp_path / 'bag'
+    run = sb.simulate_closed_loop(setpoints_deg=(30.0,), hold=0.6)
+    sb.write_run_bag(bag, run, storage=storage, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=0.6))
+    n = _rosbags_count(bag)                               # the reference count, before the damage
+    bad = MALFORMED[kind]
+    (bag / 'metadata.yaml').write_bytes(bad if isinstance(bad, bytes) else bad.encode())
+
+    def said(out: str):
+        assert 'metadata.yaml is malformed' in out and f'./free recover {bag}' in out, out
+        assert 'missing' not in out and 'Traceback' not in out, out
+
+    assert bagtools.info_main([str(bag)]) == 0
+    o = capsys.readouterr()
+    said(o.out + o.err)
+    assert f'Messages:       {n}' in o.out
+    if storage == 'mcap':                     # the storage file itself is finished (footer): complete
+        assert 'INCOMPLETE' not in o.out
+    csv = tmp_path / 'x.csv'
+    assert bagtools.export_main([str(bag), '-o', str(csv)]) == 0
+    said(capsys.readouterr().err)
+    assert len(csv.read_text().splitlines()) == 1 + run['t'].size
+    assert report_mod.main([str(bag), '--no-plot', '--out', str(tmp_path / 'rep')]) == 0
+    said(capsys.readouterr().out)
+    assert bagtools.recover_main([str(bag)]) == 0, capsys.readouterr().err
+    o = capsys.readouterr()
+    assert 'Traceback' not in o.err and 'missing' not in o.out + o.err
+    assert (bag / 'metadata.yaml.orig').read_bytes() == (bad if isinstance(bad, bytes) else bad.encode())
+    assert _rosbags_count(bag) == n                       # rosbags reads the rewritten metadata.yaml
+    assert bagtools.info_main([str(bag)]) == 0
+    o = capsys.readouterr()
+    assert 'warning' not in o.out + o.err and 'INCOMPLETE' not in o.out, o.out + o.err

@@ -16,6 +16,7 @@ class BagRef:
     files: list                 # storage files, in order
     metadata: dict | None       # rosbag2_bagfile_information or None
     warnings: list
+    metadata_state: str = 'ok'  # 'ok' | 'missing' | 'malformed' | 'standalone' (a storage file given alone)
 
 
 def find_bag(path) -> Path:
@@ -28,32 +29,64 @@ def find_bag(path) -> Path:
     return p
 
 
+def load_metadata(mpath: Path) -> tuple:
+    """``(rosbag2_bagfile_information, problem)`` of a metadata.yaml: ``(dict, '')`` when it is
+    usable, else ``(None, what is wrong)`` -- never raises."""
+    try:
+        import yaml
+        text = mpath.read_text(encoding='utf-8')
+        doc = yaml.load(text, Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
+    except UnicodeDecodeError:
+        return None, 'not UTF-8 text'
+    except OSError as exc:
+        return None, f'cannot be read ({exc.strerror or exc})'
+    except Exception as exc:  # noqa: BLE001 - any YAML problem
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        return None, f'not valid YAML: {exc.__class__.__name__}{where}'
+    if doc is None:
+        return None, 'empty'
+    if not isinstance(doc, dict):
+        return None, f'a YAML {type(doc).__name__}, not a mapping with rosbag2_bagfile_information'
+    meta = doc.get('rosbag2_bagfile_information')
+    if not isinstance(meta, dict):
+        return None, 'no rosbag2_bagfile_information mapping'
+    rel = meta.get('relative_file_paths', [])
+    if rel is not None and not isinstance(rel, list):
+        return None, 'relative_file_paths is not a list'
+    return meta, ''
+
+
+def malformed_warning(mpath: Path, problem: str, bag: Path) -> str:
+    return (f'{mpath} is malformed ({problem}); scanning the storage files instead -- '
+            f'run `./free recover {bag}` to rewrite it')
+
+
 def resolve_bag(path) -> BagRef:
     p = find_bag(path)
     warns: list[str] = []
     if p.is_file():
         suffix = p.suffix.lower()
-        if suffix == '.mcap':
-            return BagRef(p.parent, 'mcap', [p], None, warns)
-        if suffix == '.db3':
-            return BagRef(p.parent, 'sqlite3', [p], None, warns)
         if p.name == 'metadata.yaml':
             return resolve_bag(p.parent)
-        raise BagError(f'{p}: not a bag (expected a bag directory, a .mcap or a .db3 file)')
+        if suffix not in ('.mcap', '.db3'):
+            raise BagError(f'{p}: not a bag (expected a bag directory, a .mcap or a .db3 file)')
+        storage = 'mcap' if suffix == '.mcap' else 'sqlite3'
+        # a file of a rosbag2 bag: its directory's metadata.yaml, when that lists it
+        meta, _ = load_metadata(p.parent / 'metadata.yaml') if (p.parent / 'metadata.yaml').is_file() else (None, '')
+        if meta is not None and p.name in [Path(str(r)).name for r in meta.get('relative_file_paths') or []]:
+            return BagRef(p.parent, storage, [p], meta, warns)
+        return BagRef(p.parent, storage, [p], None, warns, 'standalone')
     meta = None
+    state = 'missing'
     mpath = p / 'metadata.yaml'
     if mpath.is_file():
-        try:
-            import yaml
-            doc = yaml.load(mpath.read_text(encoding='utf-8'),
-                            Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader)) or {}
-            meta = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
-            if not isinstance(meta, dict):
-                warns.append(f'{mpath}: no rosbag2_bagfile_information; scanning the storage files')
-                meta = None
-        except Exception as exc:  # noqa: BLE001 - any YAML problem: scan the files instead
-            warns.append(f'{mpath} unreadable ({exc.__class__.__name__}); scanning the storage files')
-            meta = None
+        meta, problem = load_metadata(mpath)
+        if meta is None:
+            state = 'malformed'
+            warns.append(malformed_warning(mpath, problem, p))
+        else:
+            state = 'ok'
     files: list[Path] = []
     storage = ''
     if meta is not None:
@@ -69,20 +102,25 @@ def resolve_bag(path) -> BagRef:
     if not files:
         mc = sorted(p.glob('*.mcap')) + sorted(p.glob('*.mcap.zstd'))
         db = sorted(p.glob('*.db3')) + sorted(p.glob('*.db3.zstd'))
+        what = 'malformed metadata.yaml' if state == 'malformed' else 'no usable metadata.yaml'
         if mc and not db:
             files, storage = mc, 'mcap'
         elif db and not mc:
             files, storage = db, 'sqlite3'
         elif mc and db:
-            raise BagError(f'{p}: both .mcap and .db3 files and no usable metadata.yaml; pass one file')
+            raise BagError(f'{p}: both .mcap and .db3 files and {what}; pass one file')
+        elif state == 'malformed':
+            raise BagError(f'{p}: no bag here (malformed metadata.yaml, no .mcap or .db3 file)')
         else:
             raise BagError(f'{p}: no bag here (no metadata.yaml, .mcap or .db3 file)')
-        if meta is None:
-            warns.append(f'{p}: metadata.yaml missing -- the recorder did not close the bag '
-                         f'(killed?); run `./free recover {p}` to repair it')
     if storage not in ('mcap', 'sqlite3'):
         storage = 'mcap' if files[0].name.endswith(('.mcap', '.mcap.zstd')) else 'sqlite3'
-    return BagRef(p, storage, files, meta, warns)
+    return BagRef(p, storage, files, meta, warns, state)
+
+
+def missing_warning(bag: Path) -> str:
+    return (f'{bag}: metadata.yaml missing -- the recorder did not close the bag '
+            f'(killed?); run `./free recover {bag}` to repair it')
 
 
 def custom_from_metadata(meta: dict | None) -> dict:

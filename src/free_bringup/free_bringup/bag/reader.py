@@ -43,7 +43,7 @@ from .columns import decode_segment, finish_topic
 from .data import BagData, BagError, Conn
 from .gather import Segment, as_u8
 from .mcap_scan import McapScan
-from .paths import custom_from_metadata, custom_from_run_dir, find_bag, parse_run_meta, resolve_bag
+from .paths import custom_from_metadata, custom_from_run_dir, missing_warning, parse_run_meta, resolve_bag
 from .sqlite_scan import SqliteScan
 from .types import typestore
 
@@ -70,11 +70,8 @@ class BagReader:
             raise BagError(f'{self.path}: cannot read bag ({exc})') from None
         for s in self.scans:
             self.warnings.extend(s.warnings)
-        # no metadata.yaml: a recorder that did not close the bag -- unless a single MCAP
-        # file (another tool's, e.g. the mcap Writer) was given and its writer finished it
-        standalone = (len(self.scans) == 1 and isinstance(self.scans[0], McapScan) and self.scans[0].closed
-                      and find_bag(path).is_file())
-        self.truncated = any(s.truncated for s in self.scans) or (self.ref.metadata is None and not standalone)
+        whole = self._complete_without_metadata()   # first: it adds the missing/unfinished warning
+        self.truncated = any(s.truncated for s in self.scans) or not whole
         self.message_compression = (self.ref.metadata or {}).get('compression_mode', '') == 'message'
         # topic -> Conn (merged over files); per scan: cid -> topic
         self.connections: dict[str, Conn] = {}
@@ -103,6 +100,26 @@ class BagReader:
             self.custom_data = custom_from_run_dir(self.path)
         self.meta = parse_run_meta(self.custom_data)
         self._counts = None
+
+    def _complete_without_metadata(self) -> bool:
+        """Whether the bag is whole although it has no usable metadata.yaml (adds the warning
+        that says why not when it is not)."""
+        ref = self.ref
+        if ref.metadata is not None:
+            return True
+        scan = self.scans[0] if len(self.scans) == 1 else None
+        if isinstance(scan, McapScan) and scan.closed and not scan.truncated:
+            return True      # its writer finished the file (footer): e.g. the mcap Writer, no rosbag2 dir
+        if ref.metadata_state == 'standalone':
+            if isinstance(scan, SqliteScan):
+                return True  # a .db3 given alone: as consistent as its last commit (damage: scan.truncated)
+            if not scan.truncated:
+                self.warnings.append(f'{ref.files[0]}: no MCAP footer -- the writer did not finish the file '
+                                     f'(killed?); run `./free recover {ref.path}` to repair it')
+            return False
+        if ref.metadata_state == 'missing':
+            self.warnings.append(missing_warning(ref.path))
+        return False         # malformed: its warning is already there
 
     def _maybe_decompress_file(self, f: Path) -> Path:
         if not f.name.endswith('.zstd'):
@@ -167,6 +184,12 @@ class BagReader:
         st = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
         return Segment(as_u8(b''.join(datas)), st, lens, seg.lt)
 
+    def not_ros(self) -> dict:
+        """Channels that are not ROS 2 messages (message encoding other than CDR, e.g. an
+        MCAP's ``json`` channel): topic -> 'message encoding 'json', schema 'jsonschema''."""
+        return {t: f'message encoding {c.encoding!r}' + (f', schema {c.msgdef_encoding!r}' if c.msgdef_encoding else '')
+                for t, c in self.connections.items() if c.encoding not in ('cdr', '')}
+
     def select(self, topics=None, namespace: str | None = None) -> list[str]:
         """Resolve a topic selection: None -> all; names relative to the run namespace allowed."""
         if topics is None:
@@ -184,6 +207,10 @@ class BagReader:
         names = self.select(topics)
         ts = typestore()
         warns: list[str] = []
+        foreign = self.not_ros()
+        for t in [t for t in names if t in foreign]:
+            warns.append(f'{t}: not a ROS 2 channel ({foreign[t]}); skipped')
+            names.remove(t)
         groups: dict[str, list] = {t: [] for t in names}
         for topic, seg in self._segments(names):
             groups[topic].extend(decode_segment(ts, self.connections[topic], seg, warns, verify))

@@ -37,7 +37,7 @@ from free_common.units import positive_finite
 
 from .data import BagError, Conn
 from .mcap_scan import McapScan
-from .paths import custom_from_run_dir, resolve_bag
+from .paths import custom_from_run_dir, load_metadata, resolve_bag
 from .reader import BagReader, read_bag
 from .types import ensure_type, typestore
 
@@ -54,10 +54,12 @@ def bag_info(path) -> dict:
         start = int(min(starts)) if starts else None
         end = int(max(ends)) if ends else None
         topics = []
+        foreign = r.not_ros()
         for name, c in r.connections.items():
             t = times.get(name, np.zeros(0, np.int64))
             n = counts.get(name, 0)
-            d = {'name': name, 'type': c.msgtype, 'count': int(n)}
+            d = {'name': name, 'type': c.msgtype, 'count': int(n), 'encoding': c.encoding or 'cdr',
+                 'playable': name not in foreign}
             if t.size >= 2 and t[-1] > t[0]:
                 d['rate_hz'] = (t.size - 1) / ((t[-1] - t[0]) * 1e-9)
             if t.size:
@@ -107,7 +109,8 @@ def format_info(info: dict) -> str:
     w = max([len(t['name']) for t in info['topics']] + [5])
     for t in info['topics']:
         rate = f'{t["rate_hz"]:8.1f} Hz' if t.get('rate_hz') else '        - '
-        lines.append(f'  {t["name"]:<{w}}  {t["count"]:>8}  {rate}  {t["type"]}')
+        note = '' if t.get('playable', True) else f'  [not ROS 2 ({t.get("encoding")}): not playable]'
+        lines.append(f'  {t["name"]:<{w}}  {t["count"]:>8}  {rate}  {t["type"]}{note}')
     meta = info.get('run_metadata') or {}
     if meta:
         lines.append('Run metadata:')
@@ -238,17 +241,11 @@ class RecoverError(BagError):
 
 
 def _custom_data(bag_dir: Path, scans) -> dict:
-    ref_meta = None
     mpath = bag_dir / 'metadata.yaml'
     if mpath.is_file():
-        try:
-            import yaml
-            doc = yaml.safe_load(mpath.read_text()) or {}
-            ref_meta = doc.get('rosbag2_bagfile_information') or {}
-            if ref_meta.get('custom_data'):
-                return dict(ref_meta['custom_data'])
-        except Exception:  # noqa: BLE001
-            pass
+        meta, _ = load_metadata(mpath)
+        if meta and isinstance(meta.get('custom_data'), dict) and meta['custom_data']:
+            return dict(meta['custom_data'])
     for s in scans:
         if isinstance(s, McapScan) and 'rosbag2' in s.metadata:
             try:

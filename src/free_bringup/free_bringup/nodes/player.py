@@ -309,6 +309,16 @@ class PlayerNode:
         self.reader = BagReader(bag_path)
         self.warnings = list(self.reader.warnings)
         names = select_topics(self.reader.connections, o.topics, o.exclude, o.regex)
+        foreign = self.reader.not_ros()
+        skipped = [t for t in names if t in foreign]
+        self.notes = []
+        if skipped:   # e.g. an MCAP's json channel beside the ROS ones: play the ROS ones
+            names = [t for t in names if t not in foreign]
+            self.notes.append(f'play: skipping {len(skipped)} non-ROS channel{"s" * (len(skipped) > 1)} '
+                              + '; '.join(f'{t} ({foreign[t]})' for t in skipped))
+            if not names:
+                self.reader.close()
+                raise BagError(f'nothing to play: {", ".join(skipped)} are not ROS 2 channels')
         self.remaps = parse_remaps(o.remap)
         if o.clock_hz:
             names = [t for t in names if t != '/clock']   # we publish our own clock
@@ -554,6 +564,8 @@ def main(argv=None) -> int:
         player = PlayerNode(a.bag, opts)
         for w in player.warnings:
             print(f'warning: {w}', file=sys.stderr)
+        for n in player.notes:
+            print(n, file=sys.stderr)
         keyboard = sys.stdin.isatty() and not a.no_keyboard
         print(f'playing {len(player.topics)} topics from {player.reader.path} at {a.rate:g}x'
               + (' (loop)' if a.loop else '') + (f', /clock at {a.clock:g} Hz' if a.clock else '')
