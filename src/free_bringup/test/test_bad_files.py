@@ -1,6 +1,9 @@
 """Issue 9: bad bag files reach a clear one-line error (or correct partial data), never a
 traceback or a hang.  Bit-flipped copies and truncations at every record boundary of a
-small MCAP bag, each read, summarised and validated under a time limit."""
+small MCAP bag (every page boundary of a sqlite3 one), each read, summarised, exported,
+reported, validated and recovered under a time limit.  A failed recover leaves the bag
+directory as it was; a successful one leaves a bag rosbags reads, holding only messages of
+the original (same topic, log time and bytes)."""
 from __future__ import annotations
 
 import random
@@ -44,14 +47,14 @@ def time_limit(seconds: float, what: str):
         signal.signal(signal.SIGALRM, old)
 
 
-def _small_bag(path: Path, n: int = 300) -> Path:
+def _small_bag(path: Path, n: int = 300, storage: str = 'mcap') -> Path:
     run = sb.simulate_closed_loop(setpoints_deg=(30.0,), hold=n / 500.0)
-    sb.write_run_bag(path, run, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=n / 500.0))
+    sb.write_run_bag(path, run, storage=storage, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=n / 500.0))
     return path
 
 
 def _mcap_file(bag: Path) -> Path:
-    return next(bag.glob('*.mcap'))
+    return next(p for p in bag.iterdir() if p.suffix in ('.mcap', '.db3'))
 
 
 def _record_offsets(data: bytes) -> list[int]:
@@ -67,7 +70,7 @@ def _record_offsets(data: bytes) -> list[int]:
 def _copy(src: Path, dst: Path, data: bytes) -> Path:
     dst.mkdir(parents=True)
     for f in src.iterdir():
-        if f.suffix != '.mcap':
+        if f.suffix not in ('.mcap', '.db3'):
             shutil.copy(f, dst / f.name)
     (dst / _mcap_file(src).name).write_bytes(data)
     return dst
@@ -79,8 +82,9 @@ def _check_one_line(exc: BaseException, what: str):
     assert 'Traceback' not in msg
 
 
-def _exercise(bag: Path, good: dict, what: str, validate: bool):
+def _exercise(bag: Path, good: dict, what: str, validate: bool, report: bool = False):
     """Every tool on one bad copy: a BagError with one line, or data that is a correct prefix."""
+    from free_bringup.analysis.report import report_run
     from free_bringup.analysis.validate import validate_bag
     outcomes = []
     with time_limit(CASE_LIMIT_S, f'{what} read'):
@@ -103,6 +107,19 @@ def _exercise(bag: Path, good: dict, what: str, validate: bool):
             assert isinstance(info['message_count'], int)
         except BagError as exc:
             _check_one_line(exc, what)
+    with time_limit(CASE_LIMIT_S, f'{what} export'):
+        try:
+            header, table, _ = bagtools.export_table(bag)
+            assert table.shape[1] == len(header) and table.shape[0] > 0
+        except (BagError, ValueError) as exc:      # what export_main turns into its one line
+            _check_one_line(exc, what)
+    if report:
+        with time_limit(CASE_LIMIT_S, f'{what} report'):
+            try:
+                m = report_run(bag, out_dir=bag.parent / f'{bag.name}.report', plot=False)
+                assert isinstance(m['partial'], bool)
+            except BagError as exc:
+                _check_one_line(exc, what)
     if validate:
         with time_limit(CASE_LIMIT_S, f'{what} validate'):
             try:
@@ -128,7 +145,7 @@ def test_truncation_at_every_record_boundary(small, tmp_path):
     for k, off in enumerate(offs + [len(raw) - 8]):
         for cut in (off, off + 5):
             dst = _copy(bag, tmp_path / f't{k}_{cut}', raw[:cut])
-            _exercise(dst, good, f'truncated at {cut}', validate=k % 4 == 0)
+            _exercise(dst, good, f'truncated at {cut}', validate=k % 4 == 0, report=k % 4 == 1)
             shutil.rmtree(dst)
         assert time.monotonic() - t0 < TOTAL_LIMIT_S
 
@@ -143,9 +160,123 @@ def test_bit_flips(small, tmp_path):
             i = rng.randrange(len(buf))
             buf[i] ^= 1 << rng.randrange(8)
         dst = _copy(bag, tmp_path / f'f{k}', bytes(buf))
-        _exercise(dst, good, f'bit-flipped copy {k}', validate=True)
+        _exercise(dst, good, f'bit-flipped copy {k}', validate=True, report=True)
         shutil.rmtree(dst)
         assert time.monotonic() - t0 < TOTAL_LIMIT_S
+
+
+# ------------------------------------------------------------------------- sqlite3
+@pytest.fixture(scope='module')
+def small_db3(tmp_path_factory):
+    bag = _small_bag(tmp_path_factory.mktemp('good_db3') / 'bag', storage='sqlite3')
+    data = read_bag(bag)
+    return bag, {t: td.log_time for t, td in data.items()}, _mcap_file(bag).read_bytes()
+
+
+def test_sqlite3_truncation_at_every_page_and_bit_flips(small_db3, tmp_path):
+    bag, good, raw = small_db3
+    page = struct.unpack_from('>H', raw, 16)[0] or 65536        # the sqlite header's page size
+    rng = random.Random(5)
+    cases = [(f'truncated at {cut}', raw[:cut]) for cut in range(0, len(raw), page)]
+    for k in range(N_FLIPPED):
+        buf = bytearray(raw)
+        for _ in range(rng.randint(1, 8)):
+            i = rng.randrange(len(buf))
+            buf[i] ^= 1 << rng.randrange(8)
+        cases.append((f'bit-flipped db3 {k}', bytes(buf)))
+    assert len(cases) > 20
+    t0 = time.monotonic()
+    for k, (what, data) in enumerate(cases):
+        dst = _copy(bag, tmp_path / f'c{k}', data)
+        _exercise(dst, good, what, validate=k % 4 == 0, report=k % 4 == 1)
+        shutil.rmtree(dst)
+        assert time.monotonic() - t0 < TOTAL_LIMIT_S
+
+
+# ------------------------------------------------------------------------- recover
+def _rosbags_messages(bag: Path) -> list:
+    """(topic, log time, bytes) of every message, read by rosbags (not our reader)."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as r:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in r.messages()]
+
+
+def _snapshot(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir()) if p.is_file()} if d.is_dir() else {}
+
+
+def _recover_case(dst: Path, ref: set, what: str, flips: int = 0) -> str:
+    """recover on one bad copy: a one-line BagError with the directory untouched, or a bag
+    rosbags reads that holds only messages of the original, each once -- but for the at
+    most ``flips`` messages (or topic names) a flipped bit changed: without a CRC in the way
+    they are data as the file has it."""
+    before = _snapshot(dst)
+    with time_limit(CASE_LIMIT_S, f'{what} recover'):
+        try:
+            res = bagtools.recover_bag(dst, backup=False)
+        except BagError as exc:
+            _check_one_line(exc, what)
+            assert _snapshot(dst) == before, f'{what}: a failed recover changed the bag directory'
+            outcome = 'error'
+        else:
+            assert res['ok'], (what, res)
+            got = _rosbags_messages(dst)
+            assert len(set(got)) == len(got), f'{what}: duplicate messages after recover'
+            # a flipped bit changes at most one message, or the name of one topic
+            extra = {(t, d) for _, t, d in got} - {(t, d) for _, t, d in ref}
+            assert len(extra) <= flips, f'{what}: recover invented {len(extra)} messages'
+            renamed = {tp for tp, _, _ in got} - {tp for tp, _, _ in ref}
+            assert len(renamed) <= flips, f'{what}: topics {renamed} are not in the original'
+            if not flips:
+                assert set(got) <= ref, f'{what}: recover invented {len(set(got) - ref)} messages'
+            assert res.get('messages_recovered', len(got)) == len(got)   # absent: 'nothing to do'
+            outcome = 'recovered'
+    assert not list(dst.parent.glob('.recover-*')), f'{what}: recover left its work directory behind'
+    return outcome
+
+
+def _recover_cases(raw: bytes, storage: str, rng) -> list:
+    """(name, storage file bytes or None (no file), keep metadata.yaml, bits flipped)."""
+    if storage == 'mcap':
+        cuts = [c for off in _record_offsets(raw) + [len(raw) - 8] for c in (off, off + 5)]
+    else:
+        cuts = list(range(0, len(raw), struct.unpack_from('>H', raw, 16)[0] or 65536))
+    cases = [(f'truncated at {c}', raw[:c], False, 0) for c in cuts]
+    for k in range(N_FLIPPED):
+        buf = bytearray(raw)
+        n = rng.randint(1, 8)
+        for _ in range(n):
+            i = rng.randrange(len(buf))
+            buf[i] ^= 1 << rng.randrange(8)
+        cases.append((f'bit-flipped copy {k}', bytes(buf), k % 2 == 0, n))
+    cases += [('zero-byte file', b'', False, 0), ('zero-byte file, metadata.yaml', b'', True, 0),
+              ('no storage file, metadata.yaml', None, True, 0), ('empty directory', None, False, 0)]
+    return cases
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_recover_fuzz_one_line_or_correct_bag_never_a_stray_metadata_yaml(tmp_path, storage):
+    bag = _small_bag(tmp_path / 'good', storage=storage)
+    f = _mcap_file(bag)
+    raw = f.read_bytes()
+    ref = set(_rosbags_messages(bag))
+    assert len(ref) > 1000
+    outcomes: dict = {}
+    t0 = time.monotonic()
+    for k, (what, data, keep_meta, flips) in enumerate(_recover_cases(raw, storage, random.Random(17))):
+        dst = tmp_path / 'cases' / f'c{k}'
+        dst.mkdir(parents=True)
+        if keep_meta:
+            shutil.copy(bag / 'metadata.yaml', dst / 'metadata.yaml')
+        if data is not None:
+            (dst / f.name).write_bytes(data)
+        out = _recover_case(dst, ref, what, flips)
+        outcomes[out] = outcomes.get(out, 0) + 1
+        if data is None or not data:
+            assert out == 'error', what
+        shutil.rmtree(dst)
+        assert time.monotonic() - t0 < 2 * TOTAL_LIMIT_S
+    assert outcomes.get('recovered', 0) > 10 and outcomes.get('error', 0) >= 4, outcomes
 
 
 def test_cli_on_corrupt_bags_says_one_line(small, tmp_path):

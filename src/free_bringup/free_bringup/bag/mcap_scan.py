@@ -384,10 +384,12 @@ class McapScan:
             return None
         if len(raw) != c.usize:
             self.warnings.append(f'{self.path.name}: chunk at byte {c.offset} has the wrong size; skipped')
+            self.truncated = True
             c.complete = False
             return None
         if c.crc and zlib.crc32(raw) != c.crc:
             self.warnings.append(f'{self.path.name}: chunk at byte {c.offset} fails its CRC; skipped')
+            self.truncated = True
             c.complete = False
             return None
         return as_u8(raw), 0

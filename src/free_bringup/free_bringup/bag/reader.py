@@ -51,7 +51,8 @@ from .types import typestore
 class BagReader:
     """Open a bag (dir, run dir or file) for fast reading; use as a context manager."""
 
-    def __init__(self, path):
+    def __init__(self, path, check: bool = False):
+        """``check``: run sqlite's integrity check on .db3 files (slow; ``./free recover``)."""
         self.ref = resolve_bag(path)
         self.path = self.ref.path
         self.storage = self.ref.storage
@@ -61,7 +62,7 @@ class BagReader:
         try:
             for f in self.ref.files:
                 f = self._maybe_decompress_file(f)
-                self.scans.append(McapScan(f) if self.storage == 'mcap' else SqliteScan(f))
+                self.scans.append(McapScan(f) if self.storage == 'mcap' else SqliteScan(f, check=check))
         except BagError:
             self.close()
             raise

@@ -20,6 +20,11 @@ except ImportError:  # pragma: no cover
     _apsw = None
     _DB_ERRORS = (sqlite3.Error,)
 
+# a message row as rosbag2 writes it; a damaged file (a flipped bit in a record header) can
+# hold a NULL, a text or a negative number there: such rows are skipped and counted
+_VALID_ROW = ("typeof(topic_id) = 'integer' AND typeof(timestamp) = 'integer' AND timestamp >= 0 "
+              "AND typeof(data) = 'blob'")
+
 
 def _connect(path: Path, readonly: bool):
     if _apsw is not None:
@@ -31,8 +36,9 @@ def _connect(path: Path, readonly: bool):
 class SqliteScan:
     """One .db3 file: normal SQL reading, or page-level salvage when the file is damaged."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, check: bool = False):
         self.path = Path(path)
+        self.check = check     # run sqlite's integrity check first (recover: a flipped bit reads "fine")
         self.warnings: list[str] = []
         self.truncated = False
         self.channels: dict[int, Conn] = {}
@@ -56,7 +62,8 @@ class SqliteScan:
             db = _connect(self.path, readonly=True)
             self.db = db
             self._load_topics(db)
-        except _DB_ERRORS:
+            self._check()
+        except (*_DB_ERRORS, ValueError, TypeError):   # ValueError: text that is not UTF-8
             self._close_db()
             self._open_copy()
 
@@ -73,8 +80,17 @@ class SqliteScan:
                     shutil.copyfile(p, Path(str(dst) + suffix))
             self.db = _connect(dst, readonly=False)
             self._load_topics(self.db)
-        except (*_DB_ERRORS, OSError) as exc:
+            self._check()
+        except (*_DB_ERRORS, OSError, ValueError, TypeError) as exc:
             self._salvage(exc)
+
+    def _check(self):
+        """With ``check``: sqlite has no checksums, so a flipped bit in a b-tree page reads as
+        other (wrong) rows; its integrity check finds that, and the page salvage takes over."""
+        if self.check:
+            res = [str(r[0]) for r in self.db.execute('PRAGMA integrity_check(3)')]
+            if res != ['ok']:
+                raise sqlite3.DatabaseError(f'integrity check: {res[0].splitlines()[-1][:120]}')
 
     def _salvage(self, exc):
         self.truncated = True
@@ -93,12 +109,13 @@ class SqliteScan:
         defs = {}
         if db.execute("SELECT name FROM sqlite_master WHERE name='message_definitions'").fetchone():
             for t, enc, d in db.execute('SELECT topic_type, encoding, encoded_message_definition '
-                                        'FROM message_definitions'):
+                                        "FROM message_definitions WHERE typeof(topic_type) = 'text'"):
                 defs[t] = (enc, d)
         qcol = 'offered_qos_profiles' if 'offered_qos_profiles' in cols else "''"
         chans = {}
         for cid, name, typ, fmt, qos in db.execute(
-                f'SELECT id, name, type, serialization_format, {qcol} FROM topics'):
+                f'SELECT id, name, type, serialization_format, {qcol} FROM topics '
+                "WHERE typeof(id) = 'integer' AND typeof(name) = 'text' AND typeof(type) = 'text'"):
             enc, d = defs.get(typ, ('', ''))
             chans[int(cid)] = Conn(int(cid), name, typ, enc, d, fmt, qos or '')
         self.channels = chans
@@ -106,8 +123,18 @@ class SqliteScan:
     def counts(self) -> dict:
         if self.rows is None:
             try:
-                return {int(t): int(c) for t, c in
-                        self.db.execute('SELECT topic_id, count(*) FROM messages GROUP BY topic_id')}
+                out, bad = {}, 0
+                for t, c in self.db.execute(f'SELECT CASE WHEN {_VALID_ROW} THEN topic_id END AS t, count(*) '
+                                            'FROM messages GROUP BY t'):
+                    if t is None:
+                        bad += int(c)
+                    else:
+                        out[int(t)] = int(c)
+                if bad and not any('damaged message rows' in w for w in self.warnings):
+                    self.truncated = True
+                    self.warnings.append(f'{self.path.name}: {bad} damaged message rows (NULL, text or negative '
+                                         'topic id / timestamp / data); skipped')
+                return out
             except _DB_ERRORS as exc:
                 self._salvage(exc)
         n: dict[int, int] = {}
@@ -120,7 +147,7 @@ class SqliteScan:
             ids = ','.join(str(int(i)) for i in wanted) or '-1'
             try:
                 return self.db.execute(f'SELECT id, topic_id, timestamp, data FROM messages '
-                                       f'WHERE topic_id IN ({ids}) ORDER BY id').fetchall()
+                                       f'WHERE topic_id IN ({ids}) AND {_VALID_ROW} ORDER BY id').fetchall()
             except _DB_ERRORS as exc:
                 self._salvage(exc)
         return [r for r in self.rows if r[1] in wanted]
@@ -177,7 +204,7 @@ class SqliteScan:
         dt = np.dtype([('tid', '<i8'), ('ts', '<i8'), ('ln', '<i8')])
         for a in range(int(lo), int(hi) + 1, self.SQL_BATCH_ROWS):
             b = a + self.SQL_BATCH_ROWS
-            where = f'topic_id IN ({ids}) AND id >= {a} AND id < {b}'
+            where = f'topic_id IN ({ids}) AND id >= {a} AND id < {b} AND {_VALID_ROW}'
             meta = np.fromiter(self.db.execute(f'SELECT topic_id, timestamp, length(data) FROM messages '
                                                f'WHERE {where} ORDER BY id'), dtype=dt)
             if meta.size == 0:
