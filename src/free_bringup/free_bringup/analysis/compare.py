@@ -22,7 +22,7 @@ from free_bringup.bag.paths import find_bag
 from free_bringup.bag.reader import read_bag
 
 from .metrics import DEG, experiment_time_zero, interp, rmsd_normalised
-from .report import PSI, clean_json, new_figure, output_dir, write_json
+from .report import PSI, clean_json, new_figure, output_dir, save_figure, write_json
 from .signals import extension_signal, pressure_signal, rotation_signal
 
 
@@ -136,7 +136,7 @@ def _plot(bag_a, bag_b, za, zb, sig, pres, res, png):
         ax.legend(loc='best', fontsize=8)
     fig.suptitle(f'A: {res["a"]}\nB: {res["b"]}', fontsize=9)
     fig.tight_layout()
-    fig.savefig(png)
+    save_figure(fig, png)
 
 
 def format_compare(res: dict) -> str:

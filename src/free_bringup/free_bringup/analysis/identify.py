@@ -557,13 +557,19 @@ def main(argv=None) -> int:
 
     from .report import clean_json
     details = {k: v for k, v in res.items() if k != 'yaml'}
+    side = out.with_name(out.stem + '.json')
+    side_existed = side.exists()
+    wrote_side = False
     try:   # whole files or none (a full / unwritable disk leaves no truncated YAML behind)
         out.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_output(out.with_name(out.stem + '.json'), encoding='utf-8') as fh:
+        with atomic_output(side, encoding='utf-8') as fh:
             fh.write(json.dumps(clean_json(details), indent=1, allow_nan=False) + '\n')
+        wrote_side = True
         with atomic_output(out, encoding='utf-8') as fh:
             fh.write(res['yaml'])
     except OSError as exc:
+        if wrote_side and not side_existed:   # no details file without its parameter file
+            side.unlink(missing_ok=True)
         print(f'identify: {exc}', file=sys.stderr)
         return 1
     if a.json:

@@ -18,12 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from free_bringup.bag.atomic import atomic_output
 from free_bringup.bag.data import BagError
 from free_bringup.bag.paths import find_bag
 from free_bringup.bag.reader import read_bag
@@ -137,9 +137,16 @@ def clean_json(x):
 
 
 def write_json(path: Path, data) -> None:
-    tmp = Path(str(path) + '.tmp')
-    tmp.write_text(json.dumps(clean_json(data), indent=1, allow_nan=False) + '\n', encoding='utf-8')
-    os.replace(tmp, path)
+    """Whole or not at all (free_bringup.bag.atomic): a full disk leaves no truncated JSON."""
+    text = json.dumps(clean_json(data), indent=1, allow_nan=False) + '\n'
+    with atomic_output(path, 'w', encoding='utf-8') as fh:
+        fh.write(text)
+
+
+def save_figure(fig, png: Path) -> None:
+    """``fig.savefig(png)``, whole or not at all (no truncated PNG on a full disk)."""
+    with atomic_output(png, 'wb') as fh:
+        fig.savefig(fh, format='png')
 
 
 def new_figure(ncols: int, nrows: int = 1, size=(15.0, 4.6)):
@@ -215,7 +222,7 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
         title += '   [PARTIAL: damaged bag]'
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(png)
+    save_figure(fig, png)
 
 
 def plot_frames(bag, metrics: dict, png: Path, n: int = 6) -> None:
@@ -248,7 +255,7 @@ def plot_frames(bag, metrics: dict, png: Path, n: int = 6) -> None:
         ax.set_axis_off()
     fig.suptitle(f'camera frames ({COMPRESSED_IMAGES}, {len(msgs)} recorded)', fontsize=9)
     fig.tight_layout()
-    fig.savefig(png)
+    save_figure(fig, png)
 
 
 def _f(x, scale=1.0, fmt='{:.3f}'):

@@ -181,7 +181,7 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
 
 def plot_sweep(stats: dict, png, title: str = '') -> None:
     """Rotation and elongation vs pressure with std error bars, up and down (Figs. 6.1-6.5)."""
-    from .report import new_figure
+    from .report import new_figure, save_figure
     fig, axes = new_figure(2, size=(11.0, 4.4))
     ax_r, ax_s = axes[0]
     for branch, marker, color in (('up', 'o-', 'C0'), ('down', 's--', 'C1')):
@@ -203,4 +203,4 @@ def plot_sweep(stats: dict, png, title: str = '') -> None:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(png)
+    save_figure(fig, png)

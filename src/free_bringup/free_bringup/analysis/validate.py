@@ -30,7 +30,7 @@ from free_bringup.bag.paths import find_bag
 from free_bringup.bag.reader import read_bag
 
 from .metrics import DEG, experiment_time_zero, interp, rmsd_normalised
-from .report import PSI, clean_json, new_figure, output_dir, write_json
+from .report import PSI, clean_json, new_figure, output_dir, save_figure, write_json
 from .signals import extension_signal, pressure_signal, rotation_signal
 
 
@@ -203,7 +203,7 @@ def _plot(series, pres, res, png):
         ax.grid(True, alpha=0.4)
     fig.suptitle(f'open-loop validation: {res["bag"]}\nparameters: {res["params_source"]}', fontsize=9)
     fig.tight_layout()
-    fig.savefig(png)
+    save_figure(fig, png)
 
 
 def format_validate(res: dict) -> str:
