@@ -92,6 +92,14 @@ class BagWriter:
         if self.writer.storage is not None:
             self.writer.close()
 
+    def abandon(self):
+        """Stop writing without finishing the bag (the disk is full): close the files and keep
+        what reached the disk (``./free recover`` makes it a valid bag).  Never raises."""
+        try:
+            self.writer.abort()
+        except Exception:  # noqa: BLE001 - the buffered tail cannot be written either
+            pass
+
 
 # -- the one place that reaches into rosbags' storage writers ---------------------------
 # rosbags (pinned 0.11.9) has no public "flush what is written so far": Writer.close()

@@ -10,7 +10,10 @@
   flushed (sqlite3: committed), so a SIGKILL loses at most that much;
   ``./free recover`` rebuilds the index/metadata.  SIGINT/SIGTERM close the bag cleanly.
 * The output directory is checked for writability and free space at start, so a full
-  disk is a clear error before the experiment, not after it.
+  disk is a clear error before the experiment, not after it.  A disk that fills up (or
+  any other write error) mid-run stops the recording: the bag is kept as far as it reached
+  the disk and the recorder exits (code 4) with one line, ``disk full at <path>, bag kept
+  up to t = <s>, run `./free recover <bag>```, which the launcher shows as its death.
 """
 import functools
 import importlib
@@ -49,6 +52,12 @@ class RecorderError(NodeExit):
     """Clear, user-facing recorder start-up problem (bad path, full disk, ...): exit 3."""
 
     code = 3
+
+
+class WriteFailed(NodeExit):
+    """The bag cannot be written any more (disk full, I/O error) mid-run: exit 4."""
+
+    code = 4
 
 
 def check_output_dir(bag_path: Path, min_free_bytes: int) -> None:
@@ -125,6 +134,11 @@ class RecorderNode(Node):
         self.received = 0
         self.write_errors = 0
         self.bad_stamps = 0
+        self.bag_path = path
+        self.failed: str | None = None     # the one line saying why the recording stopped
+        self._first_ns = None              # log time of the first message written
+        self._last_ns = None               # ... of the last one written
+        self._kept_ns = None               # ... of the last one on disk (after a flush)
         self._scan()
         # wall-clock timers: with use_sim_time a paused or stalled sim clock must neither stop
         # topic discovery nor hold data in memory
@@ -197,12 +211,31 @@ class RecorderNode(Node):
 
     def _write_at(self, topic: str, t_ns: int, data: bytes):
         self.received += 1
+        if self.failed is not None:
+            self.write_errors += 1       # the bag is closed for writing: counted, not written
+            return
         try:
             self.sink.write(topic, t_ns, data)
-        except Exception as exc:  # disk full mid-run etc.: keep the node (and earlier data) alive
+        except Exception as exc:  # noqa: BLE001 - disk full mid-run etc.: stop, keep what is on disk
             self.write_errors += 1
-            self.get_logger().error(f'write failed ({self.write_errors}): {exc}', throttle_duration_sec=1.0)
+            self._fail(exc)
+            return
+        if self._first_ns is None:
+            self._first_ns = t_ns
+        self._last_ns = t_ns if self._last_ns is None else max(self._last_ns, t_ns)
 
+    def _fail(self, exc: BaseException):
+        """First write error: stop writing, say once what was kept and what to do."""
+        if self.failed is not None:
+            return
+        import errno
+        where = getattr(exc, 'filename', None) or self.bag_path
+        why = 'disk full' if getattr(exc, 'errno', None) == errno.ENOSPC else f'write failed ({exc})'
+        kept = 0.0 if self._kept_ns is None or self._first_ns is None else (self._kept_ns - self._first_ns) * 1e-9
+        self.failed = (f'{why} at {where}, bag kept up to t = {kept:.2f} s (from its first message), '
+                       f'run `./free recover {self.bag_path}`')
+        self.sink.abandon()
+        self.get_logger().error(self.failed)
     # ---------------------------------------------------------------- composed process
     def add_own_topic(self, topic: str, msgtype: str):
         """A topic whose messages this process hands over itself (:meth:`write_batch`), not
@@ -220,7 +253,14 @@ class RecorderNode(Node):
 
     def _flush(self):
         with self.sink_lock:
-            self.sink.flush()
+            if self.failed is None:
+                try:
+                    self.sink.flush()
+                    self._kept_ns = self._last_ns
+                except Exception as exc:  # noqa: BLE001 - disk full mid-run etc.
+                    self._fail(exc)
+        if self.failed is not None:   # in the executor: ends the process with the one line
+            raise WriteFailed(self.failed)
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -240,7 +280,15 @@ class RecorderNode(Node):
 
     def close(self):
         with self.sink_lock:
-            self.sink.close()
+            if self.failed is None:
+                try:
+                    self.sink.close()
+                except Exception as exc:  # noqa: BLE001 - the disk filled up with the index
+                    self._fail(exc)
+        if self.failed is not None:
+            # the last line of the log: the launcher's "last lines" always show it
+            self.get_logger().error(f'{self.failed} ({self.write_errors} messages not written)')
+            return
         self.get_logger().info(f'bag closed: {self.sink.count} messages')
 
 
