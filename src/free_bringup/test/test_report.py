@@ -119,3 +119,58 @@ def test_main_prints_table_and_json(step_run, tmp_path, capsys):
     assert report.main([str(run_dir), '--out', str(tmp_path), '--json', '--no-plot']) == 0
     js = json.loads(capsys.readouterr().out)
     assert len(js['steps']) == 3
+
+
+def _cut_copy(src_bag, dst_bag, cut_ns: int):
+    """The bag a killed simulator leaves: the recorder closed it properly, but its data end
+    at ``cut_ns`` -- every message before it copied by rosbags (reader and writer), with the
+    run metadata (custom_data) of the original."""
+    import yaml
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    custom = yaml.safe_load((src_bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']['custom_data']
+    with Reader(src_bag) as r, Writer(dst_bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        for k, v in (custom or {}).items():
+            w.set_custom_data(k, v)
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
+                 for c in r.connections}
+        n = 0
+        for c, t, raw in r.messages():
+            if t < cut_ns:
+                w.write(conns[c.id], t, raw)
+                n += 1
+    return n
+
+
+def test_run_cut_short_marks_the_truncated_step(step_run, tmp_path, capsys):
+    """Schedule (run metadata): steps start at 0, 3, 6 s, the run lasts 9 s.  Cut at 6.4 s,
+    the third step (20°→80°) is cut 2.6 s before its scheduled end: truncated, no settling
+    time or steady-state error; the first two are whole; the report says partial."""
+    run_dir, run, meta = step_run
+    starts = [c['start'] for c in meta['commands']]
+    assert starts == [0.0, 3.0, 6.0] and meta['duration'] == 9.0
+    cut = 6.4
+    d = tmp_path / 'run'
+    n = _cut_copy(run_dir / 'bag', d / 'bag', int(cut * 1e9))
+    assert n > 0
+    m = report.report_run(d, plot=False)
+    steps = m['steps']
+    assert [s['t_start_s'] for s in steps] == pytest.approx(starts, abs=0.003)
+    assert [s['truncated'] for s in steps] == [False, False, True]
+    assert [s['scheduled_end_s'] for s in steps] == pytest.approx([3.0, 6.0, 9.0])
+    last = steps[2]
+    assert last['data_end_s'] == pytest.approx(cut, abs=0.01)
+    assert last['settling_time_s'] is None and last['settling_time_1deg_s'] is None
+    assert last['steady_state_error_rad'] is None and last['reached'] is None
+    for s in steps[:2]:
+        assert s['settling_time_1deg_s'] is not None and s['reached']
+    assert m['partial'] is True and m['truncated_steps'] == [3] and m['scheduled_duration_s'] == 9.0
+    js = json.loads((d / 'metrics.json').read_text())
+    assert [s['truncated'] for s in js['steps']] == [False, False, True] and js['partial'] is True
+    table = report.format_table(m)
+    head, row3 = table.splitlines()[0], next(ln for ln in table.splitlines() if ln.lstrip().startswith('3 '))
+    assert 'PARTIAL' in head and 'cut short' in head and '9.00 s' in head, table
+    assert 'truncated' in row3 and 'cut' in row3, table
+    # the whole run: nothing truncated, nothing partial
+    whole = report.report_run(run_dir, out_dir=tmp_path / 'whole', plot=False)
+    assert [s['truncated'] for s in whole['steps']] == [False] * 3 and whole['partial'] is False
+    assert 'PARTIAL' not in report.format_table(whole)

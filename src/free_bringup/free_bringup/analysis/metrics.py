@@ -18,6 +18,9 @@ Definitions (all times in s from the start of the step, angles in rad):
   tolerance).  NaN (JSON null) when the response never settles within the segment.
 * steady-state error: target − mean(φ) over the last 20 % of the segment (signed).
 * peak pressure: max of ``pressure_cmd`` (and of measured ``pressure``) in the segment.
+* truncated: a segment whose data end before its scheduled end (run metadata ``commands``
+  / ``duration``; a killed simulator, a run stopped early) is ``truncated: true``; its
+  settling times and steady-state error are not available (None) and ``reached`` is None.
 * tracking: RMS and max |φ − φ_d| over the run, φ_d taken at the rotation samples
   (zero-order hold of the reference).
 """
@@ -289,17 +292,60 @@ def run_metrics(bag) -> dict:
         segs = [first] + segs
     tp = (cmd[0] - t_zero, cmd[1]) if cmd is not None else (None, None)
     tm = (meas[0] - t_zero, meas[1]) if meas is not None else (None, None)
+    ends = scheduled_ends(meta)
+    if ends:
+        out['scheduled_duration_s'] = ends[-1]
+    data_end = float(t_y[-1])
+    tol = _end_tolerance(t_y)
     for k, sg in enumerate(segs):
         y0 = float(zoh(t_y, y, sg.t_start))
         m = step_metrics(t_y, y, sg.t_start, sg.t_end, sg.value_to, y0=y0, t_p=tp[0], p_cmd=tp[1],
                          t_pm=tm[0], p_meas=tm[1], kind=sg.kind, t_reached=sg.t_reached)
         m['index'] = k + 1
         m['reference_from_rad'] = sg.value_from
+        mark_truncated(m, sg.t_start, min(sg.t_end, data_end), ends, tol)
         if sg.kind == 'move':
             m['tracking'] = tracking_metrics(t_y, y, t_r, r, sg.t_start, sg.t_end)
         out['steps'].append(m)
     out['tracking'] = tracking_metrics(t_y, y, t_r, r, float(t_r[0]), float(t_y[-1]))
+    out['truncated_steps'] = [m['index'] for m in out['steps'] if m.get('truncated')]
     return out
+
+
+# ---------------------------------------------------------------------------- cut-short runs
+def scheduled_ends(meta: dict) -> list:
+    """Experiment times (s) at which the scheduled segments end: each command's start after
+    the first, then the run's ``duration`` -- from the run metadata (empty: no schedule)."""
+    cmds = meta.get('commands') if isinstance(meta, dict) else None
+    try:
+        starts = sorted(float(c['start']) for c in cmds or [])
+        dur = float(meta['duration']) if meta.get('duration') is not None else None
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return []
+    if dur is None or not math.isfinite(dur):
+        return []
+    return [x for x in starts[1:] if x < dur] + [dur]
+
+
+def _end_tolerance(t) -> float:
+    """How much earlier than scheduled a segment may end and still be whole: a few sample
+    periods (the last sample is one period before the end), at least 50 ms."""
+    dt = float(np.median(np.diff(t))) if len(t) > 2 else 0.0
+    return max(0.05, 5.0 * dt if math.isfinite(dt) else 0.0)
+
+
+def mark_truncated(m: dict, t_start: float, t_data_end: float, ends: list, tol: float) -> None:
+    """A segment whose data end before its scheduled end (simulator killed, run stopped):
+    ``truncated: true`` and no settling time / steady-state error (not available -- the
+    response may still have left the band in the part that is missing)."""
+    sched = next((e for e in ends if e > t_start + tol), None)
+    m['scheduled_end_s'] = sched
+    m['truncated'] = bool(sched is not None and t_data_end < sched - tol)
+    if m['truncated']:
+        m['data_end_s'] = t_data_end
+        for key in ('settling_time_s', 'settling_time_1deg_s', 'steady_state_error_rad'):
+            m[key] = None
+        m['reached'] = None
 
 
 def _topic_stats(td) -> dict:

@@ -62,7 +62,7 @@ def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None)
     metrics = {'schema': SCHEMA, 'bag': str(bag_path), 'storage': bag.storage}
     metrics.update(run_metrics(bag))
     metrics['p_max_pa'] = metrics['pressure'].get('p_max_pa')
-    metrics['partial'] = bool(bag.truncated)
+    metrics['partial'] = bool(bag.truncated) or bool(metrics.get('truncated_steps'))
     metrics['warnings'] = list(bag.warnings)
     if sweep is None:
         sweep = metrics.get('kind') == 'sweep'
@@ -219,7 +219,7 @@ def plot_run(bag, metrics: dict, png: Path) -> None:
     if isinstance(gains, dict) and gains:
         title += '   ' + ', '.join(f'{k.upper()}={v:g}' for k, v in gains.items() if isinstance(v, (int, float)))
     if metrics.get('partial'):
-        title += '   [PARTIAL: damaged bag]'
+        title += '   [PARTIAL: run cut short]' if metrics.get('truncated_steps') else '   [PARTIAL: damaged bag]'
     fig.suptitle(title)
     fig.tight_layout()
     save_figure(fig, png)
@@ -269,8 +269,15 @@ def format_table(metrics: dict) -> str:
     lines = []
     head = metrics.get('experiment') or Path(str(metrics.get('bag', ''))).name
     kind = metrics.get('kind')
-    lines.append(f'{head}{f" ({kind})" if kind else ""}: {metrics.get("duration_s", 0):.2f} s of data'
-                 f'{" [PARTIAL: damaged bag]" if metrics.get("partial") else ""}')
+    sched = metrics.get('scheduled_duration_s')
+    cut = metrics.get('truncated_steps')
+    why = ''
+    if metrics.get('partial'):
+        why = ' [PARTIAL: damaged bag]'
+        if cut:
+            why = (f' [PARTIAL: run cut short{f" (scheduled {sched:.2f} s)" if sched else ""}, step '
+                   f'{", ".join(map(str, cut))} truncated]')
+    lines.append(f'{head}{f" ({kind})" if kind else ""}: {metrics.get("duration_s", 0):.2f} s of data{why}')
     steps = metrics.get('steps') or []
     if steps:
         lines.append(f'{"#":>2} {"kind":<4} {"from→to (°)":>14} {"rise s":>7} {"over %":>7} {"settle2% s":>10} '
@@ -283,7 +290,10 @@ def format_table(metrics: dict) -> str:
                 f'{_f(s.get("rise_time_s")):>7} {_f(s.get("overshoot_pct"), 1, "{:.1f}"):>7} '
                 f'{_f(s.get("settling_time_s")):>10} {_f(s.get("settling_time_1deg_s")):>10} '
                 f'{_f(s.get("steady_state_error_rad"), 1 / DEG, "{:.2f}"):>8} '
-                f'{_f(s.get("peak_pressure_cmd_pa"), 1e-3, "{:.1f}"):>12} {"yes" if s.get("reached") else "no":>3}')
+                f'{_f(s.get("peak_pressure_cmd_pa"), 1e-3, "{:.1f}"):>12} '
+                f'{"cut" if s.get("truncated") else "yes" if s.get("reached") else "no":>3}'
+                + (f'  truncated: data end at {s["data_end_s"]:.2f} s, scheduled to {s["scheduled_end_s"]:.2f} s'
+                   if s.get('truncated') else ''))
     if metrics.get('sweep'):
         lines += format_sweep(metrics['sweep'])
     tr = metrics.get('tracking') or {}
