@@ -125,3 +125,28 @@ def test_disk_full_mid_run_recorder_says_one_line_and_the_bag_is_recoverable(ros
         times = [t for _, t, _ in rd.messages()]
     assert times
     assert (max(times) - min(times)) * 1e-9 >= kept - 0.01, (kept, (max(times) - min(times)) * 1e-9)
+
+
+def test_disk_full_mid_experiment_the_experiment_says_the_recorders_line(ros_domain, tmp_path, tmpfs):
+    """``./free experiment``: the disk fills up while the run records -- the experiment fails
+    with the recorder's one line in its message (not cut off by the log tail)."""
+    fs = tmpfs(96 * 1024)          # passes the pre-flight (recorder min_free_mb 50, estimated bag size)
+    out = fs / 'run'
+    proc = subprocess.Popen(CLI + ['experiment', 'fig6.16', '--out', str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        mcap = lambda: next((out / 'bag').glob('*.mcap'), None)  # noqa: E731
+        wait_for(lambda: (mcap() is not None and mcap().stat().st_size > 20_000) or proc.poll() is not None,
+                 180.0, 'the experiment recording its bag')
+        assert proc.poll() is None, 'the experiment ended before the disk could be filled'
+        fill(fs)
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.communicate(timeout=60)
+    assert proc.returncode == 1, stdout + stderr
+    assert 'Traceback' not in stderr, stderr
+    bag = out / 'bag'
+    assert re.search(rf'disk full at {re.escape(str(bag))}, bag kept up to t = [0-9.]+ s .*'
+                     rf'run `\./free recover {re.escape(str(bag))}`', stderr), stderr
