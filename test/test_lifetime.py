@@ -249,7 +249,8 @@ def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_
         d.mkdir(parents=True, exist_ok=True)
         (d / 'run.yaml').write_text('other run\n')
         taken.append(d)
-    fe = FrontEnd(['launch', 'sim', '--no-record'], cwd=str(tmp_path))
+    # default run directories go to $FREE_ROOT/runs (the checkout ./free runs from)
+    fe = FrontEnd(['launch', 'sim', '--no-record'], cwd=str(tmp_path), env=dict(os.environ, FREE_ROOT=str(tmp_path)))
     try:
         fe.wait_for(lambda: 'graph running' in fe.text(), 90.0, 'first bench running')
         logs = Path(fe.text().split('logs in ', 1)[1].split(';', 1)[0])

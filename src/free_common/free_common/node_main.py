@@ -28,6 +28,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from free_common.params import check_overrides
+
 FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
 PARENT_POLL = 0.2                # s between parent-pid checks
@@ -193,6 +195,8 @@ def run_node(factory, name: str, args=None,
             executor = make_executor()
             made = factory()
             nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+            for node in nodes:     # a parameter the node does not have is refused, not ignored
+                check_overrides(node)
         except NodeExit:
             raise
         except user_errors as exc:
@@ -240,10 +244,24 @@ def _shut_down(nodes: list, flush_deadline: float) -> None:
             if on_exit is not None:
                 on_exit()
         finally:
+            # its readers go first: a peer's flush (below, in its own process) waits for every
+            # matched reliable reader, and a reader that no longer takes would hold it until
+            # the flush budget ran out — two stopping nodes waiting on each other's acks
+            # (controller ↔ simulator) made a graph's stop last seconds longer under load
+            _drop_subscriptions(node)
             _shut_down(rest, flush_deadline)
     finally:
         flush_publishers(node, max(0.0, flush_deadline - time.monotonic()))
         node.destroy_node()
+
+
+def _drop_subscriptions(node) -> None:
+    """Destroy ``node``'s subscriptions (after its loop stopped: nothing waits on them)."""
+    for sub in list(node.subscriptions):
+        try:
+            node.destroy_subscription(sub)
+        except Exception:  # noqa: BLE001 - already gone with its context: nothing to drop
+            pass
 
 
 def flush_publishers(node, timeout: float) -> bool:

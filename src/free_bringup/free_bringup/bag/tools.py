@@ -4,30 +4,14 @@ info     topics, types, counts, rates, duration, run metadata -- text or ``--jso
 export   chosen topics to CSV on one time base (a topic's sample times or a fixed rate;
          the other topics zero-order held -- or linearly interpolated -- onto it).
          Parquet is not offered (it would need pyarrow, a large extra dependency).
-recover  make a bag left by a killed recorder readable again:
-         * MCAP without summary/footer (or with a torn last chunk): every complete message
-           record -- including the readable part of a partially written chunk -- is
-           rewritten into a valid MCAP file with rosbags' Writer (messages byte-identical,
-           same log times), then ``metadata.yaml`` is regenerated.
-         * sqlite3: a hot rollback journal or a WAL is applied (sqlite's own recovery);
-           a damaged database file is salvaged page by page (every intact table-leaf page,
-           see ``free_bringup.bag.salvage.salvage_sqlite``) into a fresh db3; ``metadata.yaml`` is regenerated
-           from the database contents.
-         Run metadata (``custom_data``) comes from the old metadata.yaml, the MCAP metadata
-         record, or the run directory's ``run.yaml`` -- in that order.  The originals are
-         kept as ``*.orig`` unless ``--no-backup``.
+recover  make a bag left by a killed recorder readable again (free_bringup.bag.recover).
 """
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
 import json
-import os
-import shutil
-import sqlite3
 import sys
-import tempfile
-from io import StringIO
 from pathlib import Path
 
 import numpy as np
@@ -35,11 +19,8 @@ import numpy as np
 from free_bringup.analysis.metrics import experiment_time_zero, interp, zoh
 from free_common.units import positive_finite
 
-from .data import BagError, Conn
-from .mcap_scan import McapScan
-from .paths import custom_from_run_dir, resolve_bag
+from .data import BagError
 from .reader import BagReader, read_bag
-from .types import ensure_type, typestore
 
 
 # ---------------------------------------------------------------------------- info
@@ -54,10 +35,12 @@ def bag_info(path) -> dict:
         start = int(min(starts)) if starts else None
         end = int(max(ends)) if ends else None
         topics = []
+        foreign = r.not_ros()
         for name, c in r.connections.items():
             t = times.get(name, np.zeros(0, np.int64))
             n = counts.get(name, 0)
-            d = {'name': name, 'type': c.msgtype, 'count': int(n)}
+            d = {'name': name, 'type': c.msgtype, 'count': int(n), 'encoding': c.encoding or 'cdr',
+                 'playable': name not in foreign}
             if t.size >= 2 and t[-1] > t[0]:
                 d['rate_hz'] = (t.size - 1) / ((t[-1] - t[0]) * 1e-9)
             if t.size:
@@ -107,7 +90,8 @@ def format_info(info: dict) -> str:
     w = max([len(t['name']) for t in info['topics']] + [5])
     for t in info['topics']:
         rate = f'{t["rate_hz"]:8.1f} Hz' if t.get('rate_hz') else '        - '
-        lines.append(f'  {t["name"]:<{w}}  {t["count"]:>8}  {rate}  {t["type"]}')
+        note = '' if t.get('playable', True) else f'  [not ROS 2 ({t.get("encoding")}): not playable]'
+        lines.append(f'  {t["name"]:<{w}}  {t["count"]:>8}  {rate}  {t["type"]}{note}')
     meta = info.get('run_metadata') or {}
     if meta:
         lines.append('Run metadata:')
@@ -233,256 +217,4 @@ def export_main(argv=None) -> int:
 
 
 # ---------------------------------------------------------------------------- recover
-class RecoverError(BagError):
-    pass
-
-
-def _custom_data(bag_dir: Path, scans) -> dict:
-    ref_meta = None
-    mpath = bag_dir / 'metadata.yaml'
-    if mpath.is_file():
-        try:
-            import yaml
-            doc = yaml.safe_load(mpath.read_text()) or {}
-            ref_meta = doc.get('rosbag2_bagfile_information') or {}
-            if ref_meta.get('custom_data'):
-                return dict(ref_meta['custom_data'])
-        except Exception:  # noqa: BLE001
-            pass
-    for s in scans:
-        if isinstance(s, McapScan) and 'rosbag2' in s.metadata:
-            try:
-                import yaml
-                info = yaml.safe_load(s.metadata['rosbag2'].get('serialized_metadata', '')) or {}
-                if info.get('custom_data'):
-                    return dict(info['custom_data'])
-            except Exception:  # noqa: BLE001
-                pass
-    return custom_from_run_dir(bag_dir)
-
-
-def write_metadata_yaml(bag_dir: Path, storage: str, files: list, conns: list, counts: dict,
-                        start_ns: int, end_ns: int, custom_data: dict | None) -> Path:
-    """metadata.yaml as rosbags' Writer (version 9) writes it."""
-    from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
-    from ruamel.yaml import YAML
-    total = int(sum(counts.get(c.topic, 0) for c in conns))
-    start = int(start_ns) if total else 0
-    duration = max(0, int(end_ns) - int(start_ns)) if total else 0
-    ts = typestore()
-    topics = []
-    for c in conns:
-        try:
-            qos = dump_qos_v9(parse_qos(c.qos)) if c.qos else []
-        except Exception:  # noqa: BLE001
-            qos = []
-        try:
-            digest = ts.hash_rihs01(c.msgtype)
-        except Exception:  # noqa: BLE001
-            digest = ''
-        topics.append({'topic_metadata': {'name': c.topic, 'type': c.msgtype,
-                                          'serialization_format': c.encoding or 'cdr',
-                                          'offered_qos_profiles': qos, 'type_description_hash': digest},
-                       'message_count': int(counts.get(c.topic, 0))})
-    info = {'rosbag2_bagfile_information': {
-        'version': 9, 'storage_identifier': storage, 'relative_file_paths': [f.name for f in files],
-        'duration': {'nanoseconds': duration}, 'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': total, 'topics_with_message_count': topics, 'compression_format': '',
-        'compression_mode': '',
-        'files': [{'path': f.name, 'starting_time': {'nanoseconds_since_epoch': start},
-                   'duration': {'nanoseconds': duration}, 'message_count': total} for f in files],
-        'custom_data': dict(custom_data) if custom_data else None, 'ros_distro': 'rosbags'}}
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    s = StringIO()
-    yaml.dump(info, s)
-    out = bag_dir / 'metadata.yaml'
-    tmp = bag_dir / 'metadata.yaml.tmp'
-    tmp.write_text(s.getvalue(), 'utf8')
-    os.replace(tmp, out)
-    return out
-
-
-def _add_connection(writer, c: Conn):
-    ts = typestore()
-    if ensure_type(ts, c):
-        return writer.add_connection(c.topic, c.msgtype, typestore=ts, serialization_format=c.encoding or 'cdr',
-                                     offered_qos_profiles=_qos(c))
-    return writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef or '', rihs01='RIHS01_' + '0' * 64,
-                                 serialization_format=c.encoding or 'cdr', offered_qos_profiles=_qos(c))
-
-
-def _qos(c: Conn):
-    from rosbags.rosbag2.metadata import parse_qos
-    try:
-        return parse_qos(c.qos) if c.qos else []
-    except Exception:  # noqa: BLE001
-        return []
-
-
-def _rewrite(r: BagReader, storage: str, tmp_dir: Path) -> tuple:
-    """Write every readable message of reader ``r`` into a fresh bag in tmp_dir; return stats."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
-    w = Writer(tmp_dir, version=9, storage_plugin=plugin)
-    w.open()
-    conns = {}
-    counts: dict = {}
-    lo, hi = None, None
-    try:
-        for t_ns, topic, _msgtype, data in r.iter_raw():
-            conn = conns.get(topic)
-            if conn is None:
-                conn = conns[topic] = _add_connection(w, r.connections[topic])
-            w.write(conn, t_ns, data)
-            counts[topic] = counts.get(topic, 0) + 1
-            lo = t_ns if lo is None else min(lo, t_ns)
-            hi = t_ns if hi is None else max(hi, t_ns)
-        for topic, c in r.connections.items():   # topics without messages keep their connection
-            if topic not in conns and c.msgtype:
-                try:
-                    conns[topic] = _add_connection(w, c)
-                except Exception:  # noqa: BLE001
-                    pass
-        w.close()
-    except BaseException:
-        w.abort()
-        raise
-    return counts, lo or 0, hi or 0
-
-
-def recover_bag(path, backup: bool = True, dry_run: bool = False) -> dict:
-    """Repair the bag at ``path`` in place (see module docstring); return a summary dict."""
-    ref = resolve_bag(path)
-    bag_dir = ref.path
-    if ref.files and ref.files[0].parent != bag_dir:
-        bag_dir = ref.files[0].parent
-    if len(ref.files) != 1:
-        raise RecoverError(f'{bag_dir}: recover handles one storage file per bag, found {len(ref.files)}')
-    f = ref.files[0]
-    if f.name.endswith('.zstd'):
-        raise RecoverError(f'{f}: file-compressed bags are not recoverable (zstd stream)')
-    res = {'bag': str(bag_dir), 'storage': ref.storage, 'file': str(f), 'actions': [], 'warnings': []}
-    with BagReader(f) as r:
-        res['warnings'] = list(r.warnings)
-        scan = r.scans[0]
-        damaged = bool(scan.truncated)
-        if isinstance(scan, McapScan):
-            needs_rewrite = damaged or not scan.summary_ok
-        else:
-            needs_rewrite = damaged
-            wal = [Path(str(f) + s) for s in ('-wal', '-journal') if Path(str(f) + s).exists()]
-        custom = _custom_data(bag_dir, r.scans)
-        if not custom:
-            res['warnings'].append('run metadata (custom_data) not found: the recovered bag has none')
-        counts_before = r.counts()
-        res['messages_readable'] = int(sum(counts_before.values()))
-        if ref.metadata is not None and not needs_rewrite and not (ref.storage == 'sqlite3' and wal):
-            res['actions'].append('nothing to do: the bag is complete')
-            res['ok'] = True
-            return res
-        if dry_run:
-            res['actions'].append('rewrite storage file' if needs_rewrite else 'regenerate metadata.yaml')
-            res['ok'] = True
-            return res
-        if needs_rewrite:
-            tmp_parent = Path(tempfile.mkdtemp(prefix='.recover-', dir=bag_dir.parent))
-            try:
-                counts, lo, hi = _rewrite(r, ref.storage, tmp_parent / 'bag')
-                r.close()
-                new_file = next((tmp_parent / 'bag').glob('*.mcap' if ref.storage == 'mcap' else '*.db3'))
-                _backup_or_remove(f, backup, res)
-                if ref.storage == 'sqlite3':
-                    for side in ('-wal', '-journal', '-shm'):
-                        sp = Path(str(f) + side)
-                        if sp.exists():
-                            _backup_or_remove(sp, backup, res)
-                shutil.move(str(new_file), str(f))
-            finally:
-                shutil.rmtree(tmp_parent, ignore_errors=True)
-            res['actions'].append(f'rewrote {f.name} from {sum(counts.values())} readable messages')
-        else:
-            counts = counts_before
-            if ref.storage == 'sqlite3' and wal:
-                r.close()
-                for sp in wal:
-                    if backup:
-                        shutil.copy2(sp, Path(str(sp) + '.orig'))
-                if backup:
-                    shutil.copy2(f, Path(str(f) + '.orig'))
-                    res['actions'].append('kept the originals as *.orig')
-                db = sqlite3.connect(str(f))
-                try:
-                    db.execute('SELECT count(*) FROM messages').fetchone()   # rolls a hot journal back
-                    db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
-                    db.execute('PRAGMA journal_mode=DELETE')
-                    db.commit()
-                finally:
-                    db.close()
-                res['actions'].append('applied the journal/WAL left by the killed writer')
-            lo, hi = _time_range(f)
-    # metadata.yaml from the repaired file
-    with BagReader(f) as r2:
-        counts = r2.counts()
-        conns = [c for c in r2.connections.values()]
-        mpath = bag_dir / 'metadata.yaml'
-        if mpath.exists():
-            _backup_or_remove(mpath, backup, res, copy=False)
-        write_metadata_yaml(bag_dir, ref.storage, [f], conns, counts, lo, hi, custom)
-    res['actions'].append('wrote metadata.yaml')
-    # verify with rosbags itself
-    from rosbags.rosbag2 import Reader
-    with Reader(bag_dir) as rr:
-        n = sum(1 for _ in rr.messages())
-    res['messages_recovered'] = int(n)
-    res['ok'] = n == sum(counts.values())
-    return res
-
-
-def _time_range(f: Path):
-    with BagReader(f) as r:
-        lo, hi = None, None
-        for _, seg in r._segments(list(r.connections)):
-            if seg.lt.size:
-                a, b = int(seg.lt.min()), int(seg.lt.max())
-                lo = a if lo is None else min(lo, a)
-                hi = b if hi is None else max(hi, b)
-    return lo or 0, hi or 0
-
-
-def _backup_or_remove(p: Path, backup: bool, res: dict, copy: bool = False):
-    if backup:
-        dst = Path(str(p) + '.orig')
-        k = 1
-        while dst.exists():
-            dst = Path(f'{p}.orig{k}')
-            k += 1
-        (shutil.copy2 if copy else shutil.move)(str(p), str(dst))
-        res['actions'].append(f'kept {p.name} as {dst.name}')
-    else:
-        p.unlink()
-
-
-def recover_main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='free recover', description='Make a bag from a killed recorder readable again.')
-    ap.add_argument('bag', help='run directory or bag directory')
-    ap.add_argument('--no-backup', action='store_true', help='do not keep the damaged originals as *.orig')
-    ap.add_argument('--dry-run', action='store_true', help='only say what would be done')
-    ap.add_argument('--json', action='store_true')
-    a = ap.parse_args(argv)
-    try:
-        res = recover_bag(a.bag, backup=not a.no_backup, dry_run=a.dry_run)
-    except (BagError, OSError, sqlite3.Error) as exc:
-        print(f'recover: {exc}', file=sys.stderr)
-        return 1
-    if a.json:
-        print(json.dumps(res, indent=1, default=str))
-    else:
-        print(f'{res["bag"]} ({res["storage"]}): {res["messages_readable"]} readable messages')
-        for act in res['actions']:
-            print(f'  {act}')
-        if 'messages_recovered' in res:
-            print(f'  rosbags now reads {res["messages_recovered"]} messages')
-        for w in res['warnings']:
-            print(f'warning: {w}', file=sys.stderr)
-    return 0 if res.get('ok') else 1
+from .recover import RecoverError, recover_bag, recover_main, write_metadata_yaml  # noqa: E402,F401 - front end

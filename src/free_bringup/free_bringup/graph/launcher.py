@@ -2,8 +2,8 @@
 
 Starts every :class:`~free_bringup.graph.spec.NodeSpec` as its own process, finding the
 executable through the ament index the way ``ros2 run`` does, with its parameters in a
-generated ``--params-file``.  Ctrl-C / SIGTERM stop the graph (SIGINT to every node,
-then SIGTERM, then SIGKILL after a grace period); the recorder is stopped last, so the
+generated ``--params-file``.  Ctrl-C / SIGTERM / SIGHUP stop the graph (SIGINT to every
+node in order, SIGKILL to anything left 4.6 s later); the recorder is stopped last, so the
 bag holds the other nodes' final messages.  If a required node dies the launcher names
 it (with the last lines of its log), lets the rest run for ``--failure-grace`` seconds
 (default 1 s — longer than the drivers' command watchdogs, so the bag shows the graph
@@ -32,7 +32,16 @@ from pathlib import Path
 
 import yaml
 
-from free_bringup.graph.preflight import RunDirError, preflight, unique_run_dir
+from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launcher's config API
+    DEFAULT_CONFIGS,
+    GRAPH_SETTINGS,
+    LaunchError,
+    apply_overrides,
+    config_dir,
+    load_config,
+    resolve_config,
+)
+from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec, console_spec
 
@@ -64,27 +73,63 @@ class FrontEndSignals:
     """SIGINT, SIGTERM and SIGHUP of a front end: the first one stops the graph (in order),
     later ones are noted and ignored until it is stopped — a second Ctrl-C never orphans a
     node.  ``raising``: the first signal raises :class:`Interrupted` in the main thread
-    (to leave a wait); otherwise it only sets :attr:`signum`.  Main thread only."""
+    (to leave a wait); otherwise it only sets :attr:`signum`.  Main thread only.
+
+    Python runs a handler once for several deliveries of a signal that arrived before the
+    main thread got to it (a starved front end on a loaded machine, Ctrl-C twice): the
+    C-level handler's wakeup byte (:func:`signal.set_wakeup_fd`) is written per delivery,
+    so every signal is counted and the operator's second Ctrl-C is still acknowledged."""
 
     def __init__(self, raising: bool = False):
         self.raising = raising
         self.signum: int | None = None
         self._old = {}
+        self._pipe = None
+        self._old_fd = -1
 
     def __enter__(self):
         self._old = {s: signal.signal(s, self._handler) for s in FRONT_END_SIGNALS}
+        try:
+            r, w = os.pipe()
+            os.set_blocking(r, False)
+            os.set_blocking(w, False)
+            self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+            self._pipe = (r, w)
+        except (OSError, ValueError):   # not the main thread, or no pipe: count handler runs only
+            self._pipe = None
         return self
 
     def __exit__(self, *exc):
         for s, h in self._old.items():
             signal.signal(s, h)
+        if self._pipe is not None:
+            signal.set_wakeup_fd(self._old_fd)
+            for fd in self._pipe:
+                os.close(fd)
+            self._pipe = None
+
+    def _deliveries(self) -> int:
+        """How many front-end signals arrived since the last call (at least 1: this one)."""
+        if self._pipe is None:
+            return 1
+        got = b''
+        try:
+            while chunk := os.read(self._pipe[0], 64):
+                got += chunk
+        except BlockingIOError:
+            pass
+        wanted = {int(s) for s in FRONT_END_SIGNALS}
+        return max(1, sum(1 for b in got if b in wanted))
 
     def _handler(self, signum, frame):
-        if self.signum is not None:
+        n = self._deliveries()
+        first = self.signum is None
+        if first:
+            self.signum = signum
+            n -= 1
+        for _ in range(n):
             _say(f'stopping the graph, {signal.Signals(signum).name} ignored (wait for it to finish)')
-            return
-        self.signum = signum
-        if self.raising:
+        if first and self.raising:
             raise Interrupted(signum)
 
 
@@ -127,10 +172,6 @@ def _make_child_setup():
 
 
 _child_setup = _make_child_setup()
-
-
-class LaunchError(RuntimeError):
-    pass
 
 
 def find_executable(package: str, executable: str) -> str:
@@ -262,16 +303,22 @@ class GraphRunner:
     # head start of each stop stage (s): the next group gets its SIGINT when this one has
     # exited or after this long — by then the commanders' loops have stopped (no new
     # commands), and the recorder's drain still takes everything the others flush
-    STAGE_GAPS = (0.5, 1.0)
+    STAGE_GAPS = (0.5, 0.5)
+    # s from the first SIGINT: whatever is still running then gets SIGKILL, so no node outlives
+    # the stop by more than this (issue 9: "no process of the graph survives 5 s").  Within it:
+    # the stages (1 s), a node's flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the
+    # recorder's drain (drain_max, 2.5 s) from its own SIGINT, then the bag's close.
+    STOP_DEADLINE = 4.6
 
-    def stop(self, grace: float = 5.0) -> dict:
+    def stop(self, deadline: float | None = None) -> dict:
         """Stop the graph; returns {fq_name: returncode}.
 
         In order: the commanders (:data:`STOP_FIRST`), then every other node (drivers vent),
         then the recorders (:data:`STOP_LAST`), which record until the others are gone
         (their drain waits for quiet).  Each stage gets SIGINT once the previous one has
-        exited, or after its head start (:attr:`STAGE_GAPS`); then SIGTERM and SIGKILL for
-        whatever is left ``grace`` s after the last SIGINT.  Front-end signals arriving
+        exited, or after its head start (:attr:`STAGE_GAPS`); whatever is left
+        ``deadline`` s (:attr:`STOP_DEADLINE`) after the first SIGINT gets SIGKILL (a node
+        ignores a second SIGINT/SIGTERM while it shuts down).  Front-end signals arriving
         meanwhile are ignored, so the stop always completes.
         """
         def key(p):
@@ -279,6 +326,7 @@ class GraphRunner:
         first = [p for p in self.procs if key(p) in STOP_FIRST]
         middle = [p for p in self.procs if key(p) not in STOP_FIRST | STOP_LAST]
         last = [p for p in self.procs if key(p) in STOP_LAST]
+        end = time.monotonic() + (self.STOP_DEADLINE if deadline is None else deadline)
         with _Shielded():
             signalled = []
             for group, gap in zip((first, middle, last), self.STAGE_GAPS + (0.0,)):
@@ -287,13 +335,13 @@ class GraphRunner:
                 signalled += alive
                 self._wait(alive, gap)
             alive = [p for p in signalled if p.popen.poll() is None]
-            for sig, wait in ((None, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-                if sig is not None:
-                    self._signal(alive, sig)
-                self._wait(alive, wait)
-                alive = [p for p in alive if p.popen.poll() is None]
-                if not alive:
-                    break
+            self._wait(alive, end - time.monotonic())
+            alive = [p for p in alive if p.popen.poll() is None]
+            if alive:
+                _say('stop: ' + ', '.join(p.spec.fq_name for p in alive) + ' still running '
+                     f'{self.STOP_DEADLINE if deadline is None else deadline:g} s after the stop: killed')
+                self._signal(alive, signal.SIGKILL)
+                self._wait(alive, 2.0)
         return {p.spec.fq_name: p.popen.returncode for p in self.procs}
 
     @staticmethod
@@ -320,77 +368,12 @@ def describe_death(p: NodeProcess) -> str:
 
 
 # ---------------------------------------------------------------------- config
-# Default config per graph.  ``rig`` and ``module`` default to the real Bucknell hardware:
-# the stand-ins (simulated DAQ, emulated IMU) are only ever used when asked for by name
-# (``--config rig_simulated``), never as a silent default.
-DEFAULT_CONFIGS = {'sim': 'sim.yaml', 'rig': 'rig_bucknell.yaml', 'module': 'rig_bucknell.yaml'}
-
-
-def config_dir() -> str:
-    from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory('free_bringup'), 'config')
-
-
-def resolve_config(path: str | None, graph: str) -> str:
-    """Path of a graph config: ``path`` if it is a file, else the shipped config of that
-    name (``rig_simulated`` or ``rig_simulated.yaml``), else the graph's default."""
-    if path is None:
-        return os.path.join(config_dir(), DEFAULT_CONFIGS.get(graph, f'{graph}.yaml'))
-    if os.path.exists(path) or os.sep in path:
-        return path
-    name = path if path.endswith(('.yaml', '.yml')) else f'{path}.yaml'
-    shipped = os.path.join(config_dir(), name)
-    if os.path.exists(shipped):
-        return shipped
-    avail = sorted(f[:-5] for f in os.listdir(config_dir()) if f.endswith('.yaml'))
-    raise LaunchError(f'config {path!r}: no such file, and no shipped config of that name '
-                      f'(shipped: {", ".join(avail)})')
-
-
-def load_config(path: str | None, graph: str) -> dict:
-    """Graph config: ``path`` (a file or a shipped config name), else the graph's default
-    (:data:`DEFAULT_CONFIGS`)."""
-    path = resolve_config(path, graph)
-    with open(path) as fh:
-        cfg = yaml.safe_load(fh) or {}
-    if not isinstance(cfg, dict):
-        raise LaunchError(f'{path}: expected a mapping')
-    return cfg
-
-
-def apply_overrides(cfg: dict, sets: list[str]) -> dict:
-    """``node.param=value`` (a node's parameter) or ``key=value`` (a graph setting such as
-    ``clock_mode``) overrides; values are parsed as YAML (1e4, true, [0,0,1], text)."""
-    for item in sets or []:
-        key, sep, value = item.partition('=')
-        if not sep or not key:
-            raise LaunchError(f'--set expects node.param=value or key=value, got {item!r}')
-        if '.' not in key:
-            if isinstance(cfg.get(key), dict):
-                raise LaunchError(f'--set {item!r}: {key} is a node section; use {key}.param=value')
-            if key not in cfg and key not in GRAPH_SETTINGS:
-                known = sorted(set(GRAPH_SETTINGS) | {k for k in cfg if not isinstance(cfg[k], dict)})
-                raise LaunchError(f'--set {item!r}: unknown graph setting {key!r} (known: {", ".join(known)})')
-            v = _yaml_value(item, value)
-            check = GRAPH_SETTINGS.get(key)
-            why = check(v) if check else None
-            if why:
-                raise LaunchError(f'--set {item!r}: {key} {why}')
-            cfg[key] = v
-            continue
-        node, param = key.split('.', 1)
-        cfg.setdefault(node, {})
-        if not isinstance(cfg[node], dict):
-            raise LaunchError(f'--set {item!r}: {node} is not a node section')
-        cfg[node][param] = _yaml_value(item, value)
-    return cfg
-
-
-def default_run_dir(graph: str, base: str | os.PathLike = 'runs') -> Path:
+def default_run_dir(graph: str, base: str | os.PathLike | None = None) -> Path:
     """A fresh run directory ``<base>/<graph>-<time>`` (absolute, created exclusively: two
     launches in the same second get ``…-2``, ``…-3``) — the default of ``./free launch`` and of
     the ``launch/*.launch.py`` files (``out:=`` unset)."""
-    return unique_run_dir(Path(base) / f'{graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
+    base = Path(base) if base is not None else runs_base()
+    return unique_run_dir(base / f'{graph}-{_dt.datetime.now():%Y%m%d-%H%M%S}').resolve()
 
 
 def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
@@ -404,31 +387,6 @@ def plan(graph: str, config: str | None = None, sets: list[str] | None = None, o
     elif cfg.get('record', True):
         cfg.setdefault('recorder', {}).setdefault('bag_path', str(run_dir / 'bag'))
     return cfg, run_dir, GRAPHS[graph](cfg)
-
-
-def _yaml_value(item: str, value: str):
-    try:
-        return yaml.safe_load(value)
-    except yaml.YAMLError as exc:
-        raise LaunchError(f'--set {item!r}: not a YAML value ({str(exc).splitlines()[0]})') from None
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-# Top-level graph settings the graph builders read (graph.sim / graph.rig), with their checks;
-# a typo (``clock_mod``) is refused instead of silently running the default.
-GRAPH_SETTINGS = {
-    'channel': lambda v: None if _is_int(v) and 0 <= v <= 99 else f'must be an integer 0-99, got {v!r}',
-    'clock_mode': lambda v: None if v in ('lockstep', 'realtime') else f"must be 'lockstep' or 'realtime', got {v!r}",
-    'record': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'use_sim_time': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'rig_run': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    # the camera chain (graph.camera): camera(_sim) → camera_tracker → rotation_fusion → controller
-    'camera': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
-    'camera_calibration': lambda v: None if isinstance(v, str) and v else f'must be a YAML path, got {v!r}',
-}
 
 
 def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0,
