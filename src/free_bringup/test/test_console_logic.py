@@ -89,12 +89,48 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     assert m['reset'] and m['series'][k_rot] == [[3.0, 0.0]]
     view['window'] = 5.0
     assert feed.payload()['reset']
-    assert not asyncio.run(feed.frame()) and sent == []   # nothing new since the reset
+    async def frames(n):
+        out = []
+        for _ in range(n):
+            out.append(await feed.frame())
+        await asyncio.sleep(0.01)          # the sends run as tasks
+        return out
+    assert asyncio.run(frames(1)) == [False] and sent == []   # nothing new since the reset
     bufs[1].add('rotation', 3.02, 0.0)
-    assert asyncio.run(feed.frame())
+    assert asyncio.run(frames(1)) == [True]
     assert len(sent) == 1 and sent[0].startswith('freeLive.push({"chart": 1')
     body = sent[0][sent[0].index('},') + 2:-1]
     assert json.loads(body)['series'][k_rot] == [[3.02, 0.0]]
+
+
+def test_live_feed_holds_frames_while_the_browser_has_not_answered():
+    from free_bringup.console.livefeed import MAX_IN_FLIGHT, SERIES, LiveFeed
+    buf = ChannelBuffers(0)
+    view = {'ch': 0, 'window': 10.0, 'paused': False}
+    answered = []
+
+    async def run():
+        gate = asyncio.Event()               # the browser's replies: held until set
+
+        async def send(code):
+            await gate.wait()
+            answered.append(code)
+        feed = LiveFeed({0: buf}, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
+        sent = []
+        for k in range(10):                  # one new sample per frame tick
+            buf.add('pressure', k * 0.04, 1000.0 * k)
+            sent.append(await feed.frame())
+            await asyncio.sleep(0)
+        assert sent.count(True) == MAX_IN_FLIGHT and feed.held == 10 - MAX_IN_FLIGHT
+        gate.set()
+        await asyncio.sleep(0.01)
+        assert feed.in_flight == 0 and len(answered) == MAX_IN_FLIGHT
+        assert await feed.frame()            # the held rows go in the next frame, together
+        await asyncio.sleep(0.01)
+        m = json.loads(answered[-1][answered[-1].index('},') + 2:-1])
+        k_p = [s[0] for s in SERIES].index('pressure')
+        assert [p[0] for p in m['series'][k_p]] == [round(k * 0.04, 3) for k in range(MAX_IN_FLIGHT, 10)]
+    asyncio.run(run())
 
 
 def test_channel_buffers_latest_time():

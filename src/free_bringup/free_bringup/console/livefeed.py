@@ -14,11 +14,12 @@ The browser counts applied frames (``freeLive.frames``) and frames ECharts finis
 drawing (``freeLive.rendered``): the delivered update rate that the benchmark and the tests
 read.  Plain Python + numpy; the page (NiceGUI) only supplies the client whose
 ``run_javascript`` sends the call and reports when the browser has run it: a tab has at
-most one frame in flight (a busy browser gets fewer frames carrying more rows each, never
-a backlog).
+most ``MAX_IN_FLIGHT`` frames unanswered (a busy browser gets fewer frames carrying more
+rows each, never a backlog).
 """
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 
@@ -34,6 +35,7 @@ CHARTS = (   # (title, y unit, [(series, column, scale, legend)]) -- one grid ea
 )
 SERIES = [s for _t, _u, ss in CHARTS for s in ss]
 RESET_POINTS = 1500
+MAX_IN_FLIGHT = 3     # frames sent and not yet answered by the browser, per tab
 R_EPS = 1e-3          # end cap: rotation matrix entries changing less than this are not re-sent
 
 # The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
@@ -140,6 +142,9 @@ class LiveFeed:
         self.R = None
         self.sent = 0                 # frames sent
         self.timeouts = 0             # frames the browser did not acknowledge in time
+        self.held = 0                 # frame ticks skipped: MAX_IN_FLIGHT frames unanswered
+        self.in_flight = 0
+        self._tasks: set = set()
 
     def payload(self) -> dict | None:
         """The next frame for this tab, or None (paused, or nothing new)."""
@@ -182,15 +187,28 @@ class LiveFeed:
         return m
 
     async def frame(self) -> bool:
-        """Send the next frame and wait until the browser has applied it (flow control: one
-        frame in flight per tab, so a slow or starved browser gets fewer, bigger frames
-        instead of a growing backlog that would freeze the page).  True when one was sent."""
+        """Send the next frame unless ``MAX_IN_FLIGHT`` frames still wait for the browser's
+        reply (flow control: a slow or starved browser gets fewer frames carrying more rows
+        each, never a growing backlog that would freeze the page; a few frames in flight
+        keep the rate up when the round trip is longer than a frame).  True when one was sent."""
+        if self.in_flight >= MAX_IN_FLIGHT:
+            self.held += 1
+            return False
         m = self.payload()
         if m is None:
             return False
         self.sent += 1
+        self.in_flight += 1
+        task = asyncio.get_running_loop().create_task(
+            self._send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})'))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return True
+
+    async def _send(self, code: str) -> None:
         try:
-            await self.send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})')
+            await self.send(code)
         except TimeoutError:      # the browser did not answer in time: the next frame follows anyway
             self.timeouts += 1
-        return True
+        finally:
+            self.in_flight -= 1
