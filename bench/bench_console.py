@@ -190,6 +190,7 @@ def main():
             res['B_fps'] = frames.rate(f0, frames.read())
             res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
             res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
+            res['B_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
             res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
             page.close()
             stop(con)
@@ -208,6 +209,7 @@ def main():
             res['C_console_cpu'] = m['console']
             res['C_console_rates'] = {k: v for k, v in diag.values.items()
                                       if k.endswith(('quaternion_hz', 'pressure_hz'))}
+            res['C_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
             page.close()
         finally:
             diag.close()
@@ -223,9 +225,10 @@ def main():
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
     print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); "
           f"sampled: {res['B_console_rates']}")
+    print(f"    console side: {res['B_frames']} (held: ticks with 3 frames unanswered)")
     print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
           f"page {res['C_fps']:.1f} frames/s")
-    print(f"    sampled per channel: {res['C_console_rates']}")
+    print(f"    sampled per channel: {res['C_console_rates']}; console side: {res['C_frames']}")
     print(f"  load {res['load_before']} → {res['load_after']}")
     print(json.dumps(res))
 

@@ -186,6 +186,7 @@ class ConsoleNode(Node):
         self._rate_base = (time.monotonic(), {})
         self.pages = 0                 # pages connected (page.py counts)
         self.frames_sent = 0           # live frames sent to all pages (page.py counts)
+        self.frames_held = 0           # frame ticks held back: the browser had not answered
         self.create_subscription(UInt64, f'{self.recorder_name}/received', self._on_received, 10)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -242,11 +243,12 @@ class ConsoleNode(Node):
         counts = {(c.ch, k): n for c in self.channels.values() for k, n in c.buf.counts.items()}
         dt = max(now - t0, 1e-6)
         vals = {'pages': self.pages, 'vent_latched': self.latch.latched, 'bad_samples': self.bad_samples,
-                'frames_sent_hz': round((self.frames_sent - base.get('frames', 0)) / dt, 1)}
+                'frames_sent_hz': round((self.frames_sent - base.get('frames', 0)) / dt, 1),
+                'frames_held_hz': round((self.frames_held - base.get('held', 0)) / dt, 1)}
         for (ch, k), n in counts.items():
             if n:
                 vals[f'free{ch}.{k}_hz'] = round((n - base.get((ch, k), 0)) / dt, 1)
-        self._rate_base = (now, dict(counts, frames=self.frames_sent))
+        self._rate_base = (now, dict(counts, frames=self.frames_sent, held=self.frames_held))
         level = 1 if self.latch.latched else 0
         self.pub_diag.publish(diag_array(self, [diag_status(
             '/console', level, 'vent-all latched' if level else 'ok', vals)]))

@@ -233,8 +233,10 @@ def register(node):
 
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
         async def frame():
+            held = feed.held
             if await feed.frame():
                 node.frames_sent += 1
+            node.frames_held += feed.held - held
         ui.timer(1.0 / node.fps, frame)
         ui.timer(LABEL_PERIOD, refresh_labels)
         ui.timer(1.0, refresh_status)
