@@ -11,6 +11,7 @@ import os
 import re
 import shutil
 import signal
+import subprocess
 import sys
 import time
 
@@ -116,9 +117,19 @@ def _retry_click(page, fill, button, expect, attempts=3):
                 raise
 
 
+def _can_use_sched_fifo() -> bool:
+    """Real-time scheduling is permitted here (root or CAP_SYS_NICE), tried in a child process."""
+    return subprocess.run([sys.executable, '-c', 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, '
+                           'os.sched_param(1))'], capture_output=True).returncode == 0
+
+
 @pytest.mark.live_console
 def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
     from ros_probe import RosProbe
+    if not _can_use_sched_fifo():
+        pytest.skip('the 100 ms vent check needs SCHED_FIFO for the controller, simulator and vent listener '
+                    '(root or CAP_SYS_NICE); normally scheduled on a loaded 2-core machine a controller '
+                    'was seen to answer the vent after 213 ms')
     (tmp_path / 'runs').mkdir()
     probe = RosProbe(LIVE_TOPICS)
     # Controller and simulator run with their real-time loop priority (loop_priority: SCHED_FIFO for

@@ -83,3 +83,20 @@ def test_launch_sim_console_serves_page_and_stops_with_graph(ros_domain, tmp_pat
             urllib.request.urlopen(url['u'], timeout=5)
     finally:
         launch.stop()
+
+
+def test_console_started_first_is_not_taken_for_another_bench(ros_domain, tmp_path):
+    """``./free console`` before the graph: its vent publisher on pressure_cmd is the console's,
+    not a second bench's, so ``./free launch sim`` starts beside it."""
+    con = Proc(['console', '--port', '0', '--channels', '0', '--runs', str(tmp_path / 'runs')],
+               tmp_path / 'console.log')
+    launch = None
+    try:
+        con.wait_line('console: serving ', WAIT)
+        launch = Proc(['launch', 'sim', '--no-record', '--out', str(tmp_path / 'run')], tmp_path / 'launch.log')
+        launch.wait_line('sim graph running', WAIT)
+        assert 'another bench' not in launch.output(), launch.output()
+    finally:
+        if launch is not None:
+            launch.stop()
+        con.stop()

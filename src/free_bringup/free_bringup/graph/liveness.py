@@ -22,6 +22,7 @@ from .spec import NodeSpec
 
 IMU_EXECUTABLES = {'razor_imu', 'bno055_imu', 'vmu931_imu', 'arduino_bridge'}
 # publishers that command a pressure (another bench driving "our" FREE)
+CONSOLE = '/console'   # free_bringup console (./free console, graph.spec.console_spec)
 COMMANDERS = {'controller', 'pressure_schedule', 'module_commander', 'free_player'}
 
 
@@ -91,7 +92,9 @@ def find_other_bench(node, specs: list[NodeSpec], settle: float = 3.0, spin=None
                     f'node(s) {", ".join(same)} already exist; stop it, or use another ROS_DOMAIN_ID '
                     '(or channel) for this run')
         for t in cmd_topics:
-            pubs = [i for i in node.get_publishers_info_by_topic(t) if _fq(i.node_namespace, i.node_name) != own]
+            # the bench console publishes pressure_cmd only to vent (0 Pa): it sits beside a graph
+            pubs = [i for i in node.get_publishers_info_by_topic(t)
+                    if _fq(i.node_namespace, i.node_name) not in (own, CONSOLE)]
             known = [i for i in pubs if 'UNKNOWN' not in i.node_name]
             if pubs and not known and time.monotonic() < end:
                 continue   # discovered the writer before its node: name it once known
