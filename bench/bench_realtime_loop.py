@@ -181,7 +181,10 @@ class Probe:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False) -> dict:
+def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False,
+             on_window=None) -> dict:
+    """One measured run.  ``on_window(phase, pids)`` (optional) is called with 'start' and
+    'end' around the measured window (bench/profile_controller.py reads thread CPU there)."""
     from free_bringup.graph.launcher import GraphRunner, load_config
     from free_bringup.graph.sim import sim_graph
     cfg = load_config(None, 'sim')
@@ -209,6 +212,8 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         gc.freeze()
         t_gc_end = time.time()
         pids = {p.spec.name: p.popen.pid for p in runner.procs}
+        if on_window is not None:
+            on_window('start', pids)
         c0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         w0 = time.monotonic()
         probe.recording = True
@@ -222,6 +227,8 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         probe.recording = False
         w1 = time.monotonic()
         c1 = {n: cpu_seconds(pid) for n, pid in pids.items()}
+        if on_window is not None:
+            on_window('end', pids)
         gc.unfreeze()
         if runner.dead_required():
             raise RuntimeError(f'{runner.dead_required().spec.name} died during the run')

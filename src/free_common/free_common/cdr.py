@@ -58,7 +58,8 @@ def encode_imu(sec: int, nanosec: int, frame_id: bytes, q_xyzw, orientation_cov,
 class JointStateEncoder:
     """Encoder for JointState messages with a fixed list of joint names.
 
-    The names part is packed once; each ``encode`` only packs stamp and the arrays.
+    The names part is packed once; each ``encode`` is one ``struct`` pack of the stamp and
+    the arrays into the constant parts (one compiled layout per set of array lengths).
     """
 
     def __init__(self, frame_id: bytes, names):
@@ -71,19 +72,36 @@ class JointStateEncoder:
         self._names_part = names_part
         # everything after the stamp is fixed up to the first array
         self._fixed = _I.pack(len(frame_id) + 1) + frame_id + b'\x00'
+        self._layouts = {}   # (len(position), len(velocity), len(effort)) -> (Struct, constant parts)
+
+    def _layout(self, key) -> tuple:
+        """The whole message for these array lengths as one Struct: the constant bytes
+        (encapsulation, frame_id, names, lengths, padding) as ``s`` fields, then stamp and
+        the doubles; one ``pack`` per message (the hot path encodes three per period)."""
+        fmt, consts = ['<4siI'], []
+        n = 8 + len(self._fixed)                     # payload offset
+        const = self._fixed + b'\x00' * _pad(n, 4) + self._names_part
+        n += _pad(n, 4) + len(self._names_part)
+        for length in key:
+            const += b'\x00' * _pad(n, 4) + _I.pack(length)
+            n += _pad(n, 4) + 4
+            if length:
+                const += b'\x00' * _pad(n, 8)
+                n += _pad(n, 8)
+            fmt.append(f'{len(const)}s')
+            consts.append(const)
+            const = b''
+            fmt.append(f'{length}d')
+            n += 8 * length
+        return struct.Struct(''.join(fmt)), tuple(consts)
 
     def encode(self, sec: int, nanosec: int, position=(), velocity=(), effort=()) -> bytes:
-        out = bytearray(_STAMP.pack(sec, nanosec))
-        out += self._fixed
-        out += b'\x00' * _pad(len(out), 4)
-        out += self._names_part
-        for arr in (position, velocity, effort):
-            out += b'\x00' * _pad(len(out), 4)
-            out += _I.pack(len(arr))
-            if arr:
-                out += b'\x00' * _pad(len(out), 8)
-                out += struct.pack(f'<{len(arr)}d', *arr)
-        return ENCAPSULATION + bytes(out)
+        key = (len(position), len(velocity), len(effort))
+        entry = self._layouts.get(key)
+        if entry is None:
+            entry = self._layouts[key] = self._layout(key)
+        st, (c0, c1, c2) = entry
+        return st.pack(ENCAPSULATION, sec, nanosec, c0, *position, c1, *velocity, c2, *effort)
 
 
 # --------------------------------------------------------------------- decoding

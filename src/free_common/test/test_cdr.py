@@ -59,7 +59,10 @@ def test_imu_bytes(frame):
                                          (['ab', 'c', 'defgh'], b'frame')])
 def test_joint_state_bytes(names, frame):
     enc = cdr.JointStateEncoder(frame, names)
-    for pos, vel, eff in [([1.0] * len(names), [], []), ([0.5] * len(names), [2.0] * len(names), [3.0] * len(names))]:
+    k = len(names)   # one encoder, several array lengths in turn (a compiled layout per length set)
+    for pos, vel, eff in [([1.0] * k, [], []), ([0.5] * k, [2.0] * k, [3.0] * k), ([], [], []),
+                          ([0.25] * k, [-1.5] * k, []), ([], [4.0] * 3, [5.0]), ([1.0] * k, [], []),
+                          ([float(i) for i in range(10)], [], [])]:
         m = JointState()
         m.header.stamp.sec, m.header.stamp.nanosec = 1, 2
         m.header.frame_id = frame.decode()

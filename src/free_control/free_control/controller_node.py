@@ -183,7 +183,11 @@ class ControllerNode(Node):
     last_sample_ns = property(lambda self: self.control_loop.last_sample_ns)
 
     def _clock_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        # the node clock's rcl handle: the same time as get_clock().now() (sim time too: the
+        # override lives in rcl), without building a Time object twice per sample
+        clock = self.get_clock()
+        with clock.handle:
+            return clock.handle.get_now().nanoseconds
 
     # ------------------------------------------------------------ parameters
     def _param_values(self, overrides=None):

@@ -68,8 +68,7 @@ resumes only after :meth:`ControlLoop.enable`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Callable, List, NamedTuple, Optional, Sequence, Tuple
 
 from free_control.pid import PidController, PidGains
 from free_control.rotation import RotationEstimator
@@ -88,9 +87,9 @@ def _no_log(level: str, msg: str) -> None:
     pass
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """What one control cycle produces (the node publishes each field on its topic)."""
+class ControlOutput(NamedTuple):
+    """What one control cycle produces (the node publishes each field on its topic).
+    Immutable; a NamedTuple, not a frozen dataclass: built once per sample, 2.1 against 3.1 µs."""
 
     t_ns: int                 # stamp (the sample's in lockstep)
     pressure: float           # pressure_cmd, Pa
@@ -287,7 +286,15 @@ class ControlLoop:
     def imu_sample(self, t_ns: int, q_wxyz: Sequence[float], gyro: Sequence[float], rx_ns: int) -> bool:
         """An IMU sample (orientation quaternion w, x, y, z; gyro rad/s), stamped ``t_ns`` and
         received at ``rx_ns`` (caller clock).  Bad samples are dropped and counted (False)."""
-        if not all(math.isfinite(v) for v in tuple(q_wxyz) + tuple(gyro)) or math.fsum(v * v for v in q_wxyz) < 1e-6:
+        isfinite = math.isfinite
+        try:   # unrolled: once per sample
+            qw, qx, qy, qz = q_wxyz
+            gx, gy, gz = gyro
+            ok = (isfinite(qw) and isfinite(qx) and isfinite(qy) and isfinite(qz) and isfinite(gx)
+                  and isfinite(gy) and isfinite(gz) and math.fsum((qw * qw, qx * qx, qy * qy, qz * qz)) >= 1e-6)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
             self.drop_sample('bad IMU sample dropped', 'non-finite or zero quaternion / rate')
             return False
         if not self._stamp_ok(t_ns, rx_ns):
@@ -411,7 +418,7 @@ class ControlLoop:
         phi_d, phi_d_dot, _ = self.reference.sample(t_ns * 1e-9)
         dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
         self.last_update_ns = t_ns
-        g = self.pid.gains
+        g = self.pid.active_gains
         ff = 0.0
         if g.feedforward_gain > 0.0 and self.feedforward is not None:
             ff = float(self.feedforward(phi_d))
@@ -426,13 +433,13 @@ class ControlLoop:
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
                                   measurement_rate=s * self.phi_dot, feedforward=ff, output_max=limit)
-            if self.driver_saturated and self.pid.state.output_unclamped <= limit:
+            if self.driver_saturated and self.pid.last_state.output_unclamped <= limit:
                 self.driver_saturated = False   # the PID asks for no more than is delivered
                 self._gap_since = None
         else:   # first cycle (module docstring): no period yet, feed-forward only
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
         self.last_command = out
-        st = self.pid.state
+        st = self.pid.last_state
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
             st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
             st.output_unclamped, st.output, float(st.saturated), self.mode))

@@ -210,6 +210,17 @@ class PidController:
         """State of the last update (a copy)."""
         return replace(self._state)
 
+    # no-copy views for a per-sample caller (free_control.loop): read, never modify
+    @property
+    def active_gains(self) -> PidGains:
+        """The active gains themselves (not a copy; replaced, never changed, by set_gains)."""
+        return self._gains
+
+    @property
+    def last_state(self) -> PidState:
+        """State of the last update itself (not a copy; a new object per update)."""
+        return self._state
+
     @property
     def integral_term(self) -> float:
         return self._i_term
@@ -289,14 +300,27 @@ class PidController:
         Raises ValueError for ``dt <= 0`` or non-finite inputs (state unchanged).
         """
         g = self._gains
-        r = _finite('setpoint', setpoint)
-        y = _finite('measurement', measurement)
-        dt = _finite('dt', dt)
+        isfinite = math.isfinite
+        try:   # fast path (once per sample): all finite numbers; else the checks that name the input
+            ok = (isfinite(setpoint) and isfinite(measurement) and isfinite(dt) and isfinite(setpoint_rate)
+                  and isfinite(feedforward) and (measurement_rate is None or isfinite(measurement_rate)))
+        except TypeError:
+            ok = False
+        if ok:
+            r, y, dt, r_dot, ff_in = float(setpoint), float(measurement), float(dt), float(setpoint_rate), \
+                float(feedforward)
+            y_dot = None if measurement_rate is None else float(measurement_rate)
+        else:
+            r = _finite('setpoint', setpoint)
+            y = _finite('measurement', measurement)
+            dt = _finite('dt', dt)
+            if dt <= 0.0:
+                raise ValueError(f'dt must be > 0, got {dt}')
+            r_dot = _finite('setpoint_rate', setpoint_rate)
+            y_dot = None if measurement_rate is None else _finite('measurement_rate', measurement_rate)
+            ff_in = _finite('feedforward', feedforward)
         if dt <= 0.0:
             raise ValueError(f'dt must be > 0, got {dt}')
-        r_dot = _finite('setpoint_rate', setpoint_rate)
-        y_dot = None if measurement_rate is None else _finite('measurement_rate', measurement_rate)
-        ff_in = _finite('feedforward', feedforward)
 
         e = r - y
         # ---- derivative (raw), then first-order filter

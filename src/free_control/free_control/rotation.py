@@ -76,10 +76,15 @@ def twist_angle(q_wxyz: Sequence[float], axis: Sequence[float] = (0.0, 0.0, 1.0)
         w, x, y, z = (_finite('quaternion', c) for c in q_wxyz)
     except (TypeError, ValueError) as exc:
         raise ValueError(f'quaternion must be 4 finite numbers (w, x, y, z): {exc}') from None
+    return _twist(w, x, y, z, _unit('axis', axis))
+
+
+def _twist(w: float, x: float, y: float, z: float, unit_axis: Tuple[float, float, float]) -> float:
+    """:func:`twist_angle` of finite floats about an already normalised axis."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if n < 1e-9:
         raise ValueError('quaternion has zero norm')
-    ax, ay, az = _unit('axis', axis)
+    ax, ay, az = unit_axis
     proj = (x * ax + y * ay + z * az) / n
     w /= n
     if math.hypot(w, proj) < _TWIST_EPS:
@@ -200,24 +205,47 @@ class RotationEstimator:
     def update(self, t: float, q_wxyz: Sequence[float],
                angular_velocity: Optional[Sequence[float]] = None) -> Tuple[float, float]:
         """New IMU sample; returns ``(phi, phi_dot)``.  ValueError for bad input (state kept)."""
-        angle = twist_angle(q_wxyz, self._axis)
+        isfinite = math.isfinite
+        try:   # fast path (once per sample): 4 + 3 finite floats; else the checks that say what is wrong
+            w, x, y, z = q_wxyz
+            ok = isfinite(w) and isfinite(x) and isfinite(y) and isfinite(z)
+            if ok and angular_velocity is not None:
+                gx, gy, gz = angular_velocity
+                ok = isfinite(gx) and isfinite(gy) and isfinite(gz)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            angle = twist_angle(q_wxyz, self._axis)
+            if angular_velocity is not None:
+                try:
+                    gx, gy, gz = (_finite('angular_velocity', c) for c in angular_velocity)
+                except (TypeError, ValueError) as exc:
+                    raise ValueError(f'angular_velocity must be 3 finite numbers: {exc}') from None
+        else:
+            angle = _twist(float(w), float(x), float(y), float(z), self._axis)
         rate = None
         if angular_velocity is not None:
-            try:
-                gx, gy, gz = (_finite('angular_velocity', c) for c in angular_velocity)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f'angular_velocity must be 3 finite numbers: {exc}') from None
             ax, ay, az = self._axis
-            rate = gx * ax + gy * ay + gz * az
+            rate = float(gx) * ax + float(gy) * ay + float(gz) * az
         return self.update_angle(t, angle, rate)
 
     def update_angle(self, t: float, angle: float, rate: Optional[float] = None) -> Tuple[float, float]:
         """Same as :meth:`update` for a sensor angle (rad, any range) about the axis in the
         IMU frame, and optionally its rate along the axis."""
-        t = _finite('t', t)
-        raw = wrap_angle(_finite('angle', angle))
-        if rate is not None:
-            rate = _finite('rate', rate)
+        isfinite = math.isfinite
+        try:
+            ok = isfinite(t) and isfinite(angle) and (rate is None or isfinite(rate))
+        except TypeError:
+            ok = False
+        if ok:
+            t, angle = float(t), float(angle)
+            rate = None if rate is None else float(rate)
+        else:
+            t = _finite('t', t)
+            angle = _finite('angle', angle)
+            if rate is not None:
+                rate = _finite('rate', rate)
+        raw = wrap_angle(angle)
         if rate is None and self._t_prev is not None and t <= self._t_prev:
             raise ValueError(f'sample time {t} not after the previous one {self._t_prev}')
         if self._raw_prev is None:

@@ -64,3 +64,18 @@ def test_right_handed_parameter_set_gives_negative_sigma(rclpy_context):
         assert n.sigma == -1.0 and n.control_loop.sigma == -1.0  # Γ = +40°: pressure rotates negatively
     finally:
         n.destroy_node()
+
+
+def test_clock_ns_is_the_node_clock(node, rclpy_context):
+    """_clock_ns reads the node clock's rcl handle (no Time object per sample): the same
+    time as get_clock().now(), on the system clock and with the sim-time override."""
+    a = node.get_clock().now().nanoseconds
+    b = node._clock_ns()
+    c = node.get_clock().now().nanoseconds
+    assert a <= b <= c
+    sim = ControllerNode(context=rclpy_context, parameter_overrides=[Parameter('trigger', value='sample'),
+                                                                     Parameter('use_sim_time', value=True)])
+    try:
+        assert sim._clock_ns() == sim.get_clock().now().nanoseconds == 0   # no /clock received yet
+    finally:
+        sim.destroy_node()
