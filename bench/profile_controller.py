@@ -93,7 +93,7 @@ def run(seconds: float, trigger: str, rate: float, cprofile: bool, record: bool,
         if cprofile and (pdir / 'control_loop.pstats').exists():
             st = pstats.Stats(str(pdir / 'control_loop.pstats'))
             rows = []
-            for (fn, line, name), (cc, nc, tt, ct, _callers) in st.stats.items():
+            for (fn, line, name), (_cc, nc, tt, ct, _callers) in st.stats.items():
                 rows.append((tt, ct, nc, f'{Path(fn).name}:{line}({name})' if line else name))
             rows.sort(reverse=True)
             # per control period: / calls of the per-period entry point (the probe may miss commands)

@@ -70,3 +70,62 @@ def test_composed_runs_give_identical_bags(ros_domain, tmp_path):
     for topic in a:
         assert a[topic] == b[topic], topic        # same bytes and log times, in file order
     assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)
+
+
+def _fifo_permitted(prefix=()) -> bool:
+    import subprocess
+    code = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run(list(prefix) + [sys.executable, '-c', code], capture_output=True).returncode == 0
+
+
+# setpriv (util-linux) without CAP_SYS_NICE: SCHED_FIFO refused even for root (RLIMIT_RTPRIO 0)
+_NO_NICE = ('setpriv', '--inh-caps=-sys_nice', '--bounding-set=-sys_nice')
+
+
+@pytest.mark.parametrize('how', ['as_is', 'without_cap_sys_nice'])
+def test_composed_process_applies_loop_priority(ros_domain, tmp_path, how):
+    """loop_priority in the composed process: SCHED_FIFO on every thread (log line as the
+    distributed nodes'), or, where not permitted, the same warning and normal scheduling."""
+    import shutil
+    import signal
+    import subprocess
+    import time
+
+    from free_bringup.graph.launcher import command_for, load_config
+    from free_bringup.graph.sim import sim_graph
+    prefix = ()
+    if how == 'without_cap_sys_nice':
+        if shutil.which('setpriv') is None or os.geteuid() != 0:
+            pytest.skip('needs setpriv and root to take CAP_SYS_NICE away')
+        prefix = _NO_NICE
+    permitted = _fifo_permitted(prefix)
+    cfg = load_config(None, 'sim')
+    cfg.update(clock_mode='lockstep', composed=True, record=False)
+    cfg.setdefault('controller', {})['loop_priority'] = 7
+    (spec,) = sim_graph(cfg)
+    assert spec.executable == 'lockstep_composed'
+    log = tmp_path / 'composed.log'
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen(list(prefix) + command_for(spec, tmp_path / 'params'), stdout=out,
+                                stderr=subprocess.STDOUT, env=dict(os.environ, **spec.env))
+    want = 'control_loop: SCHED_FIFO priority 7' if permitted else \
+        'control_loop: cannot use SCHED_FIFO priority 7'
+    try:
+        deadline = time.monotonic() + 60
+        while want not in log.read_text(errors='replace'):
+            assert proc.poll() is None, log.read_text(errors='replace')
+            assert time.monotonic() < deadline, log.read_text(errors='replace')
+            time.sleep(0.1)
+        policies = {int(t): os.sched_getscheduler(int(t)) & ~os.SCHED_RESET_ON_FORK
+                    for t in os.listdir(f'/proc/{proc.pid}/task')}
+        expected = os.SCHED_FIFO if permitted else os.SCHED_OTHER
+        assert set(policies.values()) == {expected}, policies
+        if not permitted:
+            assert 'normal scheduling' in log.read_text(errors='replace')
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

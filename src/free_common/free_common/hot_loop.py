@@ -136,7 +136,10 @@ class HotLoop:
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def _set_priority(self):
+    def apply_priority(self) -> None:
+        """``priority`` > 0: SCHED_FIFO for this process (logged), or a warning and normal
+        scheduling when not permitted.  Called by the loop thread as it starts; a process
+        that runs the hot path in a thread of its own (``lockstep_composed``) calls it there."""
         if self.priority > 0:
             try:
                 n = set_process_fifo(self.priority)
@@ -147,7 +150,7 @@ class HotLoop:
 
     def _run(self, fn, args):
         try:
-            self._set_priority()
+            self.apply_priority()
             fn(*args)
         except BaseException as exc:  # noqa: BLE001 - handed to the executor thread
             if self._stop.is_set():

@@ -24,6 +24,10 @@ ping-pong measured).  Here one loop thread hands the two hot messages over in-pr
   still subscribes (DDS, executor) to the rest (``rotation_trajectory``,
   ``rotation_setpoint``).
 
+``loop_priority`` (simulator or controller; the higher if both) runs the process with
+SCHED_FIFO like the distributed nodes' loop threads do (free_common.hot_loop), applied by
+the loopback thread as it starts.
+
 Lockstep only (``simulator.clock_mode: lockstep``, ``controller.trigger: sample``).
 Selected with ``composed: true`` in the graph config (``./free experiment fig6.16
 --composed``); the recorder is hosted when ``FREE_COMPOSED_RECORDER=1`` (set by the graph).
@@ -112,8 +116,16 @@ class Loopback:
         self._write_batch()
 
     # ---------------------------------------------------------------- the thread
+    def priority_loop(self):
+        """The node loop whose ``loop_priority`` this process takes: the higher of the
+        simulator's and the controller's (SCHED_FIFO is per process here, as in a
+        distributed node: every thread, the DDS ones included)."""
+        return max((self.sim.loop, self.ctl.loop), key=lambda lp: lp.priority)
+
     def _run(self):
         try:
+            # loop_priority as the distributed nodes apply it (same log line, same refusal)
+            self.priority_loop().apply_priority()
             while not self.stopping.is_set():
                 self.wake.wait(0.1)
                 self.wake.clear()
