@@ -11,6 +11,14 @@ and times, in the same run and on the same (page-cached) file:
            arrays -- "the plain approach" of the issue
   bagio    free_bringup.bag.reader.read_bag(topics) -- the report path
 
+and, for MCAP, the ``mcap`` package's own reader (the file format's reference library):
+
+  mcap_iterate  mcap.reader.make_reader(...).iter_messages(topics): raw record iteration,
+                no decoding (the peer of ``iterate``)
+  mcap_ros2     the same reader with mcap-ros2-support's DecoderFactory
+                (iter_decoded_messages), fields into numpy arrays like ``plain`` -- the
+                peer of ``plain`` with the mcap package's own CDR decoder; checked equal
+
 The one-hour figures are the measured ones scaled by 60/minutes (all four methods are
 linear in the number of messages).  ``run()`` returns a dict; the script prints a table
 and, with ``--markdown FILE``, writes the table into FILE between marker comments.
@@ -126,6 +134,55 @@ def plain(path: Path) -> tuple[float, dict]:
     return time.perf_counter() - t0, out
 
 
+def _mcap_file(path: Path) -> Path:
+    (f,) = [f for f in path.iterdir() if f.suffix == '.mcap']
+    return f
+
+
+def mcap_iterate(path: Path) -> float:
+    """The mcap package's reader, raw records (no decoding)."""
+    from mcap.reader import make_reader
+    t0 = time.perf_counter()
+    n = 0
+    with open(_mcap_file(path), 'rb') as fh:
+        for _ in make_reader(fh).iter_messages(topics=TOPICS):
+            n += 1
+    return time.perf_counter() - t0
+
+
+def mcap_ros2(path: Path) -> tuple[float, dict]:
+    """The mcap package's reader + mcap-ros2-support's decoder, fields into numpy arrays."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    t0 = time.perf_counter()
+    cols: dict = {t: {} for t in TOPICS}
+    with open(_mcap_file(path), 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for schema, channel, _msg, m in reader.iter_decoded_messages(topics=TOPICS):
+            c = cols[channel.topic]
+            c.setdefault('stamp', []).append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+            if schema.name.endswith('FluidPressure'):
+                c.setdefault('fluid_pressure', []).append(m.fluid_pressure)
+            elif schema.name.endswith('Imu'):
+                o, w = m.orientation, m.angular_velocity
+                c.setdefault('orientation', []).append((o.x, o.y, o.z, o.w))
+                c.setdefault('angular_velocity', []).append((w.x, w.y, w.z))
+            else:
+                c.setdefault('position', []).append(m.position[0])
+                c.setdefault('velocity', []).append(m.velocity[0])
+    out = {t: {k: np.asarray(v) for k, v in c.items()} for t, c in cols.items()}
+    return time.perf_counter() - t0, out
+
+
+def _have_mcap_ros2() -> bool:
+    try:
+        import mcap.reader  # noqa: F401
+        import mcap_ros2.decoder  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def fast(path: Path) -> tuple[float, object]:
     t0 = time.perf_counter()
     bag = read_bag(path, TOPICS)
@@ -155,23 +212,35 @@ def run(minutes: float = 10.0, storage: str = 'mcap', repeat: int = 1, workdir: 
         res = {'machine': machine(), 'storage': storage, 'minutes': minutes, 'rate_hz': RATE, 'topics': TOPICS,
                'messages': gen['messages'], 'size_bytes': size, 'generate_s': gen['seconds']}
         floor_read(path)  # warm the page cache for everybody
-        timings = {k: [] for k in ('floor', 'iterate', 'plain', 'bagio')}
-        ref = bag = None
+        with_mcap = storage == 'mcap' and _have_mcap_ros2()
+        res['mcap_peer'] = with_mcap
+        keys = ('floor', 'iterate', 'plain', 'bagio') + (('mcap_iterate', 'mcap_ros2') if with_mcap else ())
+        timings = {k: [] for k in keys}
+        ref = bag = mref = None
         for _ in range(max(1, repeat)):
             timings['floor'].append(floor_read(path))
             timings['iterate'].append(rosbags_iterate(path))
             dt, ref = plain(path)
             timings['plain'].append(dt)
+            if with_mcap:
+                timings['mcap_iterate'].append(mcap_iterate(path))
+                dt, mref = mcap_ros2(path)
+                timings['mcap_ros2'].append(dt)
             dt, bag = fast(path)
             timings['bagio'].append(dt)
         check_equal(ref, bag)
+        if mref is not None:
+            check_equal(mref, bag)
         scale = 60.0 / minutes
         for k, v in timings.items():
             best = min(v)
             res[k] = {'seconds': best, 'us_per_msg': best / gen['messages'] * 1e6,
+                      'msg_per_s': gen['messages'] / best,
                       'mb_per_s': size / best / 1e6, 'one_hour_s': best * scale}
         res['ratio_plain_over_bagio'] = res['plain']['seconds'] / res['bagio']['seconds']
         res['ratio_bagio_over_floor'] = res['bagio']['seconds'] / res['floor']['seconds']
+        if with_mcap:
+            res['ratio_mcap_ros2_over_bagio'] = res['mcap_ros2']['seconds'] / res['bagio']['seconds']
         res['equal'] = True
         return res
     finally:
@@ -187,16 +256,26 @@ def format_result(r: dict) -> str:
              f'machine: {m["nproc"]} cores, {m["cpu"]}, Python {m["python"]}, numpy {m["numpy"]}, '
              f'rosbags {m["rosbags"]}, load avg {m["load_avg_1min"] or 0:.2f} (shared machine)',
              '',
-             '| method | time (s) | µs/message | MB/s | one hour (s) |',
-             '|---|---:|---:|---:|---:|']
+             '| method | time (s) | messages/s | µs/message | MB/s | one hour (s) |',
+             '|---|---:|---:|---:|---:|---:|']
     names = {'floor': 'raw file read (floor, page cache)', 'iterate': 'rosbags Reader, no deserialize',
-             'plain': 'rosbags Reader + deserialize_cdr (plain)', 'bagio': 'free_bringup.bag.reader.read_bag'}
-    for k in ('floor', 'iterate', 'plain', 'bagio'):
+             'plain': 'rosbags Reader + deserialize_cdr (plain)',
+             'mcap_iterate': 'mcap make_reader().iter_messages, no decoding',
+             'mcap_ros2': 'mcap reader + mcap_ros2 DecoderFactory (iter_decoded_messages)',
+             'bagio': 'free_bringup.bag.reader.read_bag'}
+    for k in ('floor', 'iterate', 'plain', 'mcap_iterate', 'mcap_ros2', 'bagio'):
+        if k not in r:
+            continue
         x = r[k]
-        lines.append(f'| {names[k]} | {x["seconds"]:.3f} | {x["us_per_msg"]:.3f} | {x["mb_per_s"]:.0f} | '
+        rate = '—' if k == 'floor' else f'{x["msg_per_s"] / 1e6:.2f} M'
+        lines.append(f'| {names[k]} | {x["seconds"]:.3f} | {rate} | {x["us_per_msg"]:.3f} | {x["mb_per_s"]:.0f} | '
                      f'{x["one_hour_s"]:.1f} |')
-    lines += ['', f'bagio is {r["ratio_plain_over_bagio"]:.1f}x faster than the plain approach and '
-                  f'{r["ratio_bagio_over_floor"]:.1f}x the raw-read floor; results identical: {r["equal"]}']
+    lines += ['', f'bagio is {r["ratio_plain_over_bagio"]:.1f}x faster than the plain approach'
+                  + (f', {r["ratio_mcap_ros2_over_bagio"]:.1f}x faster than the mcap package\'s own decoder'
+                     if 'ratio_mcap_ros2_over_bagio' in r else '')
+              + f' and {r["ratio_bagio_over_floor"]:.1f}x the raw-read floor; results identical: {r["equal"]}']
+    if r['storage'] == 'mcap' and not r.get('mcap_peer'):
+        lines.append('(mcap / mcap-ros2-support not installed: no mcap-package peer)')
     return '\n'.join(lines)
 
 
