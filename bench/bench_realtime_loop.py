@@ -91,6 +91,12 @@ def _slots_windowed(stamps_ns, period_ns: int, window: int = 500):
     return (hit / total if total else float('nan')), (np.concatenate(devs) if devs else np.zeros(0))
 
 
+def _so_far(log: str, what: str) -> int:
+    """The highest '(N <what>)' count in a node log (its lines are rate-limited)."""
+    import re
+    return max((int(m) for m in re.findall(r'\((\d+) ' + re.escape(what) + r'\)', log)), default=0)
+
+
 def _dist(x_ns) -> dict:
     x = np.asarray(x_ns, dtype=float) * 1e-6
     if x.size == 0:
@@ -249,6 +255,11 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
            'faults_logged': ctl_log.count('IMU silent'),
+           # the controller's own verdicts on reception gaps (free_control.loop: the counts in
+           # its rate-limited log lines; 0 when none was logged)
+           'late_wakeups_logged': _so_far(ctl_log, 'late wake-ups so far'),
+           'late_deliveries_logged': _so_far(ctl_log, 'late deliveries so far'),
+           'sensor_gaps_logged': _so_far(ctl_log, 'sensor gaps so far'),
            'fault_lines': [ln for ln in ctl_log.splitlines() if 'silent' in ln or 'active' in ln][:5]
            + [ln for ln in sim_log.splitlines() if 'WARN' in ln or 'ERROR' in ln][:5],
            'recording_started_at': t_rec, 'bench_gc': (t_gc, t_gc_end)}
@@ -315,6 +326,9 @@ def fmt(r: dict) -> str:
                      f'{d["max"]:.2f} ms;  command transport median {t["median"]:.3f} / p99 {t["p99"]:.3f} ms')
     if 'commands_missing' in r:
         lines.append(f'  samples without a command: {r["commands_missing"]}')
+    lines.append(f'  sensor faults {r["faults_logged"]}; controller\'s verdicts on reception gaps: '
+                 f'{r.get("late_wakeups_logged", 0)} late wake-ups, {r.get("late_deliveries_logged", 0)} late '
+                 f'deliveries (scheduling), {r.get("sensor_gaps_logged", 0)} sensor gaps')
     if r['faults_logged']:
         lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s) (recording from '
                      f'{r["recording_started_at"]:.3f}, bench gc {r["bench_gc"][0]:.3f}-{r["bench_gc"][1]:.3f}): '

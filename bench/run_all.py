@@ -2,8 +2,8 @@
 """Run every bench script, print its figures, keep them (``./free bench``).
 
     ./free bench                      all benchmarks (about 10 minutes on the 2-core bench VM)
-    ./free bench realtime recorder    only these (names: model lockstep realtime recorder bag_read
-                                      camera_tracker camera_fusion)
+    ./free bench realtime recorder    only these (names: model lockstep realtime controller_profile
+                                      recorder bag_read camera_tracker camera_fusion console)
     ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also refresh that file's "latest run" block
 
@@ -37,6 +37,8 @@ BENCHES = {
     'realtime': ('bench_realtime_loop.py', ['--seconds', '30'],
                  ['--seconds', '5', '--priority', '0', '--trigger', 'sample', '--no-recorder-case'],
                  'realtime 500 Hz loop: periods on time, sensor-to-command latency, controller CPU'),
+    'controller_profile': ('profile_controller.py', ['--seconds', '30', '--cprofile'], ['--seconds', '5'],
+                           'realtime 500 Hz controller: CPU per thread, cProfile of its loop thread (target <= 10 %)'),
     'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '3', '--storage', 'mcap', '--no-single'],
                  'recorder throughput (target >= 10 000 msg/s, zero loss)'),
     'bag_read': ('bench_bag_read.py', ['--minutes', '10', '--storage', 'both'], ['--minutes', '0.5'],

@@ -316,6 +316,10 @@ class ControllerNode(Node):
 
     def _check_sensor(self):
         with self.loop.lock:
+            # sample trigger: samples already queued for a late loop thread are taken first
+            # (and answered), so a starved loop thread cannot look like a silent sensor
+            if self._imu_sub is not None:
+                HotLoop.take_all(self._imu_sub, self._on_imu)
             if self.control_loop.check_sensor(self._clock_ns()):
                 self._publish(self.control_loop.safe_output(self._clock_ns()))
 

@@ -63,7 +63,10 @@ PID asks for no more than that; after a raised limit the command follows the reg
 
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
-resumes only after :meth:`ControlLoop.enable`.
+resumes only after :meth:`ControlLoop.enable`.  The sensor, not the scheduler: a check that
+itself ran late does not count the stall as silence (``late_wakeups``), and when samples
+arrive after a reception gap their stamps tell whether the IMU was silent or the samples
+were late (:meth:`ControlLoop._classify_gap`: ``sensor_gaps`` / ``late_deliveries``, logged).
 """
 from __future__ import annotations
 
@@ -155,6 +158,10 @@ class ControlLoop:
         self.driver_saturated = False
         self.driver_saturations = 0
         self.late_wakeups = 0        # checks that found the controller itself had not run for a timeout
+        # reception gaps > sensor_timeout, told apart by the samples' own stamps (_classify_gap)
+        self.sensor_gaps = 0         # ... the stamps have the gap too: the sensor was silent
+        self.late_deliveries = 0     # ... the stamps have none: samples late (scheduling/transport)
+        self._silence_fault_ns: Optional[int] = None   # stamp of the last sample before a silence fault
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -337,13 +344,43 @@ class ControlLoop:
 
     def _accept(self, t_ns: int, phi: float, phi_dot: float, rx_ns: int) -> None:
         self.phi, self.phi_dot = phi, phi_dot
+        prev_t, prev_rx = self.last_sample_ns, self.last_sample_rx
         self.last_sample_ns = int(t_ns)
         # lockstep: the sample stamp *is* sim time, and the caller may see the clock a
         # little behind the samples
         self.last_sample_rx = max(int(rx_ns), int(t_ns)) if self.stamp_is_clock else int(rx_ns)
+        if prev_rx is not None and (self.last_sample_rx - prev_rx) * 1e-9 > self.sensor_timeout:
+            self._classify_gap(self.last_sample_rx - prev_rx, self.last_sample_ns - prev_t)
         if self.mode == MODE_WAITING:
             self.mode = MODE_ACTIVE
             self.log('info', 'first IMU sample: rotation zero captured, control active')
+
+    def _classify_gap(self, rx_gap_ns: int, stamp_gap_ns: int) -> None:
+        """A reception gap longer than ``sensor_timeout`` ended: the sensor, or the scheduler?
+
+        The samples' own stamps say: consecutive samples stamped as far apart as they were
+        received mean the sensor produced nothing (silent IMU); stamped less than a timeout
+        apart, the sensor was on time and its samples reached the loop late (the controller
+        woke up late, or the transport held them).  Logged with both gaps, counted in
+        :attr:`sensor_gaps` / :attr:`late_deliveries`; after a silence fault, the log says
+        whether that fault was the sensor."""
+        rx_gap, stamp_gap = rx_gap_ns * 1e-9, stamp_gap_ns * 1e-9
+        fault_note = ''
+        if self._silence_fault_ns is not None:
+            fault_note = (' — so the sensor fault was the sensor' if stamp_gap > self.sensor_timeout else
+                          ' — so the sensor fault was NOT the sensor (samples stamped during the silence '
+                          'reached the controller late)')
+            self._silence_fault_ns = None
+        if stamp_gap > self.sensor_timeout:
+            self.sensor_gaps += 1
+            self.log('warn', f'IMU gap: consecutive samples stamped {stamp_gap:.3f} s apart (received '
+                     f'{rx_gap:.3f} s apart): the sensor was silent ({self.sensor_gaps} sensor gaps so far)'
+                     + fault_note)
+        else:
+            self.late_deliveries += 1
+            self.log('warn', f'IMU samples received {rx_gap:.3f} s apart but stamped {stamp_gap:.3f} s apart: '
+                     f'late delivery or a late wake-up of the controller (scheduling), not the sensor '
+                     f'({self.late_deliveries} late deliveries so far)' + fault_note)
 
     def sensor_silent(self, clock_ns: int) -> bool:
         """Sensor silent for more than ``sensor_timeout``, seen on two consecutive checks.
@@ -390,6 +427,7 @@ class ControlLoop:
         """One sensor check; True when it tripped a fault now."""
         if self.mode == MODE_ACTIVE and self.sensor_silent(clock_ns):
             self.fault(self.silence_report(clock_ns))
+            self._silence_fault_ns = self.last_sample_ns   # the next sample's stamp tells (_classify_gap)
             return True
         return False
 

@@ -79,3 +79,29 @@ def test_clock_ns_is_the_node_clock(node, rclpy_context):
         assert sim._clock_ns() == sim.get_clock().now().nanoseconds == 0   # no /clock received yet
     finally:
         sim.destroy_node()
+
+
+def test_sensor_check_takes_samples_queued_for_a_late_loop_thread(node, rclpy_context):
+    """Sample trigger: the sensor check (executor) first takes what waits on the IMU
+    subscription — here the loop thread never runs (the node is not spun), like a starved
+    one — so queued samples count as received, not as silence."""
+    import time
+
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu
+
+    from free_common import contract
+    src = Node('imu_source', context=rclpy_context)
+    try:
+        pub = src.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert pub.get_subscription_count() > 0
+        pub.publish(_imu(5_000_000_000, 0.2))
+        while node.control_loop.last_sample_ns is None and time.monotonic() < deadline:
+            node._check_sensor()
+            time.sleep(0.02)
+        assert node.control_loop.last_sample_ns == 5_000_000_000 and node.mode == MODE_ACTIVE
+    finally:
+        src.destroy_node()

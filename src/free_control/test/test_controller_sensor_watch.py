@@ -107,3 +107,47 @@ def test_silent_imu_with_the_controller_on_time_is_a_sensor_fault():
     errors = [m for lv, m in logs if lv == 'error']
     assert len(errors) == 1 and 'IMU silent' in errors[0] and 'sensor fault' in errors[0]
     assert 'checking on time' in errors[0] and 'stamped 0.200 s ago' in errors[0]
+
+
+def test_reception_gap_with_continuous_stamps_is_a_late_delivery():
+    """Samples stamped 2 ms apart but received 0.3 s apart: the sensor was on time, the
+    controller (or the transport) was late — logged as such, not counted as a sensor gap."""
+    logs, log = _logged()
+    c = _loop(log=log)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    c.imu_sample(1 * S + 2_000_000, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S + int(0.3 * S))
+    assert c.late_deliveries == 1 and c.sensor_gaps == 0 and c.mode == MODE_ACTIVE
+    warn = [m for lv, m in logs if lv == 'warn']
+    assert len(warn) == 1 and 'received 0.300 s apart but stamped 0.002 s apart' in warn[0]
+    assert 'not the sensor' in warn[0]
+
+
+def test_reception_gap_with_the_same_gap_in_the_stamps_is_the_sensor():
+    logs, log = _logged()
+    c = _loop(log=log)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    c.imu_sample(1 * S + int(0.3 * S), Q0, (0.0, 0.0, 0.0), rx_ns=1 * S + int(0.3 * S) + 500_000)
+    assert c.sensor_gaps == 1 and c.late_deliveries == 0
+    warn = [m for lv, m in logs if lv == 'warn']
+    assert len(warn) == 1 and 'stamped 0.300 s apart' in warn[0] and 'the sensor was silent' in warn[0]
+
+
+def test_short_reception_gaps_are_not_classified():
+    logs, log = _logged()
+    c = _loop(log=log)
+    for k in range(5):     # 40 ms apart, under the 0.1 s timeout
+        c.imu_sample(1 * S + k * 2_000_000, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S + k * 40_000_000)
+    assert c.sensor_gaps == c.late_deliveries == 0 and not [m for lv, m in logs if lv == "warn"]
+
+
+@pytest.mark.parametrize('stamp_gap_s,verdict', [(0.004, 'was NOT the sensor'), (0.5, 'was the sensor')])
+def test_after_a_silence_fault_the_next_stamp_says_whether_it_was_the_sensor(stamp_gap_s, verdict):
+    logs, log = _logged()
+    c = _loop(log=log)
+    c.imu_sample(1 * S, Q0, (0.0, 0.0, 0.0), rx_ns=1 * S)
+    assert [c.check_sensor(1 * S + k * S // 20) for k in range(1, 5)][-1]     # fault at 200 ms
+    assert c.mode == MODE_FAULT
+    c.imu_sample(1 * S + int(stamp_gap_s * S), Q0, (0.0, 0.0, 0.0), rx_ns=1 * S + int(0.25 * S))
+    assert c.mode == MODE_FAULT                                                 # still latched
+    warn = [m for lv, m in logs if lv == 'warn']
+    assert len(warn) == 1 and f'so the sensor fault {verdict}' in warn[0], warn
