@@ -285,7 +285,10 @@ NOTE = ('Re-run: `.venv/bin/python bench/bench_bag_read.py --minutes 10 --storag
         'in the message count; a 10-minute report incl. plot measured 2.5 s end to end).  The floor is a raw '
         'read of the page-cached file; MCAP is read through mmap with vectorised CDR decoding, so what remains '
         'above the floor is numpy gather work.  The sqlite3 path is bound by SQLite\'s own row scan (rosbags\' '
-        'iteration without deserialising costs about the same); MCAP is the recorder default.')
+        'iteration without deserialising costs about the same); MCAP is the recorder default.  The mcap rows are the '
+        'file format\'s own Python library (mcap 1.6.0 + mcap-ros2-support 0.6.0 in the venv): its reader\'s raw '
+        'record iteration, and its ROS 2 DecoderFactory decoding each message into an object, fields gathered like '
+        'the plain path and checked equal to read_bag\'s arrays.')
 
 
 def write_markdown(path: Path, text: str) -> None:

@@ -188,7 +188,7 @@ class Probe:
 
 
 def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False,
-             on_window=None) -> dict:
+             on_window=None, slice_us: float = 0.0) -> dict:
     """One measured run.  ``on_window(phase, pids)`` (optional) is called with 'start' and
     'end' around the measured window (bench/profile_controller.py reads thread CPU there)."""
     from free_bringup.graph.launcher import GraphRunner, load_config
@@ -212,6 +212,10 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
             if time.monotonic() > deadline or runner.dead_required():
                 raise RuntimeError('sim graph did not come up')
             probe.spin(0.1)
+        if slice_us:   # experiment: EEVDF slice request on every thread of the two nodes (bench/sched_slice.py)
+            from sched_slice import set_process_slice
+            for p in runner.procs:
+                set_process_slice(p.popen.pid, int(slice_us * 1000))
         probe.spin(2.0)   # warm-up
         t_gc = time.time()
         gc.collect()
@@ -251,6 +255,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     if os.environ.get('FREE_BENCH_DUMP'):
         np.savez(Path(os.environ['FREE_BENCH_DUMP']) / f'rt-{trigger}-{priority}.npz', imu=imu, cmd=cmd)
     res = {'trigger': trigger, 'record': record, 'loop_priority': int(priority), 'probe_priority': probe.priority,
+           'slice_us': slice_us,
            'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
@@ -310,6 +315,7 @@ def fmt(r: dict) -> str:
     lines = [
         f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, '
         + (f'loop_priority={r["loop_priority"]} (SCHED_FIFO)' if r['loop_priority'] else 'normal scheduling')
+        + (f', EEVDF slice {r["slice_us"]:g} µs' if r.get('slice_us') else '')
         + (', with the recorder' if r.get('record') else '') + f', {r["seconds"]:.0f} s [load {r["load"]}]',
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
         f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
@@ -336,14 +342,15 @@ def fmt(r: dict) -> str:
     return '\n'.join(lines)
 
 
-def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True) -> list:
+def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True,
+        slice_us=0.0) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
         cases = [(trig, prio, False) for prio in priorities for trig in triggers]
         if with_recorder:   # the graph as ./free experiment --clock realtime runs it (all topics recorded)
             cases.append((triggers[-1], priorities[0], True))
         for trig, prio, rec in cases:
-            r = run_once(trig, rate, seconds, Path(d), prio, rec)
+            r = run_once(trig, rate, seconds, Path(d), prio, rec, slice_us=slice_us)
             print(fmt(r), flush=True)
             out.append(r)
     return out
@@ -357,10 +364,13 @@ def main(argv=None):
     ap.add_argument('--priority', nargs='+', type=int, default=[0, 50],
                     help='loop_priority of simulator and controller (0: normal scheduling; N: SCHED_FIFO N)')
     ap.add_argument('--no-recorder-case', action='store_true', help='skip the run with the recorder')
+    ap.add_argument('--slice-us', type=float, default=0.0,
+                    help='experiment: EEVDF slice request (µs, SCHED_OTHER) for every node thread '
+                         '(bench/sched_slice.py; Linux >= 6.12)')
     ap.add_argument('--json', help='write results here')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case)
+    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case, a.slice_us)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0
