@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Realtime closed loop at 500 Hz: simulator and controller as separate processes.
 
-Issue 5 targets: >= 99.5 % of control periods on time; sensor-to-command latency median
-<= 0.5 ms, p99 <= 2 ms; controller CPU <= 15 % of one core.
+Targets: >= 99.5 % of control periods on time; sensor-to-command latency median <= 0.5 ms
+(issue 5), p99 <= 2 ms; controller CPU <= 10 % of one core (issue 12; was 15 % in issue 5);
+no false sensor fault.
 
 The sim graph runs in realtime mode (``free_sim simulator`` + ``free_control controller``,
 each its own process, Fast DDS between them, no recorder) while the set-point steps
@@ -48,7 +49,7 @@ from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 PROBE_PRIORITY = 60   # SCHED_FIFO of the measuring process (nodes use 50 when asked to)
-TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 15.0}
+TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 10.0}
 
 
 def _slots(stamps_ns: np.ndarray, period_ns: int):
@@ -320,7 +321,8 @@ def fmt(r: dict) -> str:
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
         f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
         f'p99 {lat["p99"]:.3f} ms ({ok("latency_p99_ms")}), max {lat["max"]:.2f} ms  (n={lat["n"]})',
-        f'  controller CPU            {r["controller_cpu_percent"]:7.1f} %   (target <= 15)  '
+        f'  controller CPU            {r["controller_cpu_percent"]:7.1f} %   '
+        f'(target <= {TARGETS["controller_cpu_percent"]:g})  '
         f'{ok("controller_cpu_percent")};  simulator CPU {r["cpu_percent"]["simulator"]:.1f} %',
         f'  simulator ticks on time   {r["simulator_ticks_on_time_percent"]:7.2f} %;  imu/data one-way '
         f'median {r["imu_one_way_ms"]["median"]:.3f} / p99 {r["imu_one_way_ms"]["p99"]:.3f} / max '
