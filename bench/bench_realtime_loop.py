@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Realtime closed loop at 500 Hz: simulator and controller as separate processes.
 
-Issue 5 targets: >= 99.5 % of control periods on time; sensor-to-command latency median
-<= 0.5 ms, p99 <= 2 ms; controller CPU <= 15 % of one core.
+Targets: >= 99.5 % of control periods on time; sensor-to-command latency median <= 0.5 ms
+(issue 5), p99 <= 2 ms; controller CPU <= 10 % of one core (issue 12; was 15 % in issue 5);
+no false sensor fault.
 
 The sim graph runs in realtime mode (``free_sim simulator`` + ``free_control controller``,
 each its own process, Fast DDS between them, no recorder) while the set-point steps
@@ -48,7 +49,7 @@ from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 PROBE_PRIORITY = 60   # SCHED_FIFO of the measuring process (nodes use 50 when asked to)
-TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 15.0}
+TARGETS = {'on_time_percent': 99.5, 'latency_median_ms': 0.5, 'latency_p99_ms': 2.0, 'controller_cpu_percent': 10.0}
 
 
 def _slots(stamps_ns: np.ndarray, period_ns: int):
@@ -89,6 +90,12 @@ def _slots_windowed(stamps_ns, period_ns: int, window: int = 500):
         total += n
         devs.append(dev)
     return (hit / total if total else float('nan')), (np.concatenate(devs) if devs else np.zeros(0))
+
+
+def _so_far(log: str, what: str) -> int:
+    """The highest '(N <what>)' count in a node log (its lines are rate-limited)."""
+    import re
+    return max((int(m) for m in re.findall(r'\((\d+) ' + re.escape(what) + r'\)', log)), default=0)
 
 
 def _dist(x_ns) -> dict:
@@ -181,7 +188,10 @@ class Probe:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False) -> dict:
+def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False,
+             on_window=None, slice_us: float = 0.0) -> dict:
+    """One measured run.  ``on_window(phase, pids)`` (optional) is called with 'start' and
+    'end' around the measured window (bench/profile_controller.py reads thread CPU there)."""
     from free_bringup.graph.launcher import GraphRunner, load_config
     from free_bringup.graph.sim import sim_graph
     cfg = load_config(None, 'sim')
@@ -203,12 +213,18 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
             if time.monotonic() > deadline or runner.dead_required():
                 raise RuntimeError('sim graph did not come up')
             probe.spin(0.1)
+        if slice_us:   # experiment: EEVDF slice request on every thread of the two nodes (bench/sched_slice.py)
+            from sched_slice import set_process_slice
+            for p in runner.procs:
+                set_process_slice(p.popen.pid, int(slice_us * 1000))
         probe.spin(2.0)   # warm-up
         t_gc = time.time()
         gc.collect()
         gc.freeze()
         t_gc_end = time.time()
         pids = {p.spec.name: p.popen.pid for p in runner.procs}
+        if on_window is not None:
+            on_window('start', pids)
         c0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
         w0 = time.monotonic()
         probe.recording = True
@@ -222,6 +238,8 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         probe.recording = False
         w1 = time.monotonic()
         c1 = {n: cpu_seconds(pid) for n, pid in pids.items()}
+        if on_window is not None:
+            on_window('end', pids)
         gc.unfreeze()
         if runner.dead_required():
             raise RuntimeError(f'{runner.dead_required().spec.name} died during the run')
@@ -238,10 +256,16 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     if os.environ.get('FREE_BENCH_DUMP'):
         np.savez(Path(os.environ['FREE_BENCH_DUMP']) / f'rt-{trigger}-{priority}.npz', imu=imu, cmd=cmd)
     res = {'trigger': trigger, 'record': record, 'loop_priority': int(priority), 'probe_priority': probe.priority,
+           'slice_us': slice_us,
            'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
            'faults_logged': ctl_log.count('IMU silent'),
+           # the controller's own verdicts on reception gaps (free_control.loop: the counts in
+           # its rate-limited log lines; 0 when none was logged)
+           'late_wakeups_logged': _so_far(ctl_log, 'late wake-ups so far'),
+           'late_deliveries_logged': _so_far(ctl_log, 'late deliveries so far'),
+           'sensor_gaps_logged': _so_far(ctl_log, 'sensor gaps so far'),
            'fault_lines': [ln for ln in ctl_log.splitlines() if 'silent' in ln or 'active' in ln][:5]
            + [ln for ln in sim_log.splitlines() if 'WARN' in ln or 'ERROR' in ln][:5],
            'recording_started_at': t_rec, 'bench_gc': (t_gc, t_gc_end)}
@@ -292,11 +316,13 @@ def fmt(r: dict) -> str:
     lines = [
         f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, '
         + (f'loop_priority={r["loop_priority"]} (SCHED_FIFO)' if r['loop_priority'] else 'normal scheduling')
+        + (f', EEVDF slice {r["slice_us"]:g} µs' if r.get('slice_us') else '')
         + (', with the recorder' if r.get('record') else '') + f', {r["seconds"]:.0f} s [load {r["load"]}]',
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
         f'  sensor-to-command latency median {lat["median"]:.3f} ms ({ok("latency_median_ms")}), '
         f'p99 {lat["p99"]:.3f} ms ({ok("latency_p99_ms")}), max {lat["max"]:.2f} ms  (n={lat["n"]})',
-        f'  controller CPU            {r["controller_cpu_percent"]:7.1f} %   (target <= 15)  '
+        f'  controller CPU            {r["controller_cpu_percent"]:7.1f} %   '
+        f'(target <= {TARGETS["controller_cpu_percent"]:g})  '
         f'{ok("controller_cpu_percent")};  simulator CPU {r["cpu_percent"]["simulator"]:.1f} %',
         f'  simulator ticks on time   {r["simulator_ticks_on_time_percent"]:7.2f} %;  imu/data one-way '
         f'median {r["imu_one_way_ms"]["median"]:.3f} / p99 {r["imu_one_way_ms"]["p99"]:.3f} / max '
@@ -308,6 +334,9 @@ def fmt(r: dict) -> str:
                      f'{d["max"]:.2f} ms;  command transport median {t["median"]:.3f} / p99 {t["p99"]:.3f} ms')
     if 'commands_missing' in r:
         lines.append(f'  samples without a command: {r["commands_missing"]}')
+    lines.append(f'  sensor faults {r["faults_logged"]}; controller\'s verdicts on reception gaps: '
+                 f'{r.get("late_wakeups_logged", 0)} late wake-ups, {r.get("late_deliveries_logged", 0)} late '
+                 f'deliveries (scheduling), {r.get("sensor_gaps_logged", 0)} sensor gaps')
     if r['faults_logged']:
         lines.append(f'  controller logged {r["faults_logged"]} sensor fault(s) (recording from '
                      f'{r["recording_started_at"]:.3f}, bench gc {r["bench_gc"][0]:.3f}-{r["bench_gc"][1]:.3f}): '
@@ -315,14 +344,15 @@ def fmt(r: dict) -> str:
     return '\n'.join(lines)
 
 
-def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True) -> list:
+def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True,
+        slice_us=0.0) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
         cases = [(trig, prio, False) for prio in priorities for trig in triggers]
         if with_recorder:   # the graph as ./free experiment --clock realtime runs it (all topics recorded)
             cases.append((triggers[-1], priorities[0], True))
         for trig, prio, rec in cases:
-            r = run_once(trig, rate, seconds, Path(d), prio, rec)
+            r = run_once(trig, rate, seconds, Path(d), prio, rec, slice_us=slice_us)
             print(fmt(r), flush=True)
             out.append(r)
     return out
@@ -336,10 +366,13 @@ def main(argv=None):
     ap.add_argument('--priority', nargs='+', type=int, default=[0, 50],
                     help='loop_priority of simulator and controller (0: normal scheduling; N: SCHED_FIFO N)')
     ap.add_argument('--no-recorder-case', action='store_true', help='skip the run with the recorder')
+    ap.add_argument('--slice-us', type=float, default=0.0,
+                    help='experiment: EEVDF slice request (µs, SCHED_OTHER) for every node thread '
+                         '(bench/sched_slice.py; Linux >= 6.12)')
     ap.add_argument('--json', help='write results here')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case)
+    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case, a.slice_us)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

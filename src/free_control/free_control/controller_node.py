@@ -183,7 +183,11 @@ class ControllerNode(Node):
     last_sample_ns = property(lambda self: self.control_loop.last_sample_ns)
 
     def _clock_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        # the node clock's rcl handle: the same time as get_clock().now() (sim time too: the
+        # override lives in rcl), without building a Time object twice per sample
+        clock = self.get_clock()
+        with clock.handle:
+            return clock.handle.get_now().nanoseconds
 
     # ------------------------------------------------------------ parameters
     def _param_values(self, overrides=None):
@@ -312,6 +316,10 @@ class ControllerNode(Node):
 
     def _check_sensor(self):
         with self.loop.lock:
+            # sample trigger: samples already queued for a late loop thread are taken first
+            # (and answered), so a starved loop thread cannot look like a silent sensor
+            if self._imu_sub is not None:
+                HotLoop.take_all(self._imu_sub, self._on_imu)
             if self.control_loop.check_sensor(self._clock_ns()):
                 self._publish(self.control_loop.safe_output(self._clock_ns()))
 

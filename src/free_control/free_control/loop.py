@@ -63,13 +63,15 @@ PID asks for no more than that; after a raised limit the command follows the reg
 
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
-resumes only after :meth:`ControlLoop.enable`.
+resumes only after :meth:`ControlLoop.enable`.  The sensor, not the scheduler: a check that
+itself ran late does not count the stall as silence (``late_wakeups``), and when samples
+arrive after a reception gap their stamps tell whether the IMU was silent or the samples
+were late (:meth:`ControlLoop._classify_gap`: ``sensor_gaps`` / ``late_deliveries``, logged).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Callable, List, NamedTuple, Optional, Sequence, Tuple
 
 from free_control.pid import PidController, PidGains
 from free_control.rotation import RotationEstimator
@@ -88,9 +90,9 @@ def _no_log(level: str, msg: str) -> None:
     pass
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """What one control cycle produces (the node publishes each field on its topic)."""
+class ControlOutput(NamedTuple):
+    """What one control cycle produces (the node publishes each field on its topic).
+    Immutable; a NamedTuple, not a frozen dataclass: built once per sample, 2.1 against 3.1 µs."""
 
     t_ns: int                 # stamp (the sample's in lockstep)
     pressure: float           # pressure_cmd, Pa
@@ -156,6 +158,10 @@ class ControlLoop:
         self.driver_saturated = False
         self.driver_saturations = 0
         self.late_wakeups = 0        # checks that found the controller itself had not run for a timeout
+        # reception gaps > sensor_timeout, told apart by the samples' own stamps (_classify_gap)
+        self.sensor_gaps = 0         # ... the stamps have the gap too: the sensor was silent
+        self.late_deliveries = 0     # ... the stamps have none: samples late (scheduling/transport)
+        self._silence_fault_ns: Optional[int] = None   # stamp of the last sample before a silence fault
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -287,7 +293,15 @@ class ControlLoop:
     def imu_sample(self, t_ns: int, q_wxyz: Sequence[float], gyro: Sequence[float], rx_ns: int) -> bool:
         """An IMU sample (orientation quaternion w, x, y, z; gyro rad/s), stamped ``t_ns`` and
         received at ``rx_ns`` (caller clock).  Bad samples are dropped and counted (False)."""
-        if not all(math.isfinite(v) for v in tuple(q_wxyz) + tuple(gyro)) or math.fsum(v * v for v in q_wxyz) < 1e-6:
+        isfinite = math.isfinite
+        try:   # unrolled: once per sample
+            qw, qx, qy, qz = q_wxyz
+            gx, gy, gz = gyro
+            ok = (isfinite(qw) and isfinite(qx) and isfinite(qy) and isfinite(qz) and isfinite(gx)
+                  and isfinite(gy) and isfinite(gz) and math.fsum((qw * qw, qx * qx, qy * qy, qz * qz)) >= 1e-6)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
             self.drop_sample('bad IMU sample dropped', 'non-finite or zero quaternion / rate')
             return False
         if not self._stamp_ok(t_ns, rx_ns):
@@ -330,13 +344,43 @@ class ControlLoop:
 
     def _accept(self, t_ns: int, phi: float, phi_dot: float, rx_ns: int) -> None:
         self.phi, self.phi_dot = phi, phi_dot
+        prev_t, prev_rx = self.last_sample_ns, self.last_sample_rx
         self.last_sample_ns = int(t_ns)
         # lockstep: the sample stamp *is* sim time, and the caller may see the clock a
         # little behind the samples
         self.last_sample_rx = max(int(rx_ns), int(t_ns)) if self.stamp_is_clock else int(rx_ns)
+        if prev_rx is not None and (self.last_sample_rx - prev_rx) * 1e-9 > self.sensor_timeout:
+            self._classify_gap(self.last_sample_rx - prev_rx, self.last_sample_ns - prev_t)
         if self.mode == MODE_WAITING:
             self.mode = MODE_ACTIVE
             self.log('info', 'first IMU sample: rotation zero captured, control active')
+
+    def _classify_gap(self, rx_gap_ns: int, stamp_gap_ns: int) -> None:
+        """A reception gap longer than ``sensor_timeout`` ended: the sensor, or the scheduler?
+
+        The samples' own stamps say: consecutive samples stamped as far apart as they were
+        received mean the sensor produced nothing (silent IMU); stamped less than a timeout
+        apart, the sensor was on time and its samples reached the loop late (the controller
+        woke up late, or the transport held them).  Logged with both gaps, counted in
+        :attr:`sensor_gaps` / :attr:`late_deliveries`; after a silence fault, the log says
+        whether that fault was the sensor."""
+        rx_gap, stamp_gap = rx_gap_ns * 1e-9, stamp_gap_ns * 1e-9
+        fault_note = ''
+        if self._silence_fault_ns is not None:
+            fault_note = (' — so the sensor fault was the sensor' if stamp_gap > self.sensor_timeout else
+                          ' — so the sensor fault was NOT the sensor (samples stamped during the silence '
+                          'reached the controller late)')
+            self._silence_fault_ns = None
+        if stamp_gap > self.sensor_timeout:
+            self.sensor_gaps += 1
+            self.log('warn', f'IMU gap: consecutive samples stamped {stamp_gap:.3f} s apart (received '
+                     f'{rx_gap:.3f} s apart): the sensor was silent ({self.sensor_gaps} sensor gaps so far)'
+                     + fault_note)
+        else:
+            self.late_deliveries += 1
+            self.log('warn', f'IMU samples received {rx_gap:.3f} s apart but stamped {stamp_gap:.3f} s apart: '
+                     f'late delivery or a late wake-up of the controller (scheduling), not the sensor '
+                     f'({self.late_deliveries} late deliveries so far)' + fault_note)
 
     def sensor_silent(self, clock_ns: int) -> bool:
         """Sensor silent for more than ``sensor_timeout``, seen on two consecutive checks.
@@ -383,6 +427,7 @@ class ControlLoop:
         """One sensor check; True when it tripped a fault now."""
         if self.mode == MODE_ACTIVE and self.sensor_silent(clock_ns):
             self.fault(self.silence_report(clock_ns))
+            self._silence_fault_ns = self.last_sample_ns   # the next sample's stamp tells (_classify_gap)
             return True
         return False
 
@@ -411,7 +456,7 @@ class ControlLoop:
         phi_d, phi_d_dot, _ = self.reference.sample(t_ns * 1e-9)
         dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
         self.last_update_ns = t_ns
-        g = self.pid.gains
+        g = self.pid.active_gains
         ff = 0.0
         if g.feedforward_gain > 0.0 and self.feedforward is not None:
             ff = float(self.feedforward(phi_d))
@@ -426,13 +471,13 @@ class ControlLoop:
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
                                   measurement_rate=s * self.phi_dot, feedforward=ff, output_max=limit)
-            if self.driver_saturated and self.pid.state.output_unclamped <= limit:
+            if self.driver_saturated and self.pid.last_state.output_unclamped <= limit:
                 self.driver_saturated = False   # the PID asks for no more than is delivered
                 self._gap_since = None
         else:   # first cycle (module docstring): no period yet, feed-forward only
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
         self.last_command = out
-        st = self.pid.state
+        st = self.pid.last_state
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
             st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
             st.output_unclamped, st.output, float(st.saturated), self.mode))
