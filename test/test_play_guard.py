@@ -73,8 +73,9 @@ def test_play_refuses_commands_with_a_foreign_subscriber(rclpy_context, tmp_path
     from sensor_msgs.msg import FluidPressure
     bag = tmp_path / 'bag'
     _cmd_bag(bag, n=50)
-    r = _play(bag)             # no driver on the graph: everything is played
-    assert r.returncode == 0 and 'not replaying' not in r.stderr and 'published 100 messages' in r.stderr, r.stderr
+    r = _play(bag)             # no driver on the graph: not refused; with no reader at all the commands are held
+    assert r.returncode == 0 and 'not replaying' not in r.stderr, r.stderr
+    assert 'published 50 messages' in r.stderr and '50 command messages held (no reader' in r.stderr, r.stderr
     import threading
 
     from rclpy.executors import SingleThreadedExecutor

@@ -64,8 +64,12 @@ def test_launch_file_builds_the_launchers_nodes(graph, tmp_path, monkeypatch):
 def test_default_run_directory_is_fresh_and_sim_runs_unpaused(tmp_path, monkeypatch):
     """`ros2 launch free_bringup sim.launch.py` twice used to reuse runs/launch (the recorder died)."""
     monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv('FREE_ROOT', raising=False)     # `ros2 launch` in a sourced workspace: ./runs
     cfg, run_dir, specs = launch_support.specs_for('sim')
     assert run_dir.parent == (tmp_path / 'runs').resolve() and run_dir.name.startswith('sim-')
+    monkeypatch.setenv('FREE_ROOT', str(tmp_path / 'checkout'))   # through ./free: the checkout's runs/
+    _, in_checkout, _ = launch_support.specs_for('sim')
+    assert in_checkout.parent == (tmp_path / 'checkout' / 'runs').resolve()
     sim = [s for s in specs if s.executable == 'simulator'][0]
     assert sim.parameters['clock_mode'] == 'realtime' and sim.parameters['start_paused'] is False
     _, _, paused = launch_support.specs_for('sim', paused='true')

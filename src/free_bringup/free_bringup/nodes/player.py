@@ -337,7 +337,8 @@ class PlayerNode:
                 owner._executor = executor
                 stats = owner.play()
                 print(f'published {stats.published} messages in {stats.wall_s:.2f} s'
-                      + (f', {owner.held} command messages held (reader not identified yet)' if owner.held else '')
+                      + (f', {owner.held} command messages held (no reader, or not identified yet)'
+                         if owner.held else '')
                       + (f', {stats.loops} loops' if stats.loops else '') + (' (stopped)' if stats.stopped else ''),
                       file=sys.stderr)
                 return 0
@@ -399,7 +400,8 @@ class PlayerNode:
     def _readers_known(self, topic: str, pub) -> bool:
         """A command message goes out only to readers we have identified: whenever the number
         of matched readers changes, the graph is checked again (a driver among them blocks the
-        topic); while DDS has matched a reader the graph does not show yet, hold the message.
+        topic); while DDS has matched a reader the graph does not show (or name) yet, or no
+        reader at all, hold the message.
         Discovery on a loaded machine can take seconds, so a timer alone is not enough."""
         n = pub.get_subscription_count()
         state = self._matched.get(topic)
@@ -408,10 +410,15 @@ class PlayerNode:
             if topic in self.blocked:
                 return False
             try:
-                seen = len(self.node.get_subscriptions_info_by_topic(self.out_names.get(topic, topic)))
+                infos = self.node.get_subscriptions_info_by_topic(self.out_names.get(topic, topic))
             except Exception:  # noqa: BLE001 - graph query during shutdown
-                seen = 0
-            state = (n, seen >= n)
+                infos = []
+            # identified = its node is known: DDS reports an endpoint before its participant's
+            # node names (then '_NODE_NAME_UNKNOWN_'), and such a reader may be the driver's
+            seen = sum(1 for i in infos if not i.node_name.startswith('_NODE_'))
+            # no matched reader: nothing would be delivered now, but a reader matching between
+            # this check and the publish would get it unidentified — hold until one is matched
+            state = (n, n > 0 and seen >= n)
             self._matched[topic] = state
         return state[1]
 
