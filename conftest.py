@@ -5,6 +5,8 @@ System tests run nodes as separate processes over real DDS.  Each test gets its 
 host never share a domain) and localhost-only discovery.
 """
 import os
+import shutil
+import subprocess
 import tempfile
 import time
 
@@ -76,3 +78,26 @@ def rclpy_context(ros_domain):
     finally:
         if ctx.ok():
             rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """``mount(size_kb, ro=False) -> Path``: a private tmpfs (a tiny or read-only file system for
+    disk-full / unwritable cases), unmounted afterwards.  Skips, saying why, without root and
+    mount(8) — then those cases are not covered (the closing notes list it)."""
+    made = []
+
+    def _mount(size_kb: int, ro: bool = False):
+        if os.geteuid() != 0 or shutil.which('mount') is None:
+            pytest.skip('needs root and mount(8) to create a tiny / read-only file system')
+        d = tmp_path / f'fs{len(made)}'
+        d.mkdir()
+        opts = f'size={int(size_kb)}k' + (',ro' if ro else '')
+        r = subprocess.run(['mount', '-t', 'tmpfs', '-o', opts, 'tmpfs', str(d)], capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
+        made.append(d)
+        return d
+    yield _mount
+    for d in reversed(made):
+        subprocess.run(['umount', '-l', str(d)], capture_output=True)

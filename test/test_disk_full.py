@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -26,26 +25,6 @@ from free_bringup.graph.sim import sim_graph
 
 pytestmark = pytest.mark.system
 CLI = [sys.executable, '-m', 'free_bringup.cli']
-
-
-@pytest.fixture
-def tmpfs(tmp_path):
-    made = []
-
-    def _mount(size_kb: int) -> Path:
-        if os.geteuid() != 0 or shutil.which('mount') is None:
-            pytest.skip('needs root and mount(8) to create a tiny file system')
-        d = tmp_path / f'fs{len(made)}'
-        d.mkdir()
-        r = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size_kb}k', 'tmpfs', str(d)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
-        made.append(d)
-        return d
-    yield _mount
-    for d in reversed(made):
-        subprocess.run(['umount', '-l', str(d)], capture_output=True)
 
 
 def fill(d: Path) -> Path:

@@ -218,27 +218,6 @@ def _is_root() -> bool:
     return os.geteuid() == 0
 
 
-@pytest.fixture
-def mounts(tmp_path):
-    """``mount(size_kb, ro=False) -> Path``: a private tmpfs (root only), unmounted afterwards."""
-    made = []
-
-    def _mount(size_kb: int, ro: bool = False) -> Path:
-        if not _is_root() or shutil.which('mount') is None:
-            pytest.skip('needs root and mount(8) to create a tiny / read-only file system')
-        d = tmp_path / f'mnt{len(made)}'
-        d.mkdir()
-        opts = f'size={int(size_kb)}k' + (',ro' if ro else '')
-        r = subprocess.run(['mount', '-t', 'tmpfs', '-o', opts, 'tmpfs', str(d)], capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
-        made.append(d)
-        return d
-    yield _mount
-    for d in reversed(made):
-        subprocess.run(['umount', '-l', str(d)], capture_output=True)
-
-
 # ------------------------------------------------------------- 1. controller SIGKILL
 def test_controller_sigkill_regulator_vents_recorder_keeps_recording(ros_domain, probe, tmp_path):
     from ament_index_python.packages import get_package_share_directory
@@ -507,27 +486,27 @@ def _experiment(out, *extra, timeout=120):
     return r, time.monotonic() - t0
 
 
-def test_unwritable_run_directory_fails_before_the_experiment(ros_domain, tmp_path, mounts):
+def test_unwritable_run_directory_fails_before_the_experiment(ros_domain, tmp_path, tmpfs):
     r, dt = _experiment('/proc/x')
     assert r.returncode == 1 and 'experiment failed: cannot create run directory /proc/x' in r.stderr, r.stderr
     assert dt < 30.0 and 'run finished' not in r.stdout
     r = subprocess.run(CLI + ['launch', 'sim', '--out', '/proc/x'], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and 'launch: cannot create run directory /proc/x' in r.stderr, r.stderr
-    ro = mounts(1024, ro=True)
+    ro = tmpfs(1024, ro=True)
     r, dt = _experiment(ro / 'run')
     assert r.returncode == 1 and 'Read-only file system' in r.stderr and 'experiment failed' in r.stderr, r.stderr
     assert dt < 30.0
 
 
-def test_full_disk_fails_before_the_experiment(ros_domain, tmp_path, mounts):
-    tiny = mounts(1024)                                   # 1 MB: below the recorder's 50 MB minimum
+def test_full_disk_fails_before_the_experiment(ros_domain, tmp_path, tmpfs):
+    tiny = tmpfs(1024)                                   # 1 MB: below the recorder's 50 MB minimum
     r, dt = _experiment(tiny / 'run')
     assert r.returncode == 1, r.stdout + r.stderr
     assert 'experiment failed: only 1.0 MB free' in r.stderr and 'min_free_mb' in r.stderr, r.stderr
     assert not (tiny / 'run' / 'logs').exists(), 'nodes were started although the disk is full'
     assert dt < 30.0
     # enough for the recorder's minimum but not for this experiment's bag (estimated)
-    mid = mounts(3 * 1024)
+    mid = tmpfs(3 * 1024)
     r, _ = _experiment(mid / 'run', '--set', 'recorder.min_free_mb=1')
     assert r.returncode == 1 and 'estimated bag size' in r.stderr, r.stderr
     # the recorder's own check, surfaced by the launcher with the recorder's message

@@ -307,34 +307,20 @@ def test_cli_on_corrupt_bags_says_one_line(small, tmp_path):
             assert not (dst / 'metadata.yaml').exists(), f'{name}: failed recover still wrote metadata.yaml'
 
 
-def _tmpfs(path: Path, size_kb: int) -> bool:
-    import os
-    if os.geteuid() != 0 or shutil.which('mount') is None:
-        return False
-    path.mkdir()
-    return subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size_kb}k', 'tmpfs', str(path)],
-                          capture_output=True).returncode == 0
-
-
-def test_export_to_unwritable_or_full_path_says_one_line_and_leaves_no_partial_file(small, tmp_path, capsys):
+def test_export_to_unwritable_or_full_path_says_one_line_and_leaves_no_partial_file(small, tmpfs, capsys):
     bag, _, _ = small
     assert bagtools.export_main([str(bag), '-o', '/proc/x.csv']) == 1
     err = capsys.readouterr().err
     assert 'export: cannot write /proc/x.csv' in err and 'Traceback' not in err
-    full = tmp_path / 'full'
-    if not _tmpfs(full, 64):
-        pytest.skip('needs root and mount(8) for a tiny file system')
-    try:
-        (full / 'old.csv').write_text('previous export\n')
-        assert bagtools.export_main([str(bag), '-o', str(full / 'old.csv')]) == 1
-        err = capsys.readouterr().err
-        assert 'No space left on device' in err and len(err.strip().splitlines()) == 1, err
-        assert (full / 'old.csv').read_text() == 'previous export\n', 'the old file was truncated'
-        assert bagtools.export_main([str(bag), '-o', str(full / 'new.csv')]) == 1
-        capsys.readouterr()
-        assert sorted(p.name for p in full.iterdir()) == ['old.csv'], 'a partial CSV was left behind'
-    finally:
-        subprocess.run(['umount', '-l', str(full)], capture_output=True)
+    full = tmpfs(64)
+    (full / 'old.csv').write_text('previous export\n')
+    assert bagtools.export_main([str(bag), '-o', str(full / 'old.csv')]) == 1
+    err = capsys.readouterr().err
+    assert 'No space left on device' in err and len(err.strip().splitlines()) == 1, err
+    assert (full / 'old.csv').read_text() == 'previous export\n', 'the old file was truncated'
+    assert bagtools.export_main([str(bag), '-o', str(full / 'new.csv')]) == 1
+    capsys.readouterr()
+    assert sorted(p.name for p in full.iterdir()) == ['old.csv'], 'a partial CSV was left behind'
 
 
 @pytest.mark.parametrize('sets, expect', [

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -20,27 +19,6 @@ from free_bringup.analysis import report as report_mod
 from free_bringup.analysis import validate as validate_mod
 from free_bringup.bag import synth as sb
 from free_bringup.bag import tools as bagtools
-
-
-@pytest.fixture
-def tmpfs(tmp_path):
-    """``mount(size_kb) -> Path``: a private tmpfs, unmounted afterwards."""
-    made = []
-
-    def _mount(size_kb: int) -> Path:
-        if os.geteuid() != 0 or shutil.which('mount') is None:
-            pytest.skip('needs root and mount(8) for a tiny file system')
-        d = tmp_path / f'fs{len(made)}'
-        d.mkdir()
-        r = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size_kb}k', 'tmpfs', str(d)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
-        made.append(d)
-        return d
-    yield _mount
-    for d in reversed(made):
-        subprocess.run(['umount', '-l', str(d)], capture_output=True)
 
 
 def fill(d: Path):

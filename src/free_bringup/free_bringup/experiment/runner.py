@@ -153,11 +153,20 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         codes = runner.stop()
         orch.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
+    from free_bringup.nodes.recorder import WriteFailed
+    lost = [p for p in runner.procs if p.popen.returncode == WriteFailed.code]
+    if lost:   # the recording stopped (disk full mid-run): its one line is the experiment's error
+        from free_bringup.graph.liveness import last_error
+        raise ExperimentError(last_error(lost[0]) or f'the recording failed (see {lost[0].log_path})')
     if bad:
         print(f'warning: nodes exited non-zero at shutdown: {bad}', file=sys.stderr)
-    (out / 'timing.json').write_text(json.dumps({
-        'experiment_duration_s': exp.duration, 'wall_s': elapsed,
-        'real_time_factor': exp.duration / elapsed if elapsed > 0 else None}, indent=1))
+    try:
+        (out / 'timing.json').write_text(json.dumps({
+            'experiment_duration_s': exp.duration, 'wall_s': elapsed,
+            'real_time_factor': exp.duration / elapsed if elapsed > 0 else None}, indent=1))
+    except OSError as exc:
+        raise ExperimentError(f'cannot write {out / "timing.json"}: {exc.strerror or exc}; the bag is in '
+                              f'{out / "bag"}') from None
     return out
 
 

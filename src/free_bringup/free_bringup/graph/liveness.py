@@ -161,7 +161,7 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
             return problems
         for fq in missing:
             p = next((q for q in runner.procs if fq in {n.fq_name for n in (q.spec.nodes or [q.spec])}), None)
-            why = _last_error(p) if p is not None else ''
+            why = last_error(p) if p is not None else ''
             problems.append(f'{fq} did not join the graph within {timeout:g} s' + (f': {why}' if why else '')
                             + (f' — see {p.log_path}' if p is not None else ''))
         for p in runner.procs:
@@ -173,7 +173,7 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
             if stop_waiting():
                 return problems
             if state != 'active':
-                why = _last_error(p)
+                why = last_error(p)
                 problems.append(f'{p.spec.fq_name} ({p.spec.executable}) did not become active '
                                 f'(state: {state or "no answer"})' + (f': {why}' if why else '')
                                 + f' — see {p.log_path}')
@@ -184,7 +184,7 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
         for name, ok in seen.items():
             if not ok:
                 p = next(q for q in imus if q.spec.fq_name == name)
-                why = _last_error(p)
+                why = last_error(p)
                 problems.append(f'{name} ({p.spec.executable}) published no imu/data within {timeout:g} s'
                                 + (f': {why}' if why else '') + f' — see {p.log_path}')
         return problems
@@ -205,10 +205,10 @@ def _wait_joined(probe: GraphProbe, runner, end: float, stop_waiting) -> list[st
         probe.spin(0.1)
 
 
-def _last_error(p) -> str:
+def last_error(p) -> str:
     """The last ERROR/WARN line of a node's log, shortened (the reason, in one line)."""
     for ln in reversed(p.tail(40).splitlines()):
         if '[ERROR]' in ln or '[WARN]' in ln:
             msg = ln.split(']: ', 1)[-1].strip()
-            return msg[:300]
+            return msg[:600]
     return ''
