@@ -118,20 +118,26 @@ def plain(path: Path) -> tuple[float, dict]:
     with Reader(path) as r:
         conns = [c for c in r.connections if c.topic in TOPICS]
         for conn, _, raw in r.messages(connections=conns):
-            m = ts.deserialize_cdr(raw, conn.msgtype)
-            c = cols[conn.topic]
-            c.setdefault('stamp', []).append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
-            if conn.msgtype.endswith('FluidPressure'):
-                c.setdefault('fluid_pressure', []).append(m.fluid_pressure)
-            elif conn.msgtype.endswith('Imu'):
-                o, w = m.orientation, m.angular_velocity
-                c.setdefault('orientation', []).append((o.x, o.y, o.z, o.w))
-                c.setdefault('angular_velocity', []).append((w.x, w.y, w.z))
-            else:
-                c.setdefault('position', []).append(m.position[0])
-                c.setdefault('velocity', []).append(m.velocity[0])
-    out = {t: {k: np.asarray(v) for k, v in c.items()} for t, c in cols.items()}
-    return time.perf_counter() - t0, out
+            _take(cols[conn.topic], conn.msgtype, ts.deserialize_cdr(raw, conn.msgtype))
+    return time.perf_counter() - t0, _arrays(cols)
+
+
+def _take(c: dict, msgtype: str, m) -> None:
+    """The fields the project's reader extracts, from a decoded message ``m`` (any decoder)."""
+    c.setdefault('stamp', []).append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+    if msgtype.endswith('FluidPressure'):
+        c.setdefault('fluid_pressure', []).append(m.fluid_pressure)
+    elif msgtype.endswith('Imu'):
+        o, w = m.orientation, m.angular_velocity
+        c.setdefault('orientation', []).append((o.x, o.y, o.z, o.w))
+        c.setdefault('angular_velocity', []).append((w.x, w.y, w.z))
+    else:
+        c.setdefault('position', []).append(m.position[0])
+        c.setdefault('velocity', []).append(m.velocity[0])
+
+
+def _arrays(cols: dict) -> dict:
+    return {t: {k: np.asarray(v) for k, v in c.items()} for t, c in cols.items()}
 
 
 def _mcap_file(path: Path) -> Path:
@@ -159,19 +165,8 @@ def mcap_ros2(path: Path) -> tuple[float, dict]:
     with open(_mcap_file(path), 'rb') as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for schema, channel, _msg, m in reader.iter_decoded_messages(topics=TOPICS):
-            c = cols[channel.topic]
-            c.setdefault('stamp', []).append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
-            if schema.name.endswith('FluidPressure'):
-                c.setdefault('fluid_pressure', []).append(m.fluid_pressure)
-            elif schema.name.endswith('Imu'):
-                o, w = m.orientation, m.angular_velocity
-                c.setdefault('orientation', []).append((o.x, o.y, o.z, o.w))
-                c.setdefault('angular_velocity', []).append((w.x, w.y, w.z))
-            else:
-                c.setdefault('position', []).append(m.position[0])
-                c.setdefault('velocity', []).append(m.velocity[0])
-    out = {t: {k: np.asarray(v) for k, v in c.items()} for t, c in cols.items()}
-    return time.perf_counter() - t0, out
+            _take(cols[channel.topic], schema.name, m)
+    return time.perf_counter() - t0, _arrays(cols)
 
 
 def _have_mcap_ros2() -> bool:

@@ -193,7 +193,7 @@ def test_decode_joint_state_matches_encoder():
 
 
 def test_decode_joint_state_from_rclpy_serialisation():
-    rclpy_ser = pytest.importorskip('rclpy.serialization')
+    from rclpy import serialization as rclpy_ser  # the real rclpy wheels: a dependency, never skipped
     from sensor_msgs.msg import JointState
     m = JointState(name=['extension', 'rotation'], position=[0.01, 0.7], velocity=[0.0, -1.0])
     m.header.stamp.sec, m.header.stamp.nanosec = 3, 250_000_000

@@ -485,7 +485,7 @@ def test_yaml_custom_path_and_errors(tmp_path):
 
 def test_params_file_installed_in_share_dir():
     """setup.py installs config/*.yaml; the ament index lookup finds it when built."""
-    ament = pytest.importorskip('ament_index_python.packages')
+    from ament_index_python import packages as ament  # a dependency (requirements.txt), never skipped
     try:
         share = ament.get_package_share_directory('free_sim')
     except ament.PackageNotFoundError:
