@@ -101,3 +101,30 @@ def tmpfs(tmp_path):
     yield _mount
     for d in reversed(made):
         subprocess.run(['umount', '-l', str(d)], capture_output=True)
+
+
+def _fill(d, check: bool = False):
+    """Fill the file system of ``d`` to the last byte; returns the filler file.  ``check``:
+    assert that not even 4 kB more fit."""
+    filler = d / 'filler'
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    try:
+        for block in (1 << 20, 65536, 4096, 1):
+            try:
+                while True:
+                    os.write(fd, b'\0' * block)
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+    if check:
+        with pytest.raises(OSError):
+            (d / 'probe').write_bytes(b'\0' * 4096)
+        (d / 'probe').unlink(missing_ok=True)
+    return filler
+
+
+@pytest.fixture
+def fill_disk():
+    """``fill(d, check=False) -> filler``: fill the (tmpfs) file system of ``d`` to the last byte."""
+    return _fill

@@ -16,7 +16,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -25,22 +24,6 @@ from free_bringup.graph.sim import sim_graph
 
 pytestmark = pytest.mark.system
 CLI = [sys.executable, '-m', 'free_bringup.cli']
-
-
-def fill(d: Path) -> Path:
-    """Fill the file system of ``d`` to the last byte; returns the filler file."""
-    filler = d / 'filler'
-    fd = os.open(filler, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
-    try:
-        for block in (1 << 20, 65536, 4096, 1):
-            try:
-                while True:
-                    os.write(fd, b'\0' * block)
-            except OSError:
-                pass
-    finally:
-        os.close(fd)
-    return filler
 
 
 def realtime_sim_cfg(rate: float, **sections) -> dict:
@@ -64,7 +47,7 @@ def wait_for(cond, timeout: float, what: str):
 
 
 def test_disk_full_mid_run_recorder_says_one_line_and_the_bag_is_recoverable(ros_domain, tmp_path, tmpfs,
-                                                                           capsys):
+                                                                           fill_disk, capsys):
     fs = tmpfs(2048)
     bag = fs / 'bag'
     cfg = realtime_sim_cfg(200.0, recorder={'bag_path': str(bag), 'min_free_mb': 1.0, 'flush_period': 0.2})
@@ -76,7 +59,7 @@ def test_disk_full_mid_run_recorder_says_one_line_and_the_bag_is_recoverable(ros
         mcap = lambda: next(bag.glob('*.mcap'), None)  # noqa: E731
         wait_for(lambda: mcap() is not None and mcap().stat().st_size > 20_000, 120.0,
                  'the recorder writing its bag (> 20 kB)')
-        filler = fill(fs)
+        filler = fill_disk(fs)
         guard.start()
         rc = run_until_stopped(runner, failure_grace=0.0)
     finally:
@@ -106,7 +89,7 @@ def test_disk_full_mid_run_recorder_says_one_line_and_the_bag_is_recoverable(ros
     assert (max(times) - min(times)) * 1e-9 >= kept - 0.01, (kept, (max(times) - min(times)) * 1e-9)
 
 
-def test_disk_full_mid_experiment_the_experiment_says_the_recorders_line(ros_domain, tmp_path, tmpfs):
+def test_disk_full_mid_experiment_the_experiment_says_the_recorders_line(ros_domain, tmp_path, tmpfs, fill_disk):
     """``./free experiment``: the disk fills up while the run records -- the experiment fails
     with the recorder's one line in its message (not cut off by the log tail)."""
     fs = tmpfs(96 * 1024)          # passes the pre-flight (recorder min_free_mb 50, estimated bag size)
@@ -118,7 +101,7 @@ def test_disk_full_mid_experiment_the_experiment_says_the_recorders_line(ros_dom
         wait_for(lambda: (mcap() is not None and mcap().stat().st_size > 20_000) or proc.poll() is not None,
                  180.0, 'the experiment recording its bag')
         assert proc.poll() is None, 'the experiment ended before the disk could be filled'
-        fill(fs)
+        fill_disk(fs)
         stdout, stderr = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:

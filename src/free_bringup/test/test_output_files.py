@@ -8,7 +8,6 @@ Needs root and mount(8) for the tmpfs (skipped only where those are missing).
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -19,23 +18,6 @@ from free_bringup.analysis import report as report_mod
 from free_bringup.analysis import validate as validate_mod
 from free_bringup.bag import synth as sb
 from free_bringup.bag import tools as bagtools
-
-
-def fill(d: Path):
-    """Fill the file system of ``d`` to the last byte."""
-    fd = os.open(d / 'filler', os.O_WRONLY | os.O_CREAT | os.O_APPEND)
-    try:
-        for block in (65536, 4096, 1):
-            try:
-                while True:
-                    os.write(fd, b'\0' * block)
-            except OSError:
-                pass
-    finally:
-        os.close(fd)
-    with pytest.raises(OSError):
-        (d / 'probe').write_bytes(b'\0' * 4096)
-    (d / 'probe').unlink(missing_ok=True)
 
 
 def listing(d: Path) -> list:
@@ -58,12 +40,12 @@ def run_dir(tmp_path_factory):
     return d
 
 
-def test_report_and_validate_to_a_full_or_unwritable_directory(run_dir, tmpfs, capsys):
+def test_report_and_validate_to_a_full_or_unwritable_directory(run_dir, tmpfs, fill_disk, capsys):
     assert report_mod.main([str(run_dir), '--out', '/proc/x']) == 1
     one_line(capsys.readouterr().err, 'report:', '/proc/x')
     fs = tmpfs(256)
     (fs / 'metrics.json').write_text('{"old": true}\n')
-    fill(fs)
+    fill_disk(fs, check=True)
     before = listing(fs)
     assert report_mod.main([str(run_dir), '--out', str(fs)]) == 1
     one_line(capsys.readouterr().err, 'report:', 'No space left on device')
@@ -79,7 +61,7 @@ def test_report_and_validate_to_a_full_or_unwritable_directory(run_dir, tmpfs, c
     assert json.loads((fs / 'metrics.json').read_text())['steps']
     assert not (fs / 'plot.png').exists() and not list(fs.glob('.*.tmp'))
     (fs / 'filler').unlink()
-    fill(fs)
+    fill_disk(fs, check=True)
     before = listing(fs)
     assert validate_mod.main([str(run_dir), '--out', str(fs), '--params', 'thesis_sec6_2_40deg']) == 1
     one_line(capsys.readouterr().err, 'validate.json', 'No space left on device')
@@ -88,12 +70,12 @@ def test_report_and_validate_to_a_full_or_unwritable_directory(run_dir, tmpfs, c
     one_line(capsys.readouterr().err, '/proc/x')
 
 
-def test_identify_to_a_full_or_unwritable_path(run_dir, tmpfs, capsys):
+def test_identify_to_a_full_or_unwritable_path(run_dir, tmpfs, fill_disk, capsys):
     assert identify_mod.main(['--regulator', str(run_dir), '-o', '/proc/x.yaml']) == 1
     one_line(capsys.readouterr().err, 'identify:', '/proc/x')
     fs = tmpfs(256)
     (fs / 'old.yaml').write_text('old: 1\n')
-    fill(fs)
+    fill_disk(fs, check=True)
     before = listing(fs)
     for name in ('old.yaml', 'new.yaml'):
         assert identify_mod.main(['--regulator', str(run_dir), '-o', str(fs / name)]) == 1
@@ -102,7 +84,7 @@ def test_identify_to_a_full_or_unwritable_path(run_dir, tmpfs, capsys):
     assert (fs / 'old.yaml').read_text() == 'old: 1\n'
 
 
-def test_recover_on_a_full_disk_leaves_the_bag_as_it_was(run_dir, tmpfs, capsys):
+def test_recover_on_a_full_disk_leaves_the_bag_as_it_was(run_dir, tmpfs, fill_disk, capsys):
     fs = tmpfs(1024)
     bag = fs / 'run' / 'bag'
     bag.mkdir(parents=True)
