@@ -29,6 +29,7 @@ the CPU of each node process (% of one core, /proc/<pid>/stat over the measured 
 
     ./free bench realtime                      (all figures: ./free bench)
     python bench/bench_realtime_loop.py [--seconds 30] [--rate 500] [--trigger timer sample]
+        [--priority 0 50] [--nice 0 -20] [--hogs 2] [--no-recorder-case]
 """
 from __future__ import annotations
 
@@ -188,8 +189,25 @@ class Probe:
         self.rclpy.shutdown(context=self.ctx)
 
 
+class Hogs:
+    """``n`` CPU-bound processes (a Python busy loop each, nice 0) for the length of a run:
+    a reproducible load of about ``n`` beside the graph, instead of whatever else the shared
+    machine happens to run."""
+
+    CODE = 'while True:\n    pass'
+
+    def __init__(self, n: int):
+        import subprocess
+        self.procs = [subprocess.Popen([sys.executable, '-c', self.CODE]) for _ in range(int(n))]
+
+    def close(self):
+        for p in self.procs:
+            p.kill()
+            p.wait()
+
+
 def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int = 0, record: bool = False,
-             on_window=None, slice_us: float = 0.0) -> dict:
+             on_window=None, slice_us: float = 0.0, nice: int = 0, hogs: int = 0) -> dict:
     """One measured run.  ``on_window(phase, pids)`` (optional) is called with 'start' and
     'end' around the measured window (bench/profile_controller.py reads thread CPU there)."""
     from free_bringup.graph.launcher import GraphRunner, load_config
@@ -201,10 +219,13 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     cfg['controller'].update(rate=rate, trigger=trigger)
     if priority:
         cfg['simulator']['loop_priority'] = cfg['controller']['loop_priority'] = int(priority)
+    if nice:
+        cfg['simulator']['loop_nice'] = cfg['controller']['loop_nice'] = int(nice)
     ns = '/free0'
     period_ns = int(round(1e9 / rate))
     probe = Probe(ns)
     runner = GraphRunner(sim_graph(cfg), tmp / f'logs-{trigger}-{priority}-{record}')
+    load = Hogs(hogs)
     try:
         runner.start()
         deadline = time.monotonic() + 90
@@ -246,6 +267,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
         ctl_log = runner.process('controller').tail(400)
         sim_log = runner.process('simulator').tail(400)
     finally:
+        load.close()
         runner.stop()
         probe.close()
     cpu = {n: 100.0 * (c1[n] - c0[n]) / (w1 - w0) for n in pids}
@@ -256,7 +278,7 @@ def run_once(trigger: str, rate: float, seconds: float, tmp: Path, priority: int
     if os.environ.get('FREE_BENCH_DUMP'):
         np.savez(Path(os.environ['FREE_BENCH_DUMP']) / f'rt-{trigger}-{priority}.npz', imu=imu, cmd=cmd)
     res = {'trigger': trigger, 'record': record, 'loop_priority': int(priority), 'probe_priority': probe.priority,
-           'slice_us': slice_us,
+           'slice_us': slice_us, 'loop_nice': int(nice), 'hogs': int(hogs),
            'rate_hz': rate, 'seconds': w1 - w0, 'load': loadavg(),
            'imu_samples': int(imu.shape[0]), 'commands': int(cmd.shape[0]),
            'cpu_percent': cpu, 'controller_cpu_percent': cpu['controller'],
@@ -316,6 +338,8 @@ def fmt(r: dict) -> str:
     lines = [
         f'realtime loop {r["rate_hz"]:g} Hz, trigger={r["trigger"]}, '
         + (f'loop_priority={r["loop_priority"]} (SCHED_FIFO)' if r['loop_priority'] else 'normal scheduling')
+        + (f', loop_nice={r["loop_nice"]}' if r.get('loop_nice') else '')
+        + (f', beside {r["hogs"]} busy processes' if r.get('hogs') else '')
         + (f', EEVDF slice {r["slice_us"]:g} µs' if r.get('slice_us') else '')
         + (', with the recorder' if r.get('record') else '') + f', {r["seconds"]:.0f} s [load {r["load"]}]',
         f'  control periods on time   {r["on_time_percent"]:7.2f} %   (target >= 99.5)  {ok("on_time_percent")}',
@@ -345,14 +369,15 @@ def fmt(r: dict) -> str:
 
 
 def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True,
-        slice_us=0.0) -> list:
+        slice_us=0.0, nices=(0,), hogs=0) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rt-') as d:
-        cases = [(trig, prio, False) for prio in priorities for trig in triggers]
+        cases = [(trig, prio, nice, False) for prio in priorities for nice in (nices if not prio else (0,))
+                 for trig in triggers]
         if with_recorder:   # the graph as ./free experiment --clock realtime runs it (all topics recorded)
-            cases.append((triggers[-1], priorities[0], True))
-        for trig, prio, rec in cases:
-            r = run_once(trig, rate, seconds, Path(d), prio, rec, slice_us=slice_us)
+            cases.append((triggers[-1], priorities[0], nices[-1] if not priorities[0] else 0, True))
+        for trig, prio, nice, rec in cases:
+            r = run_once(trig, rate, seconds, Path(d), prio, rec, slice_us=slice_us, nice=nice, hogs=hogs)
             print(fmt(r), flush=True)
             out.append(r)
     return out
@@ -365,6 +390,10 @@ def main(argv=None):
     ap.add_argument('--trigger', nargs='+', default=['timer', 'sample'], choices=['timer', 'sample'])
     ap.add_argument('--priority', nargs='+', type=int, default=[0, 50],
                     help='loop_priority of simulator and controller (0: normal scheduling; N: SCHED_FIFO N)')
+    ap.add_argument('--nice', nargs='+', type=int, default=[0],
+                    help='loop_nice of simulator and controller in the normal-scheduling runs (e.g. 0 -20)')
+    ap.add_argument('--hogs', type=int, default=0,
+                    help='run beside this many CPU-bound processes (a reproducible load of about that much)')
     ap.add_argument('--no-recorder-case', action='store_true', help='skip the run with the recorder')
     ap.add_argument('--slice-us', type=float, default=0.0,
                     help='experiment: EEVDF slice request (µs, SCHED_OTHER) for every node thread '
@@ -372,7 +401,7 @@ def main(argv=None):
     ap.add_argument('--json', help='write results here')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case, a.slice_us)
+    res = run(a.seconds, a.rate, a.trigger, a.priority, not a.no_recorder_case, a.slice_us, tuple(a.nice), a.hogs)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

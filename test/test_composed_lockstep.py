@@ -129,3 +129,75 @@ def test_composed_process_applies_loop_priority(ros_domain, tmp_path, how):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _nice_permitted(prefix=()) -> bool:
+    import subprocess
+    code = 'import os; os.setpriority(os.PRIO_PROCESS, 0, -5)'
+    return subprocess.run(list(prefix) + [sys.executable, '-c', code], capture_output=True).returncode == 0
+
+
+def _thread_nices(pid: int) -> dict:
+    """{tid: nice} as the kernel reports it (/proc/<pid>/task/<tid>/stat, field 19)."""
+    out = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/stat') as fh:
+                out[int(tid)] = int(fh.read().rsplit(')', 1)[1].split()[16])
+        except (OSError, IndexError):
+            pass
+    return out
+
+
+@pytest.mark.parametrize('graph', ['composed', 'distributed_controller'])
+@pytest.mark.parametrize('how', ['as_is', 'without_cap_sys_nice'])
+def test_process_applies_loop_nice(ros_domain, tmp_path, how, graph):
+    """loop_nice: every thread of the node's process (the DDS receive threads included) at
+    that nice value as the kernel reports it, logged; where not permitted, a warning and
+    nice 0 — the node runs either way."""
+    import shutil
+    import signal
+    import subprocess
+    import time
+
+    from free_bringup.graph.launcher import command_for, load_config
+    from free_bringup.graph.sim import sim_graph
+    prefix = ()
+    if how == 'without_cap_sys_nice':
+        if shutil.which('setpriv') is None or os.geteuid() != 0:
+            pytest.skip('needs setpriv and root to take CAP_SYS_NICE away')
+        prefix = _NO_NICE
+    permitted = _nice_permitted(prefix)
+    cfg = load_config(None, 'sim')
+    if graph == 'composed':
+        cfg.update(clock_mode='lockstep', composed=True, record=False)
+        cfg.setdefault('simulator', {})['loop_nice'] = -3       # the lower of the two is taken
+        cfg.setdefault('controller', {})['loop_nice'] = -7
+        (spec,) = sim_graph(cfg)
+        assert spec.executable == 'lockstep_composed'
+    else:
+        cfg.update(clock_mode='realtime', record=False)
+        cfg.setdefault('controller', {})['loop_nice'] = -7
+        (spec,) = [s for s in sim_graph(cfg) if s.name == 'controller']
+    log = tmp_path / 'node.log'
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen(list(prefix) + command_for(spec, tmp_path / 'params'), stdout=out,
+                                stderr=subprocess.STDOUT, env=dict(os.environ, **spec.env))
+    want = 'nice -7 (' if permitted else 'cannot use nice -7'
+    try:
+        deadline = time.monotonic() + 60
+        while want not in log.read_text(errors='replace'):
+            assert proc.poll() is None, log.read_text(errors='replace')
+            assert time.monotonic() < deadline, log.read_text(errors='replace')
+            time.sleep(0.1)
+        nices = _thread_nices(proc.pid)
+        assert len(nices) > 3, nices          # the Python threads and Fast DDS's
+        assert set(nices.values()) == {-7 if permitted else 0}, nices
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -22,6 +22,15 @@ thread, including the DDS threads that receive the samples (a FIFO loop thread a
 waits for a normally scheduled receive thread).  On a machine busy with other work this is
 what keeps a 500 Hz loop on time.  Default 0: normal scheduling.
 
+``nice`` < 0 keeps normal scheduling (SCHED_OTHER) but gives every thread of the process
+that nice value, like ``renice``: the kernel's fair scheduler (EEVDF since Linux 6.6)
+weighs a nice −20 thread ~86× a nice-0 one and gives it an earlier virtual deadline, so a
+loop that wakes 500 times per second preempts CPU-bound work at once instead of waiting
+for a time slice to end (measured in docs/benchmarks.md: 95.4 % → 99.6 % of periods on
+time beside two busy processes).  Below 0 needs CAP_SYS_NICE or an RLIMIT_NICE grant
+(``limits.conf``: ``@realtime - nice -20``), which many labs give where SCHED_FIFO is
+not; otherwise a warning and nice 0.  Default 0: unchanged.
+
 The loop starts when an executor first spins the node (a one-shot steady timer), so a node
 built in a unit test and driven by direct method calls never gets a second thread.  An
 exception in the loop body is re-raised on the executor thread (a guard condition), i.e. it
@@ -69,6 +78,37 @@ def set_process_fifo(priority: int) -> int:
     return n
 
 
+def set_process_nice(nice: int) -> int:
+    """Nice value ``nice`` for every thread of this process (Linux nice is per thread;
+    threads created later inherit their creator's).  Returns the number of threads changed."""
+    n = 0
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), int(nice))
+            n += 1
+        except ProcessLookupError:   # thread ended meanwhile
+            pass
+    return n
+
+
+def apply_schedule(logger, name: str, priority: int = 0, nice: int = 0) -> None:
+    """SCHED_FIFO ``priority`` (> 0) and/or ``nice`` (!= 0) for this process, each logged, or
+    a warning and the default where not permitted (never an exception: the loop runs)."""
+    if priority > 0:
+        try:
+            n = set_process_fifo(priority)
+            logger.info(f'{name}: SCHED_FIFO priority {priority} ({n} threads)')
+        except (OSError, AttributeError) as exc:
+            logger.warning(f'{name}: cannot use SCHED_FIFO priority {priority} ({exc}); normal scheduling')
+    if nice:
+        try:
+            n = set_process_nice(nice)
+            logger.info(f'{name}: nice {nice} ({n} threads)')
+        except OSError as exc:
+            logger.warning(f'{name}: cannot use nice {nice} ({exc}; needs CAP_SYS_NICE or RLIMIT_NICE); '
+                           f'nice {os.getpriority(os.PRIO_PROCESS, 0)}')
+
+
 def _never(_msg):   # a polled subscription's callback is never called by an executor
     pass
 
@@ -76,10 +116,11 @@ def _never(_msg):   # a polled subscription's callback is never called by an exe
 class HotLoop:
     WAIT_NS = 100_000_000   # event-driven loop: re-check the stop flag at least this often
 
-    def __init__(self, node, name: str = 'hot_loop', priority: int = 0):
+    def __init__(self, node, name: str = 'hot_loop', priority: int = 0, nice: int = 0):
         self.node = node
         self.name = name
         self.priority = int(priority)
+        self.nice = int(nice)
         self.group = PolledGroup()
         self.lock = threading.RLock()
         self._stop = threading.Event()
@@ -137,16 +178,11 @@ class HotLoop:
         return self._thread is not None and self._thread.is_alive()
 
     def apply_priority(self) -> None:
-        """``priority`` > 0: SCHED_FIFO for this process (logged), or a warning and normal
-        scheduling when not permitted.  Called by the loop thread as it starts; a process
-        that runs the hot path in a thread of its own (``lockstep_composed``) calls it there."""
-        if self.priority > 0:
-            try:
-                n = set_process_fifo(self.priority)
-                self.node.get_logger().info(f'{self.name}: SCHED_FIFO priority {self.priority} ({n} threads)')
-            except (OSError, AttributeError) as exc:
-                self.node.get_logger().warning(f'{self.name}: cannot use SCHED_FIFO priority {self.priority} '
-                                               f'({exc}); normal scheduling')
+        """``priority`` > 0: SCHED_FIFO for this process; ``nice`` != 0: that nice value for
+        its threads (each logged, or a warning and the default when not permitted).  Called
+        by the loop thread as it starts; a process that runs the hot path in a thread of its
+        own (``lockstep_composed``) calls :func:`apply_schedule` there."""
+        apply_schedule(self.node.get_logger(), self.name, self.priority, self.nice)
 
     def _run(self, fn, args):
         try:

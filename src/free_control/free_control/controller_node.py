@@ -144,7 +144,10 @@ class ControllerNode(Node):
         # taken by the control loop's own thread (free_common.hot_loop), not by the executor
         prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
                   '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
-        self.loop = HotLoop(self, 'control_loop', priority=prio)
+        nice = ro('loop_nice', 0, 'nice value of the node\'s threads under normal scheduling '
+                  '(-20..19; below 0 needs CAP_SYS_NICE or RLIMIT_NICE; free_common.hot_loop), 0: unchanged',
+                  lo=-20, hi=19)
+        self.loop = HotLoop(self, 'control_loop', priority=prio, nice=nice)
         # (a composed lockstep process hands the samples over in-process: no subscription)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q) if self.HOT_LOOP else None
         # measured pressure (regulator feedback / simulator): driver-side saturation

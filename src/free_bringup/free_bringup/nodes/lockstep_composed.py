@@ -25,8 +25,9 @@ ping-pong measured).  Here one loop thread hands the two hot messages over in-pr
   ``rotation_setpoint``).
 
 ``loop_priority`` (simulator or controller; the higher if both) runs the process with
-SCHED_FIFO like the distributed nodes' loop threads do (free_common.hot_loop), applied by
-the loopback thread as it starts.
+SCHED_FIFO, and ``loop_nice`` (the lower if both) gives its threads that nice value, like
+the distributed nodes' loop threads do (free_common.hot_loop), applied by the loopback
+thread as it starts.
 
 Lockstep only (``simulator.clock_mode: lockstep``, ``controller.trigger: sample``).
 Selected with ``composed: true`` in the graph config (``./free experiment fig6.16
@@ -40,6 +41,7 @@ import sys
 import threading
 
 from free_bringup.nodes.recorder import RecorderNode
+from free_common.hot_loop import apply_schedule
 from free_common.node_main import run_node
 from free_control.controller_node import ControllerNode
 from free_sim.simulator_node import SimulatorNode
@@ -116,16 +118,19 @@ class Loopback:
         self._write_batch()
 
     # ---------------------------------------------------------------- the thread
-    def priority_loop(self):
-        """The node loop whose ``loop_priority`` this process takes: the higher of the
-        simulator's and the controller's (SCHED_FIFO is per process here, as in a
-        distributed node: every thread, the DDS ones included)."""
-        return max((self.sim.loop, self.ctl.loop), key=lambda lp: lp.priority)
+    def schedule(self):
+        """(loop, nice) of this process: the node loop with the higher ``loop_priority`` (its
+        name and node log the line) and the lower ``loop_nice`` of the simulator's and the
+        controller's (both per process here, as in a distributed node: every thread, the DDS
+        ones included)."""
+        loops = (self.sim.loop, self.ctl.loop)
+        return max(loops, key=lambda lp: lp.priority), min(lp.nice for lp in loops)
 
     def _run(self):
         try:
-            # loop_priority as the distributed nodes apply it (same log line, same refusal)
-            self.priority_loop().apply_priority()
+            # loop_priority / loop_nice as the distributed nodes apply them (same log lines, same refusals)
+            loop, nice = self.schedule()
+            apply_schedule(loop.node.get_logger(), loop.name, loop.priority, nice)
             while not self.stopping.is_set():
                 self.wake.wait(0.1)
                 self.wake.clear()
