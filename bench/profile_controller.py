@@ -13,7 +13,10 @@ per-sample work: take, decode, control, encode, publish), the executor (main) th
 flow-control threads); per control period in µs; with ``--cprofile`` the loop thread's top
 functions by own time, µs per period.
 
-    python bench/profile_controller.py [--seconds 30] [--trigger sample] [--cprofile] [--record]
+    python bench/profile_controller.py [--seconds 30] [--trigger sample] [--cprofile] [--record] [--floor 1|4]
+
+``--floor N`` replaces the controller by ``bench/_floor_controller.py`` (same hot loop, same
+traffic, no control law): the rclpy + Fast DDS floor the controller's CPU is compared with.
 """
 from __future__ import annotations
 
@@ -47,23 +50,27 @@ def thread_cpu(pid: int) -> dict:
     return out
 
 
-def profiled_command_for(orig, wrapper: Path):
+def profiled_command_for(orig, wrapper: Path, floor: int = 0):
+    """``floor`` > 0: the controller replaced by bench/_floor_controller.py (that many publishes)."""
     def command_for(spec, params_dir):
         cmd = orig(spec, params_dir)
         if spec.name == 'controller':
+            if floor:
+                cmd = [str(HERE / '_floor_controller.py'), '--publishes', str(floor)] + cmd[cmd.index('--ros-args'):]
             cmd = [sys.executable, str(wrapper)] + cmd
         return cmd
     return command_for
 
 
-def run(seconds: float, trigger: str, rate: float, cprofile: bool, record: bool, priority: int, top: int) -> dict:
+def run(seconds: float, trigger: str, rate: float, cprofile: bool, record: bool, priority: int, top: int,
+        floor: int = 0) -> dict:
     from free_bringup.graph import launcher
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-prof-') as d:
         pdir = Path(d) / 'profile'
         os.environ['FREE_PROFILE_DIR'] = str(pdir)
         os.environ['FREE_PROFILE_CPROFILE'] = '1' if cprofile else '0'
         orig = launcher.command_for
-        launcher.command_for = profiled_command_for(orig, HERE / '_profiled_node.py')
+        launcher.command_for = profiled_command_for(orig, HERE / '_profiled_node.py', floor)
         win = {}
 
         def on_window(phase, pids):
@@ -136,10 +143,16 @@ def main(argv=None):
     ap.add_argument('--record', action='store_true', help='with the recorder (all topics)')
     ap.add_argument('--cprofile', action='store_true', help='cProfile the loop thread')
     ap.add_argument('--top', type=int, default=25)
+    ap.add_argument('--floor', type=int, choices=[1, 4], default=0,
+                    help='replace the controller by bench/_floor_controller.py with 1 or 4 publishes per '
+                         'period (the rclpy + Fast DDS floor of its traffic)')
     ap.add_argument('--json')
     a = ap.parse_args(argv)
     print(machine_line(), flush=True)
-    res = run(a.seconds, a.trigger, a.rate, a.cprofile, a.record, a.priority, a.top)
+    res = run(a.seconds, a.trigger, a.rate, a.cprofile, a.record, a.priority, a.top, a.floor)
+    if a.floor:
+        print(f'FLOOR: the controller replaced by bench/_floor_controller.py --publishes {a.floor} '
+              '(wake per IMU sample, take pressure, publish; no control law)')
     print(fmt(res), flush=True)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))

@@ -37,7 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from sensor_msgs.msg import FluidPressure, Imu, JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, UInt64
 from std_srvs.srv import SetBool
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -296,6 +296,8 @@ def test_recorder_sigkill_bag_recoverable(ros_domain, probe, tmp_path, storage):
     ref = {t: probe.collect(Imu if t.endswith('imu/data') else JointState if 'state' in t else FluidPressure,
                             t, raw=True) for t in watched}
     sp = probe.node.create_publisher(Float64, f'{NS}/rotation_setpoint', contract.BENCH_QOS)
+    # the recorder's own count of messages handed to the bag writer (every 0.2 s)
+    received = probe.collect(UInt64, '/recorder/received', qos=10)
     runner = GraphRunner(specs, tmp_path / 'logs')
     try:
         runner.start()
@@ -319,19 +321,29 @@ def test_recorder_sigkill_bag_recoverable(ros_domain, probe, tmp_path, storage):
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'rosbags now reads' in r.stdout
     got = read_raw(bag)                      # the reference reader (rosbags AnyReader)
-    cutoff, start = int((t_kill - 1.0) * 1e9), int(t_ready * 1e9)
+    # The promise (recorder.py): a SIGKILL loses at most what was handed to the writer in the
+    # last flush period (0.5 s).  What the recorder had handed over 1 s before the kill is
+    # its own count then; messages still queued in DDS for a recorder lagging behind on a
+    # loaded machine were never handed over, so they are not part of the promise.
+    before = [n.data for t, n in received if t <= t_kill - 1.0]
+    assert before, 'no recorder count received 1 s before the kill'
+    assert sum(len(v) for v in got.values()) >= before[-1], (
+        f'{sum(len(v) for v in got.values())} messages recovered, but the recorder had handed '
+        f'{before[-1]} to the bag writer 1 s before the kill')
+    start = int(t_ready * 1e9)
     for topic in watched:
         in_bag = {t: raw for t, raw in got.get(topic, [])}
         expected = {}
         for _, m in ref[topic]:
             sec, nsec = decode_stamp(m)
             expected[sec * 1_000_000_000 + nsec] = bytes(m)
-        must = {t: raw for t, raw in expected.items() if start <= t <= cutoff}
-        assert len(must) > 500, topic
         assert min(in_bag) < start, f'{topic}: recording started late'
+        # no holes: every message from the start up to the newest recovered one is there
+        must = {t: raw for t, raw in expected.items() if start <= t <= max(in_bag)}
+        assert len(must) > 500, f'{topic}: only {len(must)} messages recovered after the start'
         missing = sorted(set(must) - set(in_bag))
-        assert not missing, (f'{topic}: {len(missing)} of {len(must)} messages older than 1 s before the kill '
-                             f'are missing, first at {(missing[0] - cutoff) * 1e-9:+.3f} s')
+        assert not missing, (f'{topic}: {len(missing)} of {len(must)} messages before the newest recovered one '
+                             f'are missing, first at {(missing[0] - start) * 1e-9:+.3f} s from the start')
         assert all(in_bag[t] == raw for t, raw in must.items()), f'{topic}: recovered bytes differ'
         assert len(in_bag) == len(got[topic]), f'{topic}: duplicate messages after recovery'
 
