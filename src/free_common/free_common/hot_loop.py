@@ -155,9 +155,14 @@ class HotLoop:
         """Run ``body()`` every ``period_s`` (monotonic clock) under :attr:`lock`."""
         self._arm(self._periodic, (int(round(period_s * 1e9)), body))
 
-    def start_on_messages(self, sub, handler):
-        """Run ``handler(msg)`` under :attr:`lock` for every message of polled ``sub``."""
-        self._arm(self._on_messages, (sub, handler))
+    def start_on_messages(self, sub, handler, check=None):
+        """Run ``handler(msg)`` under :attr:`lock` for every message of polled ``sub``.
+
+        ``check``: optional ``(period_s, fn)``; ``fn()`` then also runs in this thread under
+        :attr:`lock` at least every ``period_s()`` seconds, after the messages of a wake-up or
+        on the wait's timeout when none come — a watchdog (e.g. sensor silence) without a
+        timer that wakes the executor (each executor wake-up costs ~200 µs of CPU here)."""
+        self._arm(self._on_messages, (sub, handler, check))
 
     def _arm(self, fn, args):
         if self._target is not None:
@@ -215,16 +220,23 @@ class HotLoop:
                     break
                 body()
 
-    def _on_messages(self, sub, handler):
+    def _on_messages(self, sub, handler, check=None):
         ctx = self.node.context
         waiter = SubscriptionWaiter(ctx, sub, self._wake)
-        stop, lock, take_all = self._stop, self.lock, self.take_all
+        stop, lock, take_all, mono = self._stop, self.lock, self.take_all, time.monotonic_ns
+        period_s, check_fn = check if check is not None else (None, None)
+        timeout, next_check = self.WAIT_NS, 0
         while not stop.is_set() and ctx.ok():
-            waiter.wait(self.WAIT_NS)
+            waiter.wait(timeout)
             with lock:
                 if stop.is_set():
                     break
                 take_all(sub, handler)
+                if check_fn is not None and mono() >= next_check:
+                    period_ns = int(period_s() * 1e9)      # read each time: it may be set live
+                    timeout = min(self.WAIT_NS, period_ns)
+                    next_check = mono() + period_ns
+                    check_fn()
 
     def stop(self, timeout: float = 2.0):
         """Stop the thread (before the node is destroyed)."""

@@ -168,9 +168,11 @@ class ControllerNode(Node):
             else:                                          # wall clock: one thread wake-up per tick
                 self.loop.start_periodic(1.0 / self.rate, self._tick)
         else:
-            if self.HOT_LOOP:
-                self.loop.start_on_messages(self._imu_sub, self._on_imu)
-            self.create_timer(max(self.sensor_timeout / 2.0, 0.01), self._check_sensor)
+            check_period = lambda: max(self.sensor_timeout / 2.0, 0.01)  # noqa: E731
+            if self.HOT_LOOP:   # the silence check runs in the loop thread: no executor wake-ups
+                self.loop.start_on_messages(self._imu_sub, self._on_imu, check=(check_period, self._check_sensor))
+            else:               # composed: the host hands the samples over; an executor timer checks
+                self.create_timer(check_period(), self._check_sensor)
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '
             f'Kd={self.pid.gains.kd:g}, p_max={self.pid.gains.output_max:.0f} Pa, σ={self.sigma:+.0f}')
@@ -318,6 +320,8 @@ class ControllerNode(Node):
                                                             level, msg, vals)]))
 
     def _check_sensor(self):
+        """At least twice per ``sensor_timeout``: in the loop thread (distributed; it holds
+        the lock already, an RLock) or on an executor timer (composed)."""
         with self.loop.lock:
             # sample trigger: samples already queued for a late loop thread are taken first
             # (and answered), so a starved loop thread cannot look like a silent sensor
