@@ -66,7 +66,9 @@ def test_composed_runs_give_identical_bags(ros_domain, tmp_path):
     exp = _experiment()
     a = _run(exp, tmp_path / 'a', distributed=False)
     b = _run(exp, tmp_path / 'b', distributed=False)
-    assert list(a) == list(b)                     # same topics, same order of first appearance
+    # same topics; their order of first appearance in the file is not: the commands reach the
+    # hosted recorder over DDS, beside the process's own batches
+    assert sorted(a) == sorted(b)
     for topic in a:
         assert a[topic] == b[topic], topic        # same bytes and log times, in file order
     assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)

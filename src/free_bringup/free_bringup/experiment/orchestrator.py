@@ -190,6 +190,32 @@ class Orchestrator:
         from rclpy.duration import Duration as RclDuration
         if not self.pub_traj.wait_for_all_acked(RclDuration(seconds=10.0)):
             raise ExperimentError('controller/recorder did not acknowledge the experiment commands')
+        self.barrier('controller')
+
+    def barrier(self, node_name: str, timeout: float = 10.0):
+        """Return once ``node_name`` (in this namespace) has *handled* what it has received.
+
+        ``wait_for_all_acked`` means the goals are in the node's DDS reader, not that its
+        executor ran the callback: on a loaded machine that can come after ``sim/run`` and
+        the first lockstep steps, so a goal due at t = 0 starts late and two runs differ.
+        A parameter-service round trip is answered by the same executor, which takes a
+        node's ready subscriptions before its services (rclpy's executor order), so its
+        reply comes after the goals were queued."""
+        from rcl_interfaces.srv import GetParameters
+        cli = self.node.create_client(GetParameters, f'{node_name}/get_parameters')
+        try:
+            deadline = time.monotonic() + timeout
+            while not cli.service_is_ready():
+                if time.monotonic() > deadline:
+                    raise ExperimentError(f'{node_name} did not offer its parameter service within {timeout:g} s')
+                self.spin(0.02)
+            fut = cli.call_async(GetParameters.Request(names=[]))
+            while not fut.done():
+                if time.monotonic() > deadline:
+                    raise ExperimentError(f'{node_name} did not answer within {timeout:g} s after the commands')
+                self.spin(0.02)
+        finally:
+            self.node.destroy_client(cli)
 
     def send_pressure_schedule(self, exp: Experiment, t0_ns: int):
         """The open-loop program (``exp.pressure_schedule``) as one latched JointTrajectory
@@ -209,6 +235,7 @@ class Orchestrator:
         self.pub_schedule.publish(msg)
         if not self.pub_schedule.wait_for_all_acked(RclDuration(seconds=10.0)):
             raise ExperimentError('pressure_schedule/recorder did not acknowledge the pressure program')
+        self.barrier('pressure_schedule')
 
     def wait_streaming(self, topics: list[tuple[str, type]], runner: GraphRunner, timeout: float):
         """Wait until a message arrived on each (topic, type): the devices really stream."""
