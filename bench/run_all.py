@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Run every bench script, print its figures, keep them (``./free bench``).
 
-    ./free bench                      all benchmarks (about 10 minutes on the 2-core bench VM)
-    ./free bench realtime recorder    only these (names: model lockstep realtime realtime_load controller_profile
+    ./free bench                      all benchmarks (about 25 minutes on the 2-core bench VM)
+    ./free bench realtime recorder    only these (names: model lockstep realtime realtime_load realtime_load_peer
+                                      controller_profile controller_floor
                                       recorder bag_read camera_tracker camera_fusion console)
     ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also refresh that file's "latest run" block
@@ -37,12 +38,20 @@ BENCHES = {
     'realtime': ('bench_realtime_loop.py', ['--seconds', '30'],
                  ['--seconds', '5', '--priority', '0', '--trigger', 'sample', '--no-recorder-case'],
                  'realtime 500 Hz loop: periods on time, sensor-to-command latency, controller CPU'),
-    'realtime_load': ('bench_realtime_loop.py', ['--seconds', '120', '--trigger', 'sample', '--priority', '0',
-                                                 '--nice', '0', '-20', '--hogs', '2'],
+    'realtime_load': ('bench_realtime_loop.py', ['--seconds', '300', '--trigger', 'sample', '--priority', '0',
+                                                 '--nice', '-20', '--hogs', '2'],
                       ['--seconds', '5', '--trigger', 'sample', '--priority', '0', '--nice', '-20', '--hogs', '1',
                        '--no-recorder-case'],
-                      'realtime 500 Hz beside 2 busy processes (load ~2), normal scheduling at nice 0 and '
-                      'loop_nice -20 (target >= 99.5 % on time, p99 <= 2 ms)'),
+                      'realtime 500 Hz, 5 min beside 2 busy processes (load ~2), normal scheduling with '
+                      'loop_nice -20, without / with the recorder (target >= 99.5 % on time, p99 <= 2 ms)'),
+    'realtime_load_peer': ('bench_realtime_loop.py', ['--seconds', '60', '--trigger', 'sample', '--priority', '0',
+                                                      '--hogs', '2', '--no-recorder-case'],
+                           ['--seconds', '3', '--trigger', 'sample', '--priority', '0', '--no-recorder-case'],
+                           'the peer of realtime_load: the same beside 2 busy processes at nice 0, 60 s'),
+    'controller_floor': ('profile_controller.py', ['--seconds', '30', '--floor', '4'],
+                         ['--seconds', '3', '--floor', '4'],
+                         'the floor of the controller CPU: bench/_floor_controller.py (same hot loop and traffic, '
+                         'no control law)'),
     'controller_profile': ('profile_controller.py', ['--seconds', '30', '--cprofile'], ['--seconds', '5'],
                            'realtime 500 Hz controller: CPU per thread, cProfile of its loop thread (target <= 10 %)'),
     'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '3', '--storage', 'mcap', '--no-single'],
