@@ -147,3 +147,45 @@ def decode_imu(buf: bytes):
     qx, qy, qz, qw = _IMU_HEAD.unpack_from(buf, base)
     gyro = _V3.unpack_from(buf, base + 13 * 8)
     return sec, nsec, (qw, qx, qy, qz), gyro
+
+
+_U32 = struct.Struct('<I')
+
+
+def _skip_strings(buf, off: int) -> int:
+    (n,) = _U32.unpack_from(buf, off)
+    off += 4
+    for _ in range(n):
+        (k,) = _U32.unpack_from(buf, off)
+        off += 4 + k
+        off += (-off) % 4
+    return off
+
+
+def _doubles(buf, off: int):
+    off += (-off) % 4
+    (n,) = _U32.unpack_from(buf, off)
+    off += 4
+    off += (-off) % 8
+    end = off + 8 * n
+    if end > len(buf):
+        raise CdrError('truncated JointState array')
+    return struct.unpack_from(f'<{n}d', buf, off), end
+
+
+def decode_joint_state(raw: bytes):
+    """(stamp_s, position tuple, velocity tuple) of a serialized sensor_msgs/JointState."""
+    if len(raw) < 16 or raw[1] != 1:
+        raise CdrError('not a little-endian CDR JointState')
+    sec, nsec = decode_stamp(raw)
+    buf = memoryview(raw)[4:]       # CDR alignment counts from after the 4-byte encapsulation
+    try:
+        (flen,) = _U32.unpack_from(buf, 8)
+        off = 12 + flen
+        off += (-off) % 4
+        off = _skip_strings(buf, off)
+        pos, off = _doubles(buf, off)
+        vel, off = _doubles(buf, off)
+    except struct.error as exc:
+        raise CdrError(f'truncated JointState: {exc}') from None
+    return sec + nsec * 1e-9, pos, vel

@@ -45,13 +45,29 @@ FUSION_STATE = 'fusion/state'          # sensor_msgs/JointState ['rotation', 'im
                                        # estimated IMU offset (position), φ̇ and drift rate (velocity)
 JOINT_IMU_OFFSET = 'imu_offset'
 
+# Live monitoring feed (issue 14; free_common.live_feed): the recorder publishes, per channel
+# that it records, one decimated aggregate of the console's seven 500 Hz topics at
+# ``live_rate`` (50 Hz), only while someone subscribes.  A monitoring topic, not a joint:
+# names in JointState.name, values in position (SI units), header.stamp = the newest source
+# sample's stamp, NaN = source not received or its newest sample > LIVE_MAX_AGE s older.
+# Not recorded by default (a copy of what the bag already holds).
+LIVE = 'live'                          # sensor_msgs/JointState, LIVE_FIELDS, LIVE_QOS
+LIVE_FIELDS = ('rotation', 'reference', 'pressure_cmd', 'pressure', 'extension',
+               'p_term', 'i_term', 'd_term', 'feedforward', 'mode',     # controller/state[2:6], [9]
+               'q_w', 'q_x', 'q_y', 'q_z')                              # imu/data orientation
+LIVE_SOURCES = (ROTATION, REFERENCE, PRESSURE_CMD, PRESSURE, EXTENSION, CONTROLLER_STATE, IMU)
+LIVE_SOURCE_RE = r'^/free(\d+)/(rotation|reference|pressure_cmd|pressure|extension|controller/state|imu/data)$'
+LIVE_TOPIC_RE = r'^/free\d+/live$'
+LIVE_MAX_AGE = 1.0                     # s (stamp time) behind the newest source sample: NaN
+
 JOINT_ROTATION = 'rotation'
 JOINT_EXTENSION = 'extension'
 JOINT_PRESSURE = 'pressure'            # joint of pressure_schedule, Pa
 
 # QoS profiles live in free_common.qos (rclpy); ``contract.BENCH_QOS`` etc. still work,
 # imported on first use so that this module stays importable without rclpy (bag analysis).
-_QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS', 'IMAGE_QOS')
+_QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS', 'IMAGE_QOS',
+              'LIVE_QOS')
 
 
 def __getattr__(name):

@@ -45,6 +45,16 @@ IMAGE_QOS = QoSProfile(
 )
 
 
+# The live monitoring feed (contract.LIVE): best effort, keep last 10.  A monitor that falls
+# behind loses feed rows, never makes the recorder wait (the recorder must never lose a
+# recording because of a monitor); 10 rows = 0.2 s at 50 Hz of a reader's stall.
+LIVE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 def latest_qos(depth: int = 1) -> QoSProfile:
     """Reliable, volatile, keep-last ``depth``: for consumers that want the *newest* samples
     and must not build up a backlog (the simulated camera renders the latest sim/state; a
