@@ -14,6 +14,17 @@
   any other write error) mid-run stops the recording: the bag is kept as far as it reached
   the disk and the recorder exits (code 4) with one line, ``disk full at <path>, bag kept
   up to t = <s>, run `./free recover <bag>```, which the launcher shows as its death.
+* Live feed (issue 14, :mod:`free_common.live_feed`): for every recorded channel with
+  console topics (``rotation``, ``reference``, ``pressure_cmd``, ``pressure``, ``extension``,
+  ``controller/state``, ``imu/data``) the newest raw message of each is kept (one
+  assignment per message, nothing else on the write path) and, at ``live_rate`` (50 Hz;
+  0: off) and only while ``/free<i>/live`` has a subscriber, one decimated JointState is
+  published there.  Why: Fast DDS delivers every 500 Hz message to every reader, ~40-50 µs
+  of CPU per message measured, so a console reading the seven topics itself costs 10-20 %
+  of a core per FREE; the recorder receives them anyway.  With no subscriber (no console)
+  the feed costs a subscription count every ``discovery_period``.  A malformed source
+  message is counted (``~/live`` log) and its field left NaN; the recording is never
+  affected.  ``/free<i>/live`` is not matched by ``regex`` (name it in ``topics`` to record it).
 """
 import functools
 import importlib
@@ -31,8 +42,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from free_bringup.bag.writer import BagWriter
+from free_common import live_feed
 from free_common.node_main import NodeExit, run_node
 from free_common.params import declare
+from free_common.qos import LIVE_QOS
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -119,6 +132,8 @@ class RecorderNode(Node):
                                  "launcher's 1 s of stages below its 4.6 s stop deadline)", lo=0.0, hi=600.0)
         discovery_period = ro('discovery_period', 0.2, 'graph scan period for new topics, s',
                                    lo=0.01, hi=60.0)
+        self.live_rate = ro('live_rate', 50.0, 'live feed /free<i>/live (console) rate, Hz, published only '
+                            'while subscribed; 0: off', lo=0.0, hi=500.0)
         if not bag_path:
             raise RecorderError('parameter bag_path is required')
         path = Path(bag_path).expanduser().resolve()
@@ -139,10 +154,17 @@ class RecorderNode(Node):
         self._first_ns = None              # log time of the first message written
         self._last_ns = None               # ... of the last one written
         self._kept_ns = None               # ... of the last one on disk (after a flush)
-        self._scan()
         # wall-clock timers: with use_sim_time a paused or stalled sim clock must neither stop
         # topic discovery nor hold data in memory
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._live = {}                    # channel -> (ChannelFeed, publisher of /free<i>/live)
+        self._live_slots = {}              # source topic -> (its channel's ChannelFeed.latest, source)
+        self.live_errors = 0               # feed builds/publishes that failed (counted, skipped)
+        self._live_timer = None
+        if self.live_rate > 0:             # runs only while a feed has a subscriber (_check_live)
+            self._live_timer = self.create_timer(1.0 / self.live_rate, self._publish_live, clock=steady)
+            self._live_timer.cancel()
+        self._scan()
         self.create_timer(discovery_period, self._scan, clock=steady)
         self.create_timer(flush_period, self._flush, clock=steady)
         # progress for orchestrators: messages taken so far (an experiment waits until this
@@ -157,9 +179,55 @@ class RecorderNode(Node):
         for topic, types in live.items():
             if topic in self.subs or not types:
                 continue
-            wanted = topic in self.topics or (self.regex is not None and self.regex.search(topic))
+            wanted = topic in self.topics or (self.regex is not None and self.regex.search(topic)
+                                              and not live_feed.LIVE_TOPIC_RE.match(topic))
             if wanted:
                 self._subscribe(topic, types[0])
+        self._check_live()
+
+    # ---------------------------------------------------------------- live feed
+    def _live_slot(self, topic: str):
+        """(latest dict, source) when ``topic`` is a source of a live feed (its channel's
+        publisher is created on the first one), else None."""
+        src = live_feed.source_of(topic)
+        if src is None or self._live_timer is None:
+            return None
+        ch, name = src
+        if ch not in self._live:
+            from sensor_msgs.msg import JointState
+            self._live[ch] = (live_feed.ChannelFeed(),
+                              self.create_publisher(JointState, live_feed.live_topic(ch), LIVE_QOS))
+        slot = self._live_slots[topic] = (self._live[ch][0].latest, name)
+        return slot
+
+    def _check_live(self):
+        """The feed timer runs only while some feed has a subscriber (an idle timer would
+        wake the executor ``live_rate`` times a second for nothing)."""
+        timer = self._live_timer
+        if timer is None:
+            return
+        wanted = any(pub.get_subscription_count() > 0 for _feed, pub in self._live.values())
+        if wanted and timer.is_canceled():
+            timer.reset()
+        elif not wanted and not timer.is_canceled():
+            timer.cancel()
+
+    def _publish_live(self):
+        for ch, (feed, pub) in self._live.items():
+            try:
+                if pub.get_subscription_count() == 0:
+                    continue
+                bad = feed.bad
+                data = feed.build_new()
+                if data is not None:
+                    pub.publish(data)
+                if feed.bad != bad:
+                    self.get_logger().warn(f'/free{ch}/live: malformed source message skipped '
+                                           f'({feed.bad} so far)', throttle_duration_sec=5.0)
+            except Exception as exc:  # noqa: BLE001 - the feed must never stop the recording
+                self.live_errors += 1
+                self.get_logger().warn(f'/free{ch}/live not published ({self.live_errors} so far): {exc!r}',
+                                       throttle_duration_sec=5.0)
 
     def _subscribe(self, topic: str, msgtype: str):
         try:
@@ -171,15 +239,17 @@ class RecorderNode(Node):
         self.sink.add_topic(topic, msgtype)
         has_header = msgtype in _HEADER_TYPES and self.log_time == 'header'
         holder = []
+        slot = self._live_slot(topic)
         self.subs[topic] = sub = self.create_subscription(
-            cls, topic, lambda data, t=topic, h=has_header: self._on_message(t, h, data, holder[0]),
+            cls, topic, lambda data, t=topic, h=has_header: self._on_message(t, h, data, holder[0], slot),
             RECORD_QOS, raw=True)
         holder.append(sub)
         self.types[topic] = msgtype
         self.get_logger().info(f'recording {topic} [{msgtype}]')
 
-    def _on_message(self, topic: str, has_header: bool, data: bytes, sub):
-        """Write ``data``, then every message already queued on ``sub`` (up to DRAIN_BATCH).
+    def _on_message(self, topic: str, has_header: bool, data: bytes, sub, live=None):
+        """Write ``data``, then every message already queued on ``sub`` (up to DRAIN_BATCH);
+        a live-feed source keeps the newest (``live``: (latest dict, source)).
 
         Taking the queued samples here instead of one per executor round trip cuts the
         per-message cost from ~90 µs (rclpy's wait-set rebuild and task machinery) to ~15 µs,
@@ -193,7 +263,10 @@ class RecorderNode(Node):
                     got = handle.take_message(sub.msg_type, True)
                 if got is None:
                     break
-                write(topic, has_header, got[0], now_ns)
+                data = got[0]
+                write(topic, has_header, data, now_ns)
+        if live is not None:
+            live[0][live[1]] = data
 
     def log_time_of(self, has_header: bool, data: bytes, now_ns) -> int:
         """The log time of ``data``: its ``header.stamp`` (``log_time: header``, non-zero
@@ -244,12 +317,18 @@ class RecorderNode(Node):
             self.sink.add_topic(topic, msgtype)
             self.subs.setdefault(topic, None)
             self.types[topic] = msgtype
+        self._live_slot(topic)
 
     def write_batch(self, items):
-        """Write (topic, log time ns, raw CDR) items in order (topics from :meth:`add_own_topic`)."""
+        """Write (topic, log time ns, raw CDR) items in order (topics from :meth:`add_own_topic`);
+        live-feed sources keep their newest message."""
+        slots = self._live_slots
         with self.sink_lock:
             for topic, t_ns, data in items:
                 self._write_at(topic, t_ns, data)
+                slot = slots.get(topic)
+                if slot is not None:
+                    slot[0][slot[1]] = data
 
     def _flush(self):
         with self.sink_lock:
