@@ -2,11 +2,15 @@
 
 The node is the adapter between the graph and the page (:mod:`.page`, NiceGUI):
 
-* Live data: per channel ``/free<i>`` the contract topics are read by *sampling*: each is a
-  best-effort, keep-last-1 subscription that the executor never wakes on (a
-  ``free_common.hot_loop`` polled group); the node's own thread takes the newest sample of
-  each at ``sample_rate`` (50 Hz) into rolling buffers (:mod:`.buffers`).  A 500 Hz graph
-  therefore costs the console 50 takes per topic and second, and a best-effort reader
+* Live data (:mod:`.channel`): per channel ``/free<i>`` the recorder's decimated feed
+  ``/free<i>/live`` (50 Hz, one JointState of the seven console topics,
+  :mod:`free_common.live_feed`), or — when no recorder publishes it (``record: false``) —
+  the seven contract topics themselves, each a best-effort keep-last-1 subscription.  Why
+  the feed: Fast DDS delivers every 500 Hz message to every reader (~40-50 µs of CPU per
+  delivered message measured, 10-20 % of a core per FREE for the seven topics), whatever
+  the reader keeps.  Both are polled subscriptions the executor never wakes on (a
+  ``free_common.hot_loop`` polled group); the node's own thread takes them at
+  ``sample_rate`` (50 Hz) into rolling buffers (:mod:`.buffers`).  A best-effort reader
   never makes a publisher wait — the console cannot slow or block the graph.
 * Status: node list, ``/diagnostics``, the recorder's ``~/received`` count and ``bag_path``.
 * Operate (token-checked, :mod:`.safety`): ``rotation_setpoint``, ``rotation_trajectory``
@@ -37,109 +41,26 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import FluidPressure, Imu, JointState
+from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, UInt64
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from free_bringup.console.buffers import ChannelBuffers
-from free_bringup.console.jointstate import decode_joint_state
+from free_bringup.console.channel import MODES, Channel
 from free_bringup.console.program import ExperimentProgram
 from free_bringup.console.safety import Refused, TokenGuard, VentLatch, parse_number
 from free_common import contract
-from free_common.cdr import CdrError, decode_fluid_pressure, decode_imu, encode_fluid_pressure
+from free_common.cdr import CdrError, decode_imu, encode_fluid_pressure
 from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, diag_array, diag_status
 from free_common.hot_loop import HotLoop
 from free_common.node_main import NodeExit, run_node
 from free_common.params import declare
 from free_common.units import PSI
 
-SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
 GAINS = ('kp', 'ki', 'kd', 'p_max', 'feedforward_gain')
-MODES = {0.0: 'waiting', 1.0: 'active', 2.0: 'FAULT'}
 SERVICE_TIMEOUT = 3.0
 VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
 REARM_CONFIRM = 3.0    # s, re-arm waits this long for the controller's state to say active
-
-
-class Channel:
-    """Per ``/free<i>``: buffers, polled subscriptions, publishers, controller clients."""
-
-    def __init__(self, node: 'ConsoleNode', ch: int):
-        self.ch = ch
-        self.ns = contract.channel_namespace(ch)
-        self.buf = ChannelBuffers(ch)
-        self.last_imu_stamp = None       # (sec, nsec)
-        self.last_rx = {}                # series -> monotonic receive time
-        self.gains: dict = {}
-        self.enabled_reply = ''
-        sub = node.loop.subscription
-        ns = self.ns
-        self.polled = [
-            (sub(JointState, f'{ns}/{contract.ROTATION}', SAMPLE_QOS), self._on_rotation),
-            (sub(JointState, f'{ns}/{contract.REFERENCE}', SAMPLE_QOS), self._on_reference),
-            (sub(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', SAMPLE_QOS), self._on_pressure_cmd),
-            (sub(FluidPressure, f'{ns}/{contract.PRESSURE}', SAMPLE_QOS), self._on_pressure),
-            (sub(JointState, f'{ns}/{contract.EXTENSION}', SAMPLE_QOS), self._on_extension),
-            (sub(JointState, f'{ns}/{contract.CONTROLLER_STATE}', SAMPLE_QOS), self._on_state),
-            (sub(Imu, f'{ns}/{contract.IMU}', SAMPLE_QOS), self._on_imu),
-        ]
-        q = contract.BENCH_QOS
-        self.pub_cmd = node.create_publisher(FluidPressure, f'{ns}/{contract.PRESSURE_CMD}', q)
-        self.pub_setpoint = node.create_publisher(Float64, f'{ns}/{contract.ROTATION_SETPOINT}', q)
-        self.pub_traj = node.create_publisher(JointTrajectory, f'{ns}/{contract.ROTATION_TRAJECTORY}',
-                                              contract.COMMAND_LATCHED_QOS)
-        self.cli_set = node.create_client(SetParameters, f'{ns}/controller/set_parameters')
-        self.cli_get = node.create_client(GetParameters, f'{ns}/controller/get_parameters')
-        self.cli_enable = node.create_client(SetBool, f'{ns}/controller/enable')
-        self.echo_sub = None             # vent: answers every IMU sample with 0 Pa
-
-    # sampled handlers (loop thread)
-    def _js(self, raw, name):
-        t, pos, _ = decode_joint_state(raw)
-        if pos:
-            self.buf.add(name, t, pos[0])
-            self.last_rx[name] = time.monotonic()
-
-    def _on_rotation(self, raw):
-        self._js(raw, 'rotation')
-
-    def _on_reference(self, raw):
-        self._js(raw, 'reference')
-
-    def _on_extension(self, raw):
-        self._js(raw, 'extension')
-
-    def _on_state(self, raw):
-        t, pos, _ = decode_joint_state(raw)
-        if len(pos) >= 10:
-            self.buf.add('terms', t, pos[2], pos[3], pos[4], pos[5], pos[9])
-            self.last_rx['terms'] = time.monotonic()
-
-    def _fp(self, raw, name):
-        sec, nsec, p = decode_fluid_pressure(raw)
-        self.buf.add(name, sec + nsec * 1e-9, p)
-        self.last_rx[name] = time.monotonic()
-
-    def _on_pressure_cmd(self, raw):
-        self._fp(raw, 'pressure_cmd')
-
-    def _on_pressure(self, raw):
-        self._fp(raw, 'pressure')
-
-    def _on_imu(self, raw):
-        sec, nsec, q, _ = decode_imu(raw)
-        self.last_imu_stamp = (sec, nsec)
-        self.buf.add('quaternion', sec + nsec * 1e-9, *q)
-        self.last_rx['quaternion'] = time.monotonic()
-
-    def mode(self) -> str:
-        last = self.buf.series['terms'].last()
-        if last is None or time.monotonic() - self.last_rx.get('terms', 0.0) > 2.0:
-            return 'no controller'
-        return MODES.get(last[5], '?')
 
 
 class ConsoleNode(Node):
@@ -202,8 +123,8 @@ class ConsoleNode(Node):
     # ------------------------------------------------------------ sampling (loop thread)
     def _sample(self):
         for chan in self.channels.values():
-            for sub, handler in chan.polled:
-                HotLoop.take_all(sub, lambda raw, h=handler: self._safe(h, raw), limit=4)
+            for sub, handler, limit in chan.polled:
+                HotLoop.take_all(sub, lambda raw, h=handler: self._safe(h, raw), limit=limit)
 
     def _safe(self, handler, raw):
         try:
@@ -225,6 +146,8 @@ class ConsoleNode(Node):
         self.recorder_rx = time.monotonic()
 
     def _slow_tick(self):
+        for chan in self.channels.values():
+            chan.check_source()
         self._publish_diagnostics()
         self.nodes = sorted(f'{ns.rstrip("/")}/{n}' for n, ns in self.get_node_names_and_namespaces())
         if not self.bag_path and self.cli_rec.service_is_ready():
@@ -237,7 +160,8 @@ class ConsoleNode(Node):
 
     def _publish_diagnostics(self):
         """``/console`` status: samples/s taken per channel and series (the live view's
-        real rate), pages connected, latch, malformed samples."""
+        real rate), each channel's live-data source (``feed`` / ``direct``), pages
+        connected, latch, malformed samples."""
         now = time.monotonic()
         t0, base = self._rate_base
         counts = {(c.ch, k): n for c in self.channels.values() for k, n in c.buf.counts.items()}
@@ -245,6 +169,8 @@ class ConsoleNode(Node):
         vals = {'pages': self.pages, 'vent_latched': self.latch.latched, 'bad_samples': self.bad_samples,
                 'frames_sent_hz': round((self.frames_sent - base.get('frames', 0)) / dt, 1),
                 'frames_held_hz': round((self.frames_held - base.get('held', 0)) / dt, 1)}
+        for chan in self.channels.values():
+            vals[f'free{chan.ch}.source'] = chan.source
         for (ch, k), n in counts.items():
             if n:
                 vals[f'free{ch}.{k}_hz'] = round((n - base.get((ch, k), 0)) / dt, 1)
