@@ -160,6 +160,7 @@ class RecorderNode(Node):
         self._live = {}                    # channel -> (ChannelFeed, publisher of /free<i>/live)
         self._live_slots = {}              # source topic -> (its channel's ChannelFeed.latest, source)
         self.live_errors = 0               # feed builds/publishes that failed (counted, skipped)
+        self.live_published = 0            # feed messages published (all channels)
         self._live_timer = None
         if self.live_rate > 0:             # runs only while a feed has a subscriber (_check_live)
             self._live_timer = self.create_timer(1.0 / self.live_rate, self._publish_live, clock=steady)
@@ -221,6 +222,7 @@ class RecorderNode(Node):
                 data = feed.build_new()
                 if data is not None:
                     pub.publish(data)
+                    self.live_published += 1
                 if feed.bad != bad:
                     self.get_logger().warn(f'/free{ch}/live: malformed source message skipped '
                                            f'({feed.bad} so far)', throttle_duration_sec=5.0)
@@ -369,6 +371,11 @@ class RecorderNode(Node):
             self.get_logger().error(f'{self.failed} ({self.write_errors} messages not written)')
             return
         self.get_logger().info(f'bag closed: {self.sink.count} messages')
+        if self._live:
+            bad = sum(feed.bad for feed, _pub in self._live.values())
+            self.get_logger().info(f'live feed: {self.live_published} messages published on '
+                                   f'{len(self._live)} channel(s), {bad} malformed source messages, '
+                                   f'{self.live_errors} errors')
 
 
 def main(args=None):
