@@ -71,12 +71,12 @@ class SourcePublisher:
             stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
             self.stamps[ns] = j
 
-            def js(name, vals):
+            def js(name, vals, stamp=stamp):
                 m = JointState(name=list(name), position=[float(v) for v in vals])
                 m.header.stamp = stamp
                 return m
 
-            def fp(p):
+            def fp(p, stamp=stamp):
                 m = FluidPressure(fluid_pressure=float(p))
                 m.header.stamp = stamp
                 return m
