@@ -1,17 +1,22 @@
 #!/usr/bin/env python3
 """Console cost and keep-up: CPU the console adds to a 500 Hz graph, page update rate, 4 FREEs.
 
-    python bench/bench_console.py [--seconds S]        (inside the bench env: ./free bench console)
+    python bench/bench_console.py [--seconds S] [--direct]   (inside the bench env: ./free bench console)
 
-Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + controller,
-no recorder, so the figures are the console's):
-  A  graph alone: CPU of the graph's processes;
+Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + controller
++ recorder, the default graph; the console reads the recorder's decimated feed /free<i>/live):
+  A  graph alone: CPU of the graph's processes (recorder included);
   B  graph + console + one headless Chromium tab on the page: CPU of the graph's processes
-     again and of the console process; the page's update rate as the browser counts it
-     (live frames applied to the chart per second of the browser's clock) and the
-     console's sampled rates (its /diagnostics);
-  C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (500 Hz IMU), console on
-     all four channels with a tab open: per-channel sampled rates, update rate, console CPU.
+     again (the recorder now builds and publishes the feed) and of the console process;
+     "added by the console" = console process + the graph's increase over A; the page's
+     update rate as the browser counts it (live frames applied to the chart per second of
+     the browser's clock) and the console's sampled rates and source (its /diagnostics);
+  C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (500 Hz IMU) and a second
+     recorder for /free1../free3 (every channel recorded, every channel fed), console on all
+     four channels with a tab open: per-channel sampled rates, update rate, console CPU and
+     the recorders' increase.
+``--direct``: the same with ``record: false`` and no second recorder (no feed: the console
+subscribes to the seven 500 Hz topics of each FREE itself), for comparison.
 CPU is given in % of one core.  The machine is shared: the load average is printed.
 """
 from __future__ import annotations
@@ -159,6 +164,8 @@ class _Frames:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=15.0)
+    ap.add_argument('--direct', action='store_true', help='graph with record: false (console reads the '
+                    'topics directly)')
     a = ap.parse_args()
     chromium = os.environ.get('FREE_CHROMIUM') or shutil.which('chromium') or shutil.which('chromium-browser')
     if not chromium:
@@ -166,11 +173,12 @@ def main():
     from playwright.sync_api import sync_playwright
     tmp = Path(tempfile.mkdtemp(prefix='bench-console-'))
     exe = ROOT / 'ros2_ws' / 'install' / 'free_sim' / 'lib' / 'free_sim' / 'simulator'
-    res = {'load_before': loadavg()}
+    res = {'load_before': loadavg(), 'mode': 'direct (record: false)' if a.direct else 'feed (recorder)'}
     with DomainEnv(), sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=chromium, args=['--no-sandbox', '--disable-gpu'])
-        graph = spawn([sys.executable, '-m', 'free_bringup.cli', 'launch', 'sim', '--no-record', '--set',
-                       'clock_mode=realtime', '--set', 'simulator.imu_rate=500.0', '--set',
+        graph = spawn([sys.executable, '-m', 'free_bringup.cli', 'launch', 'sim'] +
+                      (['--no-record'] if a.direct else []) +
+                      ['--set', 'clock_mode=realtime', '--set', 'simulator.imu_rate=500.0', '--set',
                        'controller.sensor_timeout=2.0', '--out', str(tmp / 'g')], tmp / 'graph.log')
         procs = [graph]
         diag = ConsoleDiag()
@@ -190,6 +198,7 @@ def main():
             res['B_fps'] = frames.rate(f0, frames.read())
             res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
             res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
+            res['B_graph_increase'] = res['B_graph_cpu'] - res['A_graph_cpu']
             res['B_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
             res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
             page.close()
@@ -198,15 +207,27 @@ def main():
             for ch in (1, 2, 3):
                 procs.append(spawn([str(exe), '--ros-args', '-r', '__node:=simulator', '-r', f'__ns:=/free{ch}',
                                     '-p', 'clock_mode:=realtime', '-p', 'imu_rate:=500.0'], tmp / f'sim{ch}.log'))
+            groups = {'graph': graph.pid}
+            if not a.direct:     # every channel recorded (and so fed): a recorder for /free1../free3
+                rec = spawn([sys.executable, '-m', 'free_bringup.nodes.recorder', '--ros-args', '-r',
+                             '__node:=recorder_free123', '-p', f'bag_path:={tmp / "bag123"}', '-p',
+                             'regex:=^/free[123]/'], tmp / 'recorder123.log')
+                procs.append(rec)
+                groups['rec123'] = rec.pid
+            time.sleep(5.0)
+            base = measure(groups, a.seconds / 2)
             con4 = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels',
                           '0', '1', '2', '3'], tmp / 'console4.log')
             procs.append(con4)
             url = wait_url(tmp / 'console4.log')
             page, frames = page_rate(browser, url)
             f0 = frames.read()
-            m = measure({'console': con4.pid}, a.seconds)
+            m = measure(dict(groups, console=con4.pid), a.seconds)
             res['C_fps'] = frames.rate(f0, frames.read())
             res['C_console_cpu'] = m['console']
+            res['C_graph_increase'] = sum(m[k] - base[k] for k in groups)
+            res['C_added_cpu'] = res['C_console_cpu'] + res['C_graph_increase']
+            res['C_sources'] = {k: v for k, v in diag.values.items() if k.endswith('.source')}
             res['C_console_rates'] = {k: v for k, v in diag.values.items()
                                       if k.endswith(('quaternion_hz', 'pressure_hz'))}
             res['C_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
@@ -217,17 +238,18 @@ def main():
                 stop(p)
             browser.close()
     res['load_after'] = loadavg()
-    print('console benchmark (CPU in % of one core; 500 Hz realtime sim graph)')
+    print(f"console benchmark (CPU in % of one core; 500 Hz realtime sim graph; console source: {res['mode']})")
     print(f"  A graph alone:                 {res['A_graph_cpu']:6.1f} %")
-    print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} %   "
+    print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} % (graph +{res['B_graph_increase']:.1f} %)   "
           f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
     print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); "
           f"sampled: {res['B_console_rates']}")
     print(f"    console side: {res['B_frames']} (held: ticks with 3 frames unanswered)")
-    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, "
-          f"page {res['C_fps']:.1f} frames/s")
+    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, graph/recorders "
+          f"+{res['C_graph_increase']:.1f} % → added {res['C_added_cpu']:.1f} %, page {res['C_fps']:.1f} frames/s, "
+          f"sources {res['C_sources']}")
     print(f"    sampled per channel: {res['C_console_rates']}; console side: {res['C_frames']}")
     print(f"  load {res['load_before']} → {res['load_after']}")
     print(json.dumps(res))
