@@ -67,14 +67,38 @@ def cpu_of(pids) -> float:
     return tot
 
 
-def measure(groups: dict, seconds: float) -> dict:
-    """% of one core per named process group over ``seconds``."""
+def _name(pid: int) -> str:
+    """The process's executable (or ``-m`` module) name, for the per-process breakdown."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as fh:
+            args = fh.read().decode(errors='replace').split('\0')
+    except OSError:
+        return str(pid)
+    if '-m' in args:
+        i = args.index('-m')
+        mod = args[i + 1].rsplit('.', 1)[-1]
+        return f'{mod} {args[i + 2]}' if mod == 'cli' and len(args) > i + 2 else mod
+    if 'python' in os.path.basename(args[0]) and len(args) > 1:
+        return os.path.basename(args[1])
+    return os.path.basename(args[0])
+
+
+def measure(groups: dict, seconds: float, breakdown: dict | None = None) -> dict:
+    """% of one core per named process group over ``seconds``; ``breakdown`` (optional)
+    gets the same per process of each group (``group/process``)."""
     pids = {k: group_pids(g) for k, g in groups.items()}
-    c0 = {k: cpu_of(v) for k, v in pids.items()}
+    c0 = {k: {p: cpu_of([p]) for p in v} for k, v in pids.items()}
     t0 = time.monotonic()
     time.sleep(seconds)
     dt = time.monotonic() - t0
-    return {k: 100.0 * (cpu_of(pids[k]) - c0[k]) / dt for k in groups}
+    out = {}
+    for k, v in pids.items():
+        per = {p: 100.0 * (cpu_of([p]) - c0[k][p]) / dt for p in v}
+        out[k] = sum(per.values())
+        if breakdown is not None:
+            for p, c in per.items():
+                breakdown[f'{k}/{_name(p)}'] = round(breakdown.get(f'{k}/{_name(p)}', 0.0) + c, 1)
+    return out
 
 
 def spawn(args, log):
@@ -90,6 +114,17 @@ def stop(proc):
             proc.wait(15)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+SETTLE = 12.0     # s after a start before CPU is measured
+
+
+def wait_line(log: Path, text: str, timeout=120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in log.read_text(errors='replace'):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'no {text!r} in {log}:\n' + log.read_text(errors='replace')[-2000:])
+        time.sleep(0.2)
 
 
 def wait_url(log: Path, timeout=90.0) -> str:
@@ -183,8 +218,10 @@ def main():
         procs = [graph]
         diag = ConsoleDiag()
         try:
-            time.sleep(8.0)
-            res['A_graph_cpu'] = measure({'graph': graph.pid}, a.seconds)['graph']
+            wait_line(tmp / 'graph.log', 'sim graph running')
+            time.sleep(SETTLE)        # start-up (imports, discovery) is not the steady state
+            res['A_breakdown'] = {}
+            res['A_graph_cpu'] = measure({'graph': graph.pid}, a.seconds, res['A_breakdown'])['graph']
             con = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels', '0'],
                         tmp / 'console.log')
             procs.append(con)
@@ -194,7 +231,8 @@ def main():
             page, frames = page_rate(browser, url)
             f0 = frames.read()
             groups = {'graph': graph.pid, 'console': con.pid}
-            m = measure(groups, a.seconds)
+            res['B_breakdown'] = {}
+            m = measure(groups, a.seconds, res['B_breakdown'])
             res['B_fps'] = frames.rate(f0, frames.read())
             res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
             res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
@@ -214,7 +252,7 @@ def main():
                              'regex:=^/free[123]/'], tmp / 'recorder123.log')
                 procs.append(rec)
                 groups['rec123'] = rec.pid
-            time.sleep(5.0)
+            time.sleep(SETTLE)
             base = measure(groups, a.seconds / 2)
             con4 = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels',
                           '0', '1', '2', '3'], tmp / 'console4.log')
@@ -243,6 +281,7 @@ def main():
     print(f"  B graph with console + 1 tab:  {res['B_graph_cpu']:6.1f} % (graph +{res['B_graph_increase']:.1f} %)   "
           f"console process {res['B_console_cpu']:5.1f} %"
           f"   → added {res['B_added_cpu']:5.1f} % (target ≤ 5 %)")
+    print(f"    per process: A {res['A_breakdown']}; B {res['B_breakdown']}")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
     print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); "
           f"sampled: {res['B_console_rates']}")
