@@ -35,7 +35,8 @@ class SourcePublisher:
     """The seven contract topics of /free0 at RATE from a thread; iteration j stamps every
     message with the same stamp and encodes j in every value (see OFFSETS, q_z = j·1e-6)."""
 
-    def __init__(self, node):
+    def __init__(self, node, bad_pressure=False):
+        self.bad_pressure = bad_pressure      # publish truncated CDR on /free0/pressure instead
         q = contract.BENCH_QOS
         ns = '/free0'
         self.pubs = {
@@ -87,7 +88,10 @@ class SourcePublisher:
             self.pubs['rotation'].publish(js(['rotation'], [j + o['rotation']]))
             self.pubs['reference'].publish(js(['rotation'], [j + o['reference']]))
             self.pubs['pressure_cmd'].publish(fp(j + o['pressure_cmd']))
-            self.pubs['pressure'].publish(fp(j + o['pressure']))
+            if self.bad_pressure:
+                self.pubs['pressure'].publish(b'\x00\x01\x00\x00\x01\x00\x00\x00\x07')
+            else:
+                self.pubs['pressure'].publish(fp(j + o['pressure']))
             self.pubs['extension'].publish(js(['extension'], [j + o['extension']]))
             self.pubs['controller/state'].publish(js(STATE, [0.0, 0.0, j + o['p_term'], j + o['i_term'],
                                                              j + o['d_term'], j + o['feedforward'], 0, 0, 0, 1.0]))
@@ -199,3 +203,36 @@ def test_recorder_live_feed_off(ros_domain, rclpy_context, tmp_path):
         _stop(rec)
         probe.close()
     assert rec.returncode == 0
+
+
+def test_recorder_live_feed_survives_malformed_source(ros_domain, rclpy_context, tmp_path):
+    """Truncated CDR on /free0/pressure: the recorder records it, the feed goes on with
+    ``pressure`` NaN (the other fields valid), the bad messages are counted, nothing dies."""
+    probe = Probe(rclpy_context)
+    src = SourcePublisher(probe.node, bad_pressure=True)
+    rec = _recorder(tmp_path)
+    got = []
+    try:
+        wait_until(src.matched, WAIT, 'the recorder subscribed to the 7 source topics')
+        src.start()
+        wait_until(lambda: probe.node.count_publishers('/free0/live') == 1, WAIT, '/free0/live')
+        probe.node.create_subscription(JointState, '/free0/live', lambda raw: got.append(raw), contract.LIVE_QOS,
+                                       raw=True)
+        wait_until(lambda: len(got) > 50, WAIT, '50 /free0/live messages')
+        src.stop()
+        n_pub = src.n
+        time.sleep(1.0)
+    finally:
+        src.stop()
+        _stop(rec)
+        log = (tmp_path / 'recorder.log').read_text(errors='replace')
+        probe.close()
+    assert rec.returncode == 0 and 'Traceback' not in log, log[-3000:]
+    for raw in got:
+        v = dict(zip(contract.LIVE_FIELDS, deserialize_message(raw, JointState).position))
+        assert math.isnan(v['pressure']), v
+        assert not math.isnan(v['rotation']) and not math.isnan(v['q_z']) and v['mode'] == 1.0, v
+    line = next(ln for ln in log.splitlines() if 'live feed: ' in ln)
+    assert int(line.split('published on')[1].split(', ')[1].split()[0]) >= 50, line   # malformed, counted
+    bag = read_raw(tmp_path / 'bag')
+    assert len(bag['/free0/pressure']) == n_pub and len(bag['/free0/rotation']) == n_pub
