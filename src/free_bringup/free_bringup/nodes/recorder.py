@@ -23,8 +23,8 @@
   of CPU per message measured, so a console reading the seven topics itself costs 10-20 %
   of a core per FREE; the recorder receives them anyway.  With no subscriber (no console)
   the feed costs a subscription count every ``discovery_period``.  A malformed source
-  message is counted (``~/live`` log) and its field left NaN; the recording is never
-  affected.  ``/free<i>/live`` is not matched by ``regex`` (name it in ``topics`` to record it).
+  message is counted (a throttled warning; totals at close) and its field left NaN; the
+  recording is never affected.  ``/free<i>/live`` is not matched by ``regex`` (name it in ``topics`` to record it).
 """
 import functools
 import importlib
