@@ -1,7 +1,8 @@
 """System tests of the live feed /free<i>/live (issue 14): a real recorder process, a test
 publisher of the seven console topics, real DDS, the bag read back with rosbags.
 
-The console paths (feed / direct, switching at runtime) are in test_console_feed.py.
+The composed process (recorder fed by write_batch) feeds it too (last test). The console paths
+(feed / direct, switching at runtime) are in test_console_feed.py.
 """
 from __future__ import annotations
 
@@ -236,3 +237,39 @@ def test_recorder_live_feed_survives_malformed_source(ros_domain, rclpy_context,
     assert int(line.split('published on')[1].split(', ')[1].split()[0]) >= 50, line   # malformed, counted
     bag = read_raw(tmp_path / 'bag')
     assert len(bag['/free0/pressure']) == n_pub and len(bag['/free0/rotation']) == n_pub
+
+
+def test_composed_recorder_feeds_the_live_feed(ros_domain, tmp_path):
+    """The recorder hosted in the composed process (fed by write_batch, not by subscriptions)
+    publishes /free0/live to a subscriber: its rotation and pressure_cmd are what the bag holds
+    at (or one step before) the feed message's stamp."""
+    from bisect import bisect_right
+
+    from ros_probe import RosProbe
+    from test_composed_lockstep import _experiment, _run
+
+    from free_common.cdr import decode_fluid_pressure, decode_joint_state, decode_stamp
+    probe = RosProbe({'live': ('/free0/live', 'joints', 'best_effort')})
+    try:
+        comp = _run(_experiment(hold=2.0), tmp_path / 'composed', distributed=False)
+        got = probe.since('live', 0)
+    finally:
+        probe.close()
+    assert '/free0/live' not in comp
+    assert len(got) >= 5, f'{len(got)} /free0/live messages from the composed process'
+
+    def series(topic, field):
+        out = {}
+        for _t, raw in comp[topic]:
+            sec, nsec = decode_stamp(raw)
+            out[sec * 1_000_000_000 + nsec] = field(raw)
+        keys = sorted(out)
+        return keys, [out[k] for k in keys]
+    rot_t, rot = series('/free0/rotation', lambda raw: decode_joint_state(raw)[1][0])
+    cmd_t, cmd = series('/free0/pressure_cmd', lambda raw: decode_fluid_pressure(raw)[2])
+    i_rot, i_cmd = contract.LIVE_FIELDS.index('rotation'), contract.LIVE_FIELDS.index('pressure_cmd')
+    for _arr, stamp, pos, _pub in got:
+        t_ns = int(round(stamp * 1e9))
+        for keys, vals, i in ((rot_t, rot, i_rot), (cmd_t, cmd, i_cmd)):
+            k = bisect_right(keys, t_ns + 1000) - 1          # the newest sample at the stamp
+            assert pos[i] in vals[max(k - 1, 0):k + 1], (stamp, pos[i], vals[max(k - 1, 0):k + 1])
