@@ -228,3 +228,41 @@ def test_list_runs(tmp_path):
     assert 'fig6_16' in fig and 'rise_time=0.41 s' in fig and 'steady_state_error=0.2°' in fig
     assert 'unreadable' in runs['b'].figures()
     assert list_runs(tmp_path / 'missing') == []
+
+
+def test_live_feed_with_post_asks_one_reply_in_ack_every_frames():
+    """With a fire-and-forget ``post``, one frame in ACK_EVERY is awaited (the probe); with the
+    browser not answering, at most MAX_IN_FLIGHT probes are out, so the frames in the pipe
+    stay bounded, and what was held goes in the next frame once the replies come."""
+    from free_bringup.console.livefeed import ACK_EVERY, MAX_IN_FLIGHT, SERIES, LiveFeed
+    buf = ChannelBuffers(0)
+    view = {'ch': 0, 'window': 10.0, 'paused': False}
+    answered, posted = [], []
+
+    async def run():
+        gate = asyncio.Event()
+
+        async def send(code):
+            await gate.wait()
+            answered.append(code)
+        feed = LiveFeed({0: buf}, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'}, post=posted.append)
+        sent = []
+        for k in range(30):
+            buf.add('pressure', k * 0.04, 1000.0 * k)
+            sent.append(await feed.frame())
+            await asyncio.sleep(0)
+        bound = (MAX_IN_FLIGHT - 1) * ACK_EVERY + 1     # the last probe is the bound's last frame
+        assert sent.count(True) == bound and sent[:bound] == [True] * bound
+        assert feed.in_flight == MAX_IN_FLIGHT and len(posted) == bound - MAX_IN_FLIGHT
+        assert feed.held == 30 - bound
+        gate.set()
+        await asyncio.sleep(0.01)
+        assert feed.in_flight == 0 and len(answered) == MAX_IN_FLIGHT
+        assert await feed.frame()                    # held rows, together, in the next frame
+        await asyncio.sleep(0.01)
+        assert bound % ACK_EVERY != 0                 # so that next frame is posted, not a probe
+        last = posted[-1]
+        m = json.loads(last[last.index('},') + 2:-1])
+        k_p = [s[0] for s in SERIES].index('pressure')
+        assert [p[0] for p in m['series'][k_p]] == [round(k * 0.04, 3) for k in range(bound, 30)]
+    asyncio.run(run())

@@ -15,7 +15,8 @@ drawing (``freeLive.rendered``): the delivered update rate that the benchmark an
 read.  Plain Python + numpy; the page (NiceGUI) only supplies the client whose
 ``run_javascript`` sends the call and reports when the browser has run it: a tab has at
 most ``MAX_IN_FLIGHT`` frames unanswered (a busy browser gets fewer frames carrying more
-rows each, never a backlog).
+rows each, never a backlog); on the page only one frame in ``ACK_EVERY`` asks for that
+reply, the others are sent without (each reply cost the server a message to parse).
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ CHARTS = (   # (title, y unit, [(series, column, scale, legend)]) -- one grid ea
 SERIES = [s for _t, _u, ss in CHARTS for s in ss]
 RESET_POINTS = 1500
 MAX_IN_FLIGHT = 3     # frames sent and not yet answered by the browser, per tab
+ACK_EVERY = 5         # with a ``post`` (fire-and-forget) call: one frame in this many asks for a reply
 R_EPS = 1e-3          # end cap: rotation matrix entries changing less than this are not re-sent
 
 # The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
@@ -116,9 +118,17 @@ def readout_text(series) -> str:
     return '  '.join(parts)
 
 
+SMALL = 64   # rows: a live frame carries a few (50 Hz samples at 25 frames/s); a reset up to RESET_POINTS
+
+
 def _points(rows: np.ndarray, col: int, scale: float) -> list:
-    if not len(rows):
+    """[[t, value·scale], ...] rounded for the page.  A frame's few rows in plain Python:
+    numpy's per-call overhead made this ~40 % of a frame's CPU (cProfile of the page thread)."""
+    n = len(rows)
+    if not n:
         return []
+    if n <= SMALL:
+        return [[round(r[0], 3), round(r[col] * scale, 4)] for r in rows.tolist()]
     return np.column_stack((np.round(rows[:, 0], 3), np.round(rows[:, col] * scale, 4))).tolist()
 
 
@@ -131,10 +141,16 @@ class LiveFeed:
     has run it (NiceGUI's ``client.run_javascript``); ``ids`` names the page's elements
     (chart, readout, scene, cap)."""
 
-    def __init__(self, buffers: dict, view: dict, send, ids: dict):
+    def __init__(self, buffers: dict, view: dict, send, ids: dict, post=None):
         self.buffers = buffers
         self.view = view
         self.send = send
+        # ``post(code)``: the same call without waiting for the browser's reply.  Given, only
+        # every ACK_EVERY-th frame asks for a reply (the flow control's probe): each reply is
+        # a socket.io message the server parses and a request it tracks — most of a frame's
+        # cost here.  At most MAX_IN_FLIGHT probes unanswered, so ≤ MAX_IN_FLIGHT·ACK_EVERY
+        # frames in the pipe.
+        self.post = post
         self.ids = json.dumps(ids)
         self.key = None               # (channel, window) the browser holds
         self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
@@ -197,10 +213,14 @@ class LiveFeed:
         m = self.payload()
         if m is None:
             return False
+        code = f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})'
+        probe = self.post is None or self.sent % ACK_EVERY == 0
         self.sent += 1
+        if not probe:
+            self.post(code)
+            return True
         self.in_flight += 1
-        task = asyncio.get_running_loop().create_task(
-            self._send(f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})'))
+        task = asyncio.get_running_loop().create_task(self._send(code))
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
         return True

@@ -102,13 +102,15 @@ class ConsoleNode(Node):
         self.program: ExperimentProgram | None = None
         self.events: list[str] = []      # operator log shown on every page
         self._lock = threading.RLock()
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, DIAG_QOS)
+        # status topics taken by the sampling thread too (polled): each executor wake-up costs
+        # ~0.5-1 ms of CPU here, and /diagnostics + the recorder count were ~10 of them a second
+        self._diag_sub = self.loop.subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS, raw=False)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
         self._rate_base = (time.monotonic(), {})
         self.pages = 0                 # pages connected (page.py counts)
         self.frames_sent = 0           # live frames sent to all pages (page.py counts)
         self.frames_held = 0           # frame ticks held back: the browser had not answered
-        self.create_subscription(UInt64, f'{self.recorder_name}/received', self._on_received, 10)
+        self._received_sub = self.loop.subscription(UInt64, f'{self.recorder_name}/received', 10, raw=False)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._slow_tick, clock=steady)
@@ -125,6 +127,8 @@ class ConsoleNode(Node):
         for chan in self.channels.values():
             for sub, handler, limit in chan.polled:
                 HotLoop.take_all(sub, lambda raw, h=handler: self._safe(h, raw), limit=limit)
+        HotLoop.take_all(self._diag_sub, self._on_diag, limit=100)
+        HotLoop.take_all(self._received_sub, self._on_received, limit=100)
 
     def _safe(self, handler, raw):
         try:
@@ -445,7 +449,9 @@ class ConsoleNode(Node):
         register(self)
         ui.run_with(app, title='FREE bench console', show_welcome_message=False, reconnect_timeout=30.0,
                     favicon='🌀')
-        config = uvicorn.Config(app, log_level='warning', lifespan='on', ws='auto')
+        # no per-message deflate: frames of a few kB on a local socket; zlib was ~12 % of the
+        # page thread's CPU (cProfile)
+        config = uvicorn.Config(app, log_level='warning', lifespan='on', ws='auto', ws_per_message_deflate=False)
         self.server = uvicorn.Server(config)
         self._server_thread = threading.Thread(
             target=lambda: asyncio.run(self.server.serve(sockets=[sock])), name='console_web', daemon=True)

@@ -142,7 +142,8 @@ def register(node):
 
         feed = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view,
                         lambda code: client.run_javascript(code, timeout=FRAME_TIMEOUT),
-                        {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id})
+                        {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id},
+                        post=lambda code: client.run_javascript(code))     # not awaited: no reply
         shown = {}
 
         def set_once(key, el, text, cls=None):
@@ -232,12 +233,21 @@ def register(node):
                                           for k in present]}).classes('w-full h-64')
 
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
+        # one timer per page: every asyncio wake-up of NiceGUI's loop costs; the labels and the
+        # status follow every k-th frame tick (LABEL_PERIOD, 1 s)
+        ticks = {'n': 0}
+        label_every = max(1, round(LABEL_PERIOD * node.fps))
+        status_every = max(1, round(node.fps))
+
         async def frame():
+            n = ticks['n'] = ticks['n'] + 1
+            if n % label_every == 0:
+                refresh_labels()
+            if n % status_every == 0:
+                refresh_status()
             held = feed.held
             if await feed.frame():
                 node.frames_sent += 1
             node.frames_held += feed.held - held
         ui.timer(1.0 / node.fps, frame)
-        ui.timer(LABEL_PERIOD, refresh_labels)
-        ui.timer(1.0, refresh_status)
         refresh_status()
