@@ -161,6 +161,8 @@ class RecorderNode(Node):
         self._live_slots = {}              # source topic -> (its channel's ChannelFeed.latest, source)
         self.live_errors = 0               # feed builds/publishes that failed (counted, skipped)
         self.live_published = 0            # feed messages published (all channels)
+        self.live_cpu_s = 0.0              # CPU time of the feed's timer callbacks
+        self._live_wanted: set = set()     # channels whose feed has a subscriber (_check_live)
         self._live_timer = None
         if self.live_rate > 0:             # runs only while a feed has a subscriber (_check_live)
             self._live_timer = self.create_timer(1.0 / self.live_rate, self._publish_live, clock=steady)
@@ -207,16 +209,26 @@ class RecorderNode(Node):
         timer = self._live_timer
         if timer is None:
             return
-        wanted = any(pub.get_subscription_count() > 0 for _feed, pub in self._live.values())
+        # which channels' feeds have a subscriber, refreshed here (every discovery_period), not
+        # asked of the middleware at every feed tick
+        self._live_wanted = {ch for ch, (_feed, pub) in self._live.items() if pub.get_subscription_count() > 0}
+        wanted = bool(self._live_wanted)
         if wanted and timer.is_canceled():
             timer.reset()
         elif not wanted and not timer.is_canceled():
             timer.cancel()
 
     def _publish_live(self):
+        t0 = time.thread_time()
+        try:
+            self._publish_live_feeds()
+        finally:
+            self.live_cpu_s += time.thread_time() - t0   # what the feed costs (bench_console reads it)
+
+    def _publish_live_feeds(self):
         for ch, (feed, pub) in self._live.items():
             try:
-                if pub.get_subscription_count() == 0:
+                if ch not in self._live_wanted:
                     continue
                 bad = feed.bad
                 data = feed.build_new()
@@ -375,7 +387,7 @@ class RecorderNode(Node):
             bad = sum(feed.bad for feed, _pub in self._live.values())
             self.get_logger().info(f'live feed: {self.live_published} messages published on '
                                    f'{len(self._live)} channel(s), {bad} malformed source messages, '
-                                   f'{self.live_errors} errors')
+                                   f'{self.live_errors} errors, {self.live_cpu_s * 1e3:.1f} ms of CPU')
 
 
 def main(args=None):
