@@ -26,8 +26,9 @@ what keeps a 500 Hz loop on time.  Default 0: normal scheduling.
 that nice value, like ``renice``: the kernel's fair scheduler (EEVDF since Linux 6.6)
 weighs a nice −20 thread ~86× a nice-0 one and gives it an earlier virtual deadline, so a
 loop that wakes 500 times per second preempts CPU-bound work at once instead of waiting
-for a time slice to end (measured in docs/benchmarks.md: 95.4 % → 99.6 % of periods on
-time beside two busy processes).  Below 0 needs CAP_SYS_NICE or an RLIMIT_NICE grant
+for a time slice to end (measured in docs/benchmarks.md beside two busy processes: 95.4 %
+of the periods on time at nice 0, 97.5–99.6 % at nice −20 — better, but only SCHED_FIFO
+held 99.5 % over 5 minutes).  Below 0 needs CAP_SYS_NICE or an RLIMIT_NICE grant
 (``limits.conf``: ``@realtime - nice -20``), which many labs give where SCHED_FIFO is
 not; otherwise a warning and nice 0.  Default 0: unchanged.
 
