@@ -87,12 +87,17 @@ def test_console_reads_the_recorders_feed(ros_domain, tmp_path, probe):
         con = _console(tmp_path)
         diag.wait(lambda v: v.get('free0.source') == 'feed' and _streaming(v), 'the console on the feed, streaming')
         assert 'console' in _subscribers(probe, '/free0/live')
+        # the console starts direct and switches within ~1 s; its destroyed readers leave the
+        # probe's graph view when discovery says so (asynchronous): wait for that, then check
+        wait_until(lambda: all('console' not in _subscribers(probe, f'/free0/{s}') for s in SOURCES), WAIT,
+                   "the console's direct subscriptions gone")
         for s in SOURCES:
             subs = _subscribers(probe, f'/free0/{s}')
             assert 'recorder' in subs, (s, subs)
             assert 'console' not in subs, (s, subs)
+        # (no rate bound here: direct sampling is 50 Hz too, so only the subscriptions above tell
+        # the paths apart; a rate taken right after the console's start-up can be bursty)
         v = diag.values()
-        assert _rate(v, 'free0.rotation_hz') <= 75.0, v      # the feed's 50 Hz, not the topic's 500 Hz
         assert v.get('bad_samples') == '0', v
         assert 'live data from /free0/live' in con.output()
     finally:

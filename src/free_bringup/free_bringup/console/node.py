@@ -60,6 +60,7 @@ from free_common.units import PSI
 GAINS = ('kp', 'ki', 'kd', 'p_max', 'feedforward_gain')
 SERVICE_TIMEOUT = 3.0
 VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
+RATE_WINDOW_MIN = 0.5  # s, the shortest window the /diagnostics rates are computed over
 REARM_CONFIRM = 3.0    # s, re-arm waits this long for the controller's state to say active
 
 
@@ -107,6 +108,7 @@ class ConsoleNode(Node):
         self._diag_sub = self.loop.subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS, raw=False)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
         self._rate_base = (time.monotonic(), {})
+        self._rates: dict = {}         # the last rates published (_publish_diagnostics)
         self.pages = 0                 # pages connected (page.py counts)
         self.frames_sent = 0           # live frames sent to all pages (page.py counts)
         self.frames_held = 0           # frame ticks held back: the browser had not answered
@@ -169,16 +171,22 @@ class ConsoleNode(Node):
         now = time.monotonic()
         t0, base = self._rate_base
         counts = {(c.ch, k): n for c in self.channels.values() for k, n in c.buf.counts.items()}
-        dt = max(now - t0, 1e-6)
-        vals = {'pages': self.pages, 'vent_latched': self.latch.latched, 'bad_samples': self.bad_samples,
-                'frames_sent_hz': round((self.frames_sent - base.get('frames', 0)) / dt, 1),
-                'frames_held_hz': round((self.frames_held - base.get('held', 0)) / dt, 1)}
+        dt = now - t0
+        if dt >= RATE_WINDOW_MIN or not self._rates:
+            # a late 1-Hz tick followed at once by the next one would divide a few rows by a
+            # few ms (seen: 180 rows/s of a 50 Hz feed): rates over at least RATE_WINDOW_MIN
+            dt = max(dt, 1e-6)
+            rates = {'frames_sent_hz': round((self.frames_sent - base.get('frames', 0)) / dt, 1),
+                     'frames_held_hz': round((self.frames_held - base.get('held', 0)) / dt, 1)}
+            for (ch, k), n in counts.items():
+                if n:
+                    rates[f'free{ch}.{k}_hz'] = round((n - base.get((ch, k), 0)) / dt, 1)
+            self._rates = rates
+            self._rate_base = (now, dict(counts, frames=self.frames_sent, held=self.frames_held))
+        vals = {'pages': self.pages, 'vent_latched': self.latch.latched, 'bad_samples': self.bad_samples}
+        vals.update(self._rates)
         for chan in self.channels.values():
             vals[f'free{chan.ch}.source'] = chan.source
-        for (ch, k), n in counts.items():
-            if n:
-                vals[f'free{ch}.{k}_hz'] = round((n - base.get((ch, k), 0)) / dt, 1)
-        self._rate_base = (now, dict(counts, frames=self.frames_sent, held=self.frames_held))
         level = 1 if self.latch.latched else 0
         self.pub_diag.publish(diag_array(self, [diag_status(
             '/console', level, 'vent-all latched' if level else 'ok', vals)]))
