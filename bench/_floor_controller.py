@@ -22,7 +22,7 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64
 
 from free_common import contract
-from free_common.cdr import JointStateEncoder, encode_fluid_pressure
+from free_common.cdr import JointStateEncoder, decode_stamp, encode_fluid_pressure
 from free_common.hot_loop import HotLoop
 
 
@@ -44,7 +44,7 @@ class FloorController(Node):
 
     def _on_imu(self, raw: bytes):
         HotLoop.take_all(self.p, lambda _raw: None)
-        sec, nsec = int.from_bytes(raw[4:8], 'little', signed=True), int.from_bytes(raw[8:12], 'little')
+        sec, nsec = decode_stamp(raw)
         self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', 0.0))
         for pub in self.extra:
             pub.publish(self.enc.encode(sec, nsec, (0.0,), (0.0,)))
