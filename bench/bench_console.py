@@ -11,10 +11,11 @@ Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + 
      "added by the console" = console process + the graph's increase over A; the page's
      update rate as the browser counts it (live frames applied to the chart per second of
      the browser's clock) and the console's sampled rates and source (its /diagnostics);
-  C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (500 Hz IMU) and a second
-     recorder for /free1../free3 (every channel recorded, every channel fed), console on all
-     four channels with a tab open: per-channel sampled rates, update rate, console CPU and
-     the recorders' increase.
+  C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (``--four-rates``: 500 Hz,
+     then 100 Hz IMU) and a second recorder for /free1../free3 (every channel recorded, every
+     channel fed), console on all four channels with a tab open: per-channel sampled rates,
+     update rate, console CPU, the recorders' increase and how busy the measured processes
+     keep the machine.
 ``--direct``: the same with ``record: false`` and no second recorder (no feed: the console
 subscribes to the seven 500 Hz topics of each FREE itself), for comparison.
 CPU is given in % of one core.  The machine is shared: the load average is printed.
@@ -83,10 +84,25 @@ def _name(pid: int) -> str:
     return os.path.basename(args[0])
 
 
+def browser_pids() -> list[int]:
+    """The headless Chromium's processes (descendants of this one, via Playwright's driver)."""
+    out = []
+    for p in group_pids(os.getpid()):
+        try:
+            with open(f'/proc/{p}/comm') as fh:
+                comm = fh.read()
+        except OSError:
+            continue
+        if 'chrom' in comm or 'headless' in comm:
+            out.append(p)
+    return out
+
+
 def measure(groups: dict, seconds: float, breakdown: dict | None = None) -> dict:
-    """% of one core per named process group over ``seconds``; ``breakdown`` (optional)
-    gets the same per process of each group (``group/process``)."""
-    pids = {k: group_pids(g) for k, g in groups.items()}
+    """% of one core per named process group over ``seconds`` (a group: a root pid, with its
+    descendants, or a list of pids); ``breakdown`` (optional) gets the same per process of
+    each group (``group/process``)."""
+    pids = {k: list(g) if isinstance(g, list) else group_pids(g) for k, g in groups.items()}
     c0 = {k: {p: cpu_of([p]) for p in v} for k, v in pids.items()}
     t0 = time.monotonic()
     time.sleep(seconds)
@@ -201,6 +217,10 @@ def main():
     ap.add_argument('--seconds', type=float, default=15.0)
     ap.add_argument('--direct', action='store_true', help='graph with record: false (console reads the '
                     'topics directly)')
+    ap.add_argument('--four-rates', nargs='+', type=float, default=[500.0, 100.0],
+                    help='phase C, once per value: IMU rate of the simulators on /free1../free3 (Hz); at 500 Hz the '
+                    'graph alone saturates 2 cores (4 simulators + 2 recorders), so the lower rate shows whether the '
+                    'console keeps up when the machine does')
     a = ap.parse_args()
     chromium = os.environ.get('FREE_CHROMIUM') or shutil.which('chromium') or shutil.which('chromium-browser')
     if not chromium:
@@ -232,7 +252,8 @@ def main():
             f0 = frames.read()
             groups = {'graph': graph.pid, 'console': con.pid}
             res['B_breakdown'] = {}
-            m = measure(groups, a.seconds, res['B_breakdown'])
+            m = measure(dict(groups, browser=browser_pids()), a.seconds, res['B_breakdown'])
+            res['B_browser_cpu'] = m['browser']
             res['B_fps'] = frames.rate(f0, frames.read())
             res['B_graph_cpu'], res['B_console_cpu'] = m['graph'], m['console']
             res['B_console_rates'] = {k: v for k, v in diag.values.items() if k.startswith('free0.')}
@@ -241,35 +262,43 @@ def main():
             res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
             page.close()
             stop(con)
-            # C: four FREEs
-            for ch in (1, 2, 3):
-                procs.append(spawn([str(exe), '--ros-args', '-r', '__node:=simulator', '-r', f'__ns:=/free{ch}',
-                                    '-p', 'clock_mode:=realtime', '-p', 'imu_rate:=500.0'], tmp / f'sim{ch}.log'))
-            groups = {'graph': graph.pid}
-            if not a.direct:     # every channel recorded (and so fed): a recorder for /free1../free3
-                rec = spawn([sys.executable, '-m', 'free_bringup.nodes.recorder', '--ros-args', '-r',
-                             '__node:=recorder_free123', '-p', f'bag_path:={tmp / "bag123"}', '-p',
-                             'regex:=^/free[123]/'], tmp / 'recorder123.log')
-                procs.append(rec)
-                groups['rec123'] = rec.pid
-            time.sleep(SETTLE)
-            base = measure(groups, a.seconds / 2)
-            con4 = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels',
-                          '0', '1', '2', '3'], tmp / 'console4.log')
-            procs.append(con4)
-            url = wait_url(tmp / 'console4.log')
-            page, frames = page_rate(browser, url)
-            f0 = frames.read()
-            m = measure(dict(groups, console=con4.pid), a.seconds)
-            res['C_fps'] = frames.rate(f0, frames.read())
-            res['C_console_cpu'] = m['console']
-            res['C_graph_increase'] = sum(m[k] - base[k] for k in groups)
-            res['C_added_cpu'] = res['C_console_cpu'] + res['C_graph_increase']
-            res['C_sources'] = {k: v for k, v in diag.values.items() if k.endswith('.source')}
-            res['C_console_rates'] = {k: v for k, v in diag.values.items()
-                                      if k.endswith(('quaternion_hz', 'pressure_hz'))}
-            res['C_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
-            page.close()
+            # C: four FREEs, once per IMU rate of /free1../free3 (the graph on /free0 stays at 500 Hz)
+            res['C'] = []
+            for k, rate in enumerate(a.four_rates):
+                extra = []
+                for ch in (1, 2, 3):
+                    extra.append(spawn([str(exe), '--ros-args', '-r', '__node:=simulator', '-r', f'__ns:=/free{ch}',
+                                        '-p', 'clock_mode:=realtime', '-p', f'imu_rate:={rate:.1f}'],
+                                       tmp / f'sim{ch}-{k}.log'))
+                groups = {'graph': graph.pid}
+                if not a.direct:     # every channel recorded (and so fed): a recorder for /free1../free3
+                    rec = spawn([sys.executable, '-m', 'free_bringup.nodes.recorder', '--ros-args', '-r',
+                                 '__node:=recorder_free123', '-p', f'bag_path:={tmp / f"bag123-{k}"}', '-p',
+                                 'regex:=^/free[123]/'], tmp / f'recorder123-{k}.log')
+                    extra.append(rec)
+                    groups['rec123'] = rec.pid
+                procs.extend(extra)
+                time.sleep(SETTLE)
+                base = measure(groups, a.seconds / 2)
+                con4 = spawn([sys.executable, '-m', 'free_bringup.cli', 'console', '--port', '0', '--channels',
+                              '0', '1', '2', '3'], tmp / f'console4-{k}.log')
+                procs.append(con4)
+                url = wait_url(tmp / f'console4-{k}.log')
+                page, frames = page_rate(browser, url)
+                f0 = frames.read()
+                m = measure(dict(groups, console=con4.pid, browser=browser_pids()), a.seconds)
+                c = {'rate': rate, 'fps': frames.rate(f0, frames.read()), 'console_cpu': m['console'],
+                     'graph_increase': sum(m[g] - base[g] for g in groups),
+                     'browser_cpu': m['browser'], 'machine_busy': sum(m.values()),
+                     'sources': {n: v for n, v in diag.values.items() if n.endswith('.source')},
+                     'rates': {n: v for n, v in diag.values.items() if n.endswith(('quaternion_hz', 'pressure_hz'))},
+                     'frames': {n: v for n, v in diag.values.items() if n.startswith('frames_')}}
+                c['added_cpu'] = c['console_cpu'] + c['graph_increase']
+                res['C'].append(c)
+                page.close()
+                for p in [con4] + extra[::-1]:
+                    stop(p)
+                    procs.remove(p)
         finally:
             diag.close()
             for p in reversed(procs):
@@ -298,13 +327,17 @@ def main():
               f"{res['B_console_cpu'] + f['percent_at_50hz']:.1f} % (target ≤ 5 %; the graph's increase above "
               f"is within its run-to-run noise)")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
-    print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20); "
+    print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20), headless Chromium "
+          f"{res['B_browser_cpu']:.0f} %; "
           f"sampled: {res['B_console_rates']}")
     print(f"    console side: {res['B_frames']} (held: ticks with 3 frames unanswered)")
-    print(f"  C 4 FREEs, console + 1 tab:    console process {res['C_console_cpu']:5.1f} %, graph/recorders "
-          f"+{res['C_graph_increase']:.1f} % → added {res['C_added_cpu']:.1f} %, page {res['C_fps']:.1f} frames/s, "
-          f"sources {res['C_sources']}")
-    print(f"    sampled per channel: {res['C_console_rates']}; console side: {res['C_frames']}")
+    for c in res['C']:
+        print(f"  C 4 FREEs (/free1-3 at {c['rate']:g} Hz): console process {c['console_cpu']:5.1f} %, "
+              f"graph/recorders +{c['graph_increase']:.1f} % → added {c['added_cpu']:.1f} %, page {c['fps']:.1f} "
+              f"frames/s (target ≥ 20); headless Chromium {c['browser_cpu']:.0f} %; all measured processes "
+              f"{c['machine_busy']:.0f} % of the machine's 200 %; "
+              f"sources {c['sources']}")
+        print(f"    sampled per channel: {c['rates']}; console side: {c['frames']}")
     print(f"  load {res['load_before']} → {res['load_after']}")
     print(json.dumps(res))
 

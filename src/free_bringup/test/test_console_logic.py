@@ -55,9 +55,10 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     view = {'ch': 0, 'window': 10.0, 'paused': False}
     sent = []
 
-    async def send(code):
-        sent.append(code)
-    feed = LiveFeed(bufs, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
+    async def send(text, ack):
+        sent.append(text)
+    feed = LiveFeed(bufs, view)
+    feed.attach(send)
     assert feed.payload() is None                       # no data yet
     b = bufs[0]
     for k in range(1000):                               # 20 s at 50 Hz
@@ -98,9 +99,17 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     assert asyncio.run(frames(1)) == [False] and sent == []   # nothing new since the reset
     bufs[1].add('rotation', 3.02, 0.0)
     assert asyncio.run(frames(1)) == [True]
-    assert len(sent) == 1 and sent[0].startswith('freeLive.push({"chart": 1')
-    body = sent[0][sent[0].index('},') + 2:-1]
-    assert json.loads(body)['series'][k_rot] == [[3.02, 0.0]]
+    assert len(sent) == 1
+    m = json.loads(sent[0])
+    assert m['series'][k_rot] == [[3.02, 0.0]] and m['ack'] == 1     # every frame asks (no post)
+    feed.attach(send)                                  # a new socket: the whole window again
+    bufs[1].add('rotation', 3.04, 0.0)
+    assert asyncio.run(frames(1)) == [True]
+    m = json.loads(sent[-1])
+    assert m['reset'] and [p[0] for p in m['series'][k_rot]] == [3.0, 3.02, 3.04]
+    feed.detach()
+    bufs[1].add('rotation', 3.06, 0.0)
+    assert asyncio.run(frames(1)) == [False] and len(sent) == 2      # no socket: nothing sent
 
 
 def test_live_feed_holds_frames_while_the_browser_has_not_answered():
@@ -112,10 +121,11 @@ def test_live_feed_holds_frames_while_the_browser_has_not_answered():
     async def run():
         gate = asyncio.Event()               # the browser's replies: held until set
 
-        async def send(code):
+        async def send(text, ack):
             await gate.wait()
-            answered.append(code)
-        feed = LiveFeed({0: buf}, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'})
+            answered.append(text)
+        feed = LiveFeed({0: buf}, view)
+        feed.attach(send)
         sent = []
         for k in range(10):                  # one new sample per frame tick
             buf.add('pressure', k * 0.04, 1000.0 * k)
@@ -127,7 +137,7 @@ def test_live_feed_holds_frames_while_the_browser_has_not_answered():
         assert feed.in_flight == 0 and len(answered) == MAX_IN_FLIGHT
         assert await feed.frame()            # the held rows go in the next frame, together
         await asyncio.sleep(0.01)
-        m = json.loads(answered[-1][answered[-1].index('},') + 2:-1])
+        m = json.loads(answered[-1])
         k_p = [s[0] for s in SERIES].index('pressure')
         assert [p[0] for p in m['series'][k_p]] == [round(k * 0.04, 3) for k in range(MAX_IN_FLIGHT, 10)]
     asyncio.run(run())
@@ -242,10 +252,14 @@ def test_live_feed_with_post_asks_one_reply_in_ack_every_frames():
     async def run():
         gate = asyncio.Event()
 
-        async def send(code):
+        async def send(text, ack):
             await gate.wait()
-            answered.append(code)
-        feed = LiveFeed({0: buf}, view, send, {'chart': 1, 'readout': 2, 'scene': 3, 'cap': 'x'}, post=posted.append)
+            answered.append((text, ack))
+
+        async def post(text):
+            posted.append(text)
+        feed = LiveFeed({0: buf}, view)
+        feed.attach(send, post)
         sent = []
         for k in range(30):
             buf.add('pressure', k * 0.04, 1000.0 * k)
@@ -258,11 +272,13 @@ def test_live_feed_with_post_asks_one_reply_in_ack_every_frames():
         gate.set()
         await asyncio.sleep(0.01)
         assert feed.in_flight == 0 and len(answered) == MAX_IN_FLIGHT
+        assert [json.loads(t)['ack'] for t, _a in answered] == [a for _t, a in answered] == [
+            1 + k * ACK_EVERY for k in range(MAX_IN_FLIGHT)]      # the probe names its reply
+        assert all('ack' not in json.loads(t) for t in posted)
         assert await feed.frame()                    # held rows, together, in the next frame
         await asyncio.sleep(0.01)
         assert bound % ACK_EVERY != 0                 # so that next frame is posted, not a probe
-        last = posted[-1]
-        m = json.loads(last[last.index('},') + 2:-1])
+        m = json.loads(posted[-1])
         k_p = [s[0] for s in SERIES].index('pressure')
         assert [p[0] for p in m['series'][k_p]] == [round(k * 0.04, 3) for k in range(bound, 30)]
     asyncio.run(run())

@@ -152,9 +152,13 @@ class HotLoop:
         return n
 
     # ---------------------------------------------------------------- loops
-    def start_periodic(self, period_s: float, body):
-        """Run ``body()`` every ``period_s`` (monotonic clock) under :attr:`lock`."""
-        self._arm(self._periodic, (int(round(period_s * 1e9)), body))
+    def start_periodic(self, period_s, body):
+        """Run ``body()`` every ``period_s`` (monotonic clock) under :attr:`lock`.
+
+        ``period_s``: seconds, or a function returning them, called after each ``body()``
+        (a rate that follows the node's state, e.g. the console's sampling)."""
+        self._arm(self._periodic, (period_s if callable(period_s) else None,
+                                   int(round(period_s * 1e9)) if not callable(period_s) else 0, body))
 
     def start_on_messages(self, sub, handler, check=None):
         """Run ``handler(msg)`` under :attr:`lock` for every message of polled ``sub``.
@@ -205,8 +209,10 @@ class HotLoop:
         if self._exc is not None:
             raise RuntimeError(f'{self.name} thread failed') from self._exc
 
-    def _periodic(self, period_ns: int, body):
+    def _periodic(self, period_fn, period_ns: int, body):
         stop, lock, mono, sleep = self._stop, self.lock, time.monotonic_ns, time.sleep
+        if period_fn is not None:
+            period_ns = int(round(period_fn() * 1e9))
         next_t = mono() + period_ns
         while not stop.is_set():
             delay = next_t - mono()
@@ -220,6 +226,8 @@ class HotLoop:
                 if stop.is_set():
                     break
                 body()
+                if period_fn is not None:
+                    period_ns = int(round(period_fn() * 1e9))
 
     def _on_messages(self, sub, handler, check=None):
         ctx = self.node.context

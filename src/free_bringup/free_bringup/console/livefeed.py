@@ -1,22 +1,21 @@
 """The live view's feed to one open page: only the new samples, one message per frame.
 
-Each frame (``fps``, 20/s) a tab gets one small JavaScript call, ``freeLive.push(ids, m)``,
-carrying only the rows appended to the shown channel's buffers since the previous frame
-(a cursor per series, :meth:`RollingSeries.since`), the newest time and window, the
-readout text (when it changed) and the end cap's rotation (when it changed).  The browser
-keeps the points of the rolling window, drops older ones and hands the series to ECharts
-(``setOption`` with data only: no option set is rebuilt or re-sent).  A channel or window
-change, and the first frame, send the whole window once (``reset``), thinned to
-``RESET_POINTS`` per series.  Nothing new: nothing sent.  Paused: nothing sent; on resume
-the rows since the pause follow (the ring keeps ``capacity`` rows, 120 s at 50 Hz).
+Each frame (``fps``, 25/s) a tab gets one small JSON message on its own WebSocket
+(:mod:`.live_socket`), carrying only the rows appended to the shown channel's buffers since
+the previous frame (a cursor per series, :meth:`RollingSeries.since`), the newest time and
+window, the readout text (when it changed) and the end cap's rotation (when it changed); the
+browser hands it to ``freeLive.push``.  The browser keeps the points of the rolling window,
+drops older ones and hands the series to ECharts (``setOption`` with data only: no option set
+is rebuilt or re-sent).  A channel or window change, a (re)connected socket and the first
+frame send the whole window once (``reset``), thinned to ``RESET_POINTS`` per series.
+Nothing new: nothing sent.  Paused: nothing sent; on resume the rows since the pause follow
+(the ring keeps ``capacity`` rows, 120 s at 50 Hz).
 
 The browser counts applied frames (``freeLive.frames``) and frames ECharts finished
 drawing (``freeLive.rendered``): the delivered update rate that the benchmark and the tests
-read.  Plain Python + numpy; the page (NiceGUI) only supplies the client whose
-``run_javascript`` sends the call and reports when the browser has run it: a tab has at
-most ``MAX_IN_FLIGHT`` frames unanswered (a busy browser gets fewer frames carrying more
-rows each, never a backlog); on the page only one frame in ``ACK_EVERY`` asks for that
-reply, the others are sent without (each reply cost the server a message to parse).
+read.  Flow control: one frame in ``ACK_EVERY`` carries ``ack`` and the browser answers it
+once applied; a tab has at most ``MAX_IN_FLIGHT`` of these unanswered (a busy browser gets
+fewer frames carrying more rows each, never a backlog).  Plain Python + numpy.
 """
 from __future__ import annotations
 
@@ -71,6 +70,20 @@ window.freeLive = {
       if (s && s.rotate) s.rotate(ids.cap, m.R);
     }
     this.frames++;
+  },
+  connect(path, ids) {                     // the tab's live socket (live_socket.py)
+    const el = typeof getElement === 'function' ? getElement(ids.chart) : null;
+    if (!el || !el.chart) { setTimeout(() => this.connect(path, ids), 100); return; }
+    const ws = new WebSocket((location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + path);
+    ws.onmessage = (e) => {
+      const m = JSON.parse(e.data);
+      this.push(ids, m);
+      if (m.ack !== undefined) ws.send(String(m.ack));
+    };
+    ws.onclose = (e) => {                  // 4404: the page is gone (reload it); else reconnect
+      this.closed = e.code;
+      if (e.code !== 4404) setTimeout(() => this.connect(path, ids), 1000);
+    };
   },
 };
 </script>'''
@@ -136,31 +149,42 @@ class LiveFeed:
     """Per open tab: the cursors into the shown channel's buffers and the last sent state.
 
     ``buffers``: channel -> :class:`~.buffers.ChannelBuffers` (the node's, shared by all
-    tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``send(code)``
-    runs JavaScript in that tab and returns an awaitable that completes when the browser
-    has run it (NiceGUI's ``client.run_javascript``); ``ids`` names the page's elements
-    (chart, readout, scene, cap)."""
+    tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``).  A transport
+    (:mod:`.live_socket`: the tab's WebSocket) :meth:`attach`-es its ``send(text, ack)``,
+    awaitable, complete when the browser has applied the frame and answered ``ack``, and its
+    ``post(text)``, awaitable, the frame without a reply.  Each frame is the JSON of
+    :meth:`payload`."""
 
-    def __init__(self, buffers: dict, view: dict, send, ids: dict, post=None):
+    def __init__(self, buffers: dict, view: dict):
         self.buffers = buffers
         self.view = view
-        self.send = send
-        # ``post(code)``: the same call without waiting for the browser's reply.  Given, only
-        # every ACK_EVERY-th frame asks for a reply (the flow control's probe): each reply is
-        # a socket.io message the server parses and a request it tracks — most of a frame's
-        # cost here.  At most MAX_IN_FLIGHT probes unanswered, so ≤ MAX_IN_FLIGHT·ACK_EVERY
-        # frames in the pipe.
-        self.post = post
-        self.ids = json.dumps(ids)
+        self.send = self.post = None
         self.key = None               # (channel, window) the browser holds
         self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
         self.readout = None
         self.R = None
         self.sent = 0                 # frames sent
-        self.timeouts = 0             # frames the browser did not acknowledge in time
-        self.held = 0                 # frame ticks skipped: MAX_IN_FLIGHT frames unanswered
+        self.timeouts = 0             # probes the browser did not answer in time
+        self.held = 0                 # frame ticks skipped: MAX_IN_FLIGHT probes unanswered
         self.in_flight = 0
+        self._gen = 0                 # transports attached so far (a detached one's probes are not counted)
         self._tasks: set = set()
+
+    def attach(self, send, post=None) -> None:
+        """A (new) transport: the next frame resends the whole window.  Without ``post`` every
+        frame asks for a reply; with it, one frame in ACK_EVERY (the flow control's probe):
+        each reply is a message the server parses.  At most MAX_IN_FLIGHT probes unanswered,
+        so <= MAX_IN_FLIGHT * ACK_EVERY frames in the pipe."""
+        self.detach()
+        self.send, self.post = send, post
+        self.key, self.readout, self.R = None, None, None
+
+    def detach(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+        self.send = self.post = None
+        self.in_flight = 0
+        self._gen += 1
 
     def payload(self) -> dict | None:
         """The next frame for this tab, or None (paused, or nothing new)."""
@@ -203,32 +227,38 @@ class LiveFeed:
         return m
 
     async def frame(self) -> bool:
-        """Send the next frame unless ``MAX_IN_FLIGHT`` frames still wait for the browser's
+        """Send the next frame unless ``MAX_IN_FLIGHT`` probes still wait for the browser's
         reply (flow control: a slow or starved browser gets fewer frames carrying more rows
         each, never a growing backlog that would freeze the page; a few frames in flight
         keep the rate up when the round trip is longer than a frame).  True when one was sent."""
+        if self.send is None:
+            return False
         if self.in_flight >= MAX_IN_FLIGHT:
             self.held += 1
             return False
         m = self.payload()
         if m is None:
             return False
-        code = f'freeLive.push({self.ids},{json.dumps(m, separators=(",", ":"))})'
         probe = self.post is None or self.sent % ACK_EVERY == 0
         self.sent += 1
         if not probe:
-            self.post(code)
+            await self.post(json.dumps(m, separators=(',', ':')))
             return True
+        m['ack'] = self.sent
+        text = json.dumps(m, separators=(',', ':'))
         self.in_flight += 1
-        task = asyncio.get_running_loop().create_task(self._send(code))
+        task = asyncio.get_running_loop().create_task(self._send(text, self.sent, self._gen))
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
         return True
 
-    async def _send(self, code: str) -> None:
+    async def _send(self, text: str, ack: int, gen: int) -> None:
         try:
-            await self.send(code)
+            await self.send(text, ack)
         except TimeoutError:      # the browser did not answer in time: the next frame follows anyway
             self.timeouts += 1
+        except Exception:  # noqa: BLE001 - the socket closed meanwhile: the transport detaches
+            pass
         finally:
-            self.in_flight -= 1
+            if gen == self._gen:
+                self.in_flight -= 1

@@ -62,6 +62,7 @@ SERVICE_TIMEOUT = 3.0
 VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
 RATE_WINDOW_MIN = 0.5  # s, the shortest window the /diagnostics rates are computed over
 REARM_CONFIRM = 3.0    # s, re-arm waits this long for the controller's state to say active
+FEED_POLL_MIN_HZ = 10.0  # the feed (50 Hz, keep-last 10) is taken at least this often
 
 
 class ConsoleNode(Node):
@@ -111,6 +112,7 @@ class ConsoleNode(Node):
         self._rates: dict = {}         # the last rates published (_publish_diagnostics)
         self.pages = 0                 # pages connected (page.py counts)
         self.frames_sent = 0           # live frames sent to all pages (page.py counts)
+        self.live_feeds = {}           # NiceGUI client id -> that tab's LiveFeed (page.py, live_socket.py)
         self.frames_held = 0           # frame ticks held back: the browser had not answered
         self._received_sub = self.loop.subscription(UInt64, f'{self.recorder_name}/received', 10, raw=False)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
@@ -121,10 +123,20 @@ class ConsoleNode(Node):
         self._fast = self.create_timer(VENT_PERIOD, self._fast_tick, clock=steady)
         self._fast.cancel()
         self._vent_gc = self.create_guard_condition(self._sync_echo)
-        self.loop.start_periodic(1.0 / self.sample_rate, self._sample)
+        self.loop.start_periodic(self._sample_period, self._sample)
         self.server = None
 
     # ------------------------------------------------------------ sampling (loop thread)
+    def _sample_period(self) -> float:
+        """``1 / sample_rate`` while a channel samples its topics directly; while every
+        channel reads its recorder's feed, one take per live frame (``fps``, at least
+        FEED_POLL_MIN_HZ so that the feed's queue never overflows between two takes): the
+        feed's rows wait in its queue, and each wake-up of this thread costs (the sampler
+        was the console's largest thread at 1.5 % of a core, taking at 50 Hz)."""
+        if all(c.source == 'feed' for c in self.channels.values()):
+            return 1.0 / max(min(self.fps, self.sample_rate), FEED_POLL_MIN_HZ)
+        return 1.0 / self.sample_rate
+
     def _sample(self):
         for chan in self.channels.values():
             for sub, handler, limit in chan.polled:

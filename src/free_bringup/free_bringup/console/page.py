@@ -10,11 +10,14 @@ labels are sent only when their text changed.
 from __future__ import annotations
 
 import html
+import json
 import math
 import time
 
+from fastapi import WebSocket
 from nicegui import app, run, ui
 
+from free_bringup.console import live_socket
 from free_bringup.console.livefeed import LIVE_JS, LiveFeed, chart_options
 from free_bringup.console.runs import list_runs, run_curves
 from free_bringup.console.safety import Refused
@@ -22,7 +25,6 @@ from free_bringup.console.safety import Refused
 LEVEL_CLASS = {0: 'text-green-700', 1: 'text-orange-600 font-bold', 2: 'text-red-600 font-bold',
                3: 'text-red-600 font-bold'}
 LABEL_PERIOD = 0.2     # s, banner / gains / experiment labels (sent only when changed)
-FRAME_TIMEOUT = 5.0    # s, a live frame not acknowledged by the browser by then: send the next one
 SCENE_FPS = 10         # the 3D end cap's render rate (software WebGL in a headless browser is costly)
 
 
@@ -31,6 +33,22 @@ def register(node):
     if node.runs_dir.is_dir():
         app.add_static_files('/runs-files', str(node.runs_dir))
     experiment_names = node.experiment_names()
+
+    def count(sent: bool, held: int) -> None:
+        node.frames_sent += sent
+        node.frames_held += held
+
+    @app.websocket(live_socket.PATH)
+    async def live(ws: WebSocket, client_id: str):
+        await ws.accept()
+        feed = node.live_feeds.get(client_id)
+        if feed is None:
+            await ws.close(code=live_socket.UNKNOWN_TAB)
+            return
+        try:
+            await live_socket.serve_frames(ws, feed, node.fps, count)
+        except Exception:  # noqa: BLE001 - the tab closed or its socket failed: it reconnects or is gone
+            pass
 
     @ui.page('/')
     def index(token: str = ''):
@@ -140,10 +158,12 @@ def register(node):
             view['paused'] = not view['paused']
             pause_btn.set_text('Resume' if view['paused'] else 'Pause')
 
-        feed = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view,
-                        lambda code: client.run_javascript(code, timeout=FRAME_TIMEOUT),
-                        {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id},
-                        post=lambda code: client.run_javascript(code))     # not awaited: no reply
+        node.live_feeds[client.id] = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view)
+        client.on_delete(lambda: node.live_feeds.pop(client.id, None))
+        ids = {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id}
+        path = live_socket.PATH.format(client_id=client.id)
+        ui.add_body_html(f'<script>window.addEventListener("load", () => freeLive.connect('
+                         f'{json.dumps(path)}, {json.dumps(ids)}))</script>')
         shown = {}
 
         def set_once(key, el, text, cls=None):
@@ -233,21 +253,15 @@ def register(node):
                                           for k in present]}).classes('w-full h-64')
 
         tabs.on_value_change(lambda e: show_runs() if e.value == 'Runs' else None)
-        # one timer per page: every asyncio wake-up of NiceGUI's loop costs; the labels and the
-        # status follow every k-th frame tick (LABEL_PERIOD, 1 s)
+        # the live frames go on the tab's own socket (live_socket); one NiceGUI timer per page
+        # for the labels (sent only when changed), the status every 1 s
         ticks = {'n': 0}
-        label_every = max(1, round(LABEL_PERIOD * node.fps))
-        status_every = max(1, round(node.fps))
+        status_every = max(1, round(1.0 / LABEL_PERIOD))
 
-        async def frame():
+        def tick():
             n = ticks['n'] = ticks['n'] + 1
-            if n % label_every == 0:
-                refresh_labels()
+            refresh_labels()
             if n % status_every == 0:
                 refresh_status()
-            held = feed.held
-            if await feed.frame():
-                node.frames_sent += 1
-            node.frames_held += feed.held - held
-        ui.timer(1.0 / node.fps, frame)
+        ui.timer(LABEL_PERIOD, tick)
         refresh_status()
