@@ -49,6 +49,20 @@ def test_rolling_series_since_gives_each_row_once():
     assert cur == 300 and rows[:, 1].tolist() == list(range(200, 300))
 
 
+def test_rolling_series_since_matches_the_values_appended_for_every_cursor_and_fill():
+    """Against a plain list of what was appended: every fill level around the ring's size
+    (no wrap, wrap at the end, exactly full, overwritten), every cursor."""
+    cap = 7
+    for total in range(0, 3 * cap + 2):
+        s = RollingSeries(('a',), capacity=cap)
+        for k in range(total):
+            s.append(float(k), float(k))
+        for cursor in range(0, total + 2):
+            rows, cur = s.since(cursor)
+            assert cur == total
+            assert rows[:, 1].tolist() == [float(k) for k in range(total)][max(cursor, total - cap):], (total, cursor)
+
+
 def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     from free_bringup.console.livefeed import SERIES, LiveFeed
     bufs = {0: ChannelBuffers(0), 1: ChannelBuffers(1)}
@@ -78,7 +92,13 @@ def test_live_feed_sends_only_new_rows_and_resets_on_view_change():
     m = feed.payload()
     assert not m['reset'] and m['series'][k_p] == [[20.0, 5.0]]          # kPa
     assert all(not pts for k, pts in enumerate(m['series']) if k != k_p)
-    assert 'readout' in m and 'R' not in m              # the readout changed (p), the cap did not
+    assert 'R' not in m                                 # the cap did not move
+    from free_bringup.console.livefeed import READOUT_EVERY
+    readouts = []
+    for k in range(READOUT_EVERY):                      # the readout follows within READOUT_EVERY frames
+        b.add('pressure', 20.0 + 0.001 * (k + 1), 5000.0)
+        readouts.append(feed.payload().get('readout'))
+    assert sum(r is not None for r in readouts) == 1 and 'p=   0.73 psi' in [r for r in readouts if r][0]
     view['paused'] = True
     b.add('pressure', 20.02, 6000.0)
     assert feed.payload() is None

@@ -62,8 +62,10 @@ class RollingSeries:
             k = min(n - max(int(cursor), 0), self.capacity, n)
             if k <= 0:
                 return self._data[:0].copy(), n
-            idx = np.arange(n - k, n) % self.capacity
-            return self._data[idx], n
+            lo, hi = (n - k) % self.capacity, n % self.capacity or self.capacity
+            if lo < hi:         # one slice (a copy: the ring goes on): no index array per call
+                return self._data[lo:hi].copy(), n
+            return np.concatenate((self._data[lo:], self._data[:hi])), n
 
     def window(self, seconds: float, now: float | None = None, max_points: int = 400) -> np.ndarray:
         """Rows with t ≥ now − seconds (now: newest t), thinned to ≤ ``max_points`` rows

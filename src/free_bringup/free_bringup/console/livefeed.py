@@ -20,10 +20,12 @@ fewer frames carrying more rows each, never a backlog).  Plain Python + numpy.
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 
 import numpy as np
+import orjson
+
+from free_common.units import PSI
 
 DEG = 180.0 / math.pi
 CHARTS = (   # (title, y unit, [(series, column, scale, legend)]) -- one grid each
@@ -37,7 +39,8 @@ SERIES = [s for _t, _u, ss in CHARTS for s in ss]
 RESET_POINTS = 1500
 MAX_IN_FLIGHT = 3     # frames sent and not yet answered by the browser, per tab
 ACK_EVERY = 5         # with a ``post`` (fire-and-forget) call: one frame in this many asks for a reply
-R_EPS = 1e-3          # end cap: rotation matrix entries changing less than this are not re-sent
+R_EPS = 1e-3          # end cap: quaternion components changing less than this are not re-sent
+READOUT_EVERY = 5     # the readout text is rebuilt every this many frames (5/s at 25 frames/s: read by eye)
 
 # The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
 LIVE_JS = '''<script>
@@ -121,7 +124,6 @@ def quat_to_R(w, x, y, z):
 
 
 def readout_text(series) -> str:
-    from free_common.units import PSI
     parts = []
     for name, label, scale, unit in (('rotation', 'φ', DEG, '°'), ('reference', 'φ_d', DEG, '°'),
                                      ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
@@ -132,17 +134,37 @@ def readout_text(series) -> str:
 
 
 SMALL = 64   # rows: a live frame carries a few (50 Hz samples at 25 frames/s); a reset up to RESET_POINTS
+# name -> [(index in SERIES, column, scale)]: each buffer's rows are converted once per frame
+_BY_NAME: dict = {}
+for _k, (_name, _col, _scale, _lg) in enumerate(SERIES):
+    _BY_NAME.setdefault(_name, []).append((_k, _col, _scale))
 
 
 def _points(rows: np.ndarray, col: int, scale: float) -> list:
-    """[[t, value·scale], ...] rounded for the page.  A frame's few rows in plain Python:
-    numpy's per-call overhead made this ~40 % of a frame's CPU (cProfile of the page thread)."""
-    n = len(rows)
-    if not n:
+    """[[t, value·scale], ...] rounded for the page (the reset's thousands of rows: numpy)."""
+    if not len(rows):
         return []
-    if n <= SMALL:
-        return [[round(r[0], 3), round(r[col] * scale, 4)] for r in rows.tolist()]
     return np.column_stack((np.round(rows[:, 0], 3), np.round(rows[:, col] * scale, 4))).tolist()
+
+
+def _series_points(rows: np.ndarray, cols, out: list) -> None:
+    """``out[k] = [[t, rows[:, col]·scale], ...]`` for each ``(k, col, scale)`` of one buffer.
+    A frame's few rows in plain Python, the times rounded once: numpy's per-call overhead
+    made this ~40 % of a frame's CPU (cProfile of the page thread)."""
+    n = len(rows)
+    if n > SMALL:
+        for k, col, scale in cols:
+            out[k] = _points(rows, col, scale)
+        return
+    lst = rows.tolist()
+    ts = [round(r[0], 3) for r in lst]
+    for k, col, scale in cols:
+        out[k] = [[t, round(r[col] * scale, 4)] for t, r in zip(ts, lst)]
+
+
+def _json(m: dict) -> str:
+    """The frame's JSON text (orjson: 3 µs against the standard library's 39 µs for a frame here)."""
+    return orjson.dumps(m).decode()
 
 
 class LiveFeed:
@@ -163,6 +185,8 @@ class LiveFeed:
         self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
         self.readout = None
         self.R = None
+        self.q = None                 # the quaternion R was sent for
+        self.frames_built = 0
         self.sent = 0                 # frames sent
         self.timeouts = 0             # probes the browser did not answer in time
         self.held = 0                 # frame ticks skipped: MAX_IN_FLIGHT probes unanswered
@@ -177,7 +201,7 @@ class LiveFeed:
         so <= MAX_IN_FLIGHT * ACK_EVERY frames in the pipe."""
         self.detach()
         self.send, self.post = send, post
-        self.key, self.readout, self.R = None, None, None
+        self.key, self.readout, self.R, self.q = None, None, None, None
 
     def detach(self) -> None:
         for task in list(self._tasks):
@@ -214,16 +238,19 @@ class LiveFeed:
                     rows = rows[::-1][::int(math.ceil(len(rows) / RESET_POINTS))][::-1]
                 new_rows[name] = rows
             self.key = key
-        m = {'reset': reset, 'now': round(float(now), 3), 'window': window, 'grids': len(CHARTS),
-             'series': [_points(new_rows[name], col, scale) for name, col, scale, _lg in SERIES]}
-        text = readout_text(bufs)
-        if text != self.readout:
-            m['readout'] = self.readout = text
+        series = [None] * len(SERIES)
+        for name, cols in _BY_NAME.items():
+            _series_points(new_rows[name], cols, series)
+        m = {'reset': reset, 'now': round(float(now), 3), 'window': window, 'grids': len(CHARTS), 'series': series}
+        self.frames_built += 1
+        if reset or self.frames_built % READOUT_EVERY == 0:
+            text = readout_text(bufs)
+            if text != self.readout:
+                m['readout'] = self.readout = text
         q = bufs['quaternion'].last()
-        if q is not None:
-            R = quat_to_R(*q[1:])
-            if self.R is None or reset or max(abs(a - b) for ra, rb in zip(R, self.R) for a, b in zip(ra, rb)) > R_EPS:
-                m['R'] = self.R = R
+        if q is not None and (self.q is None or reset or max(abs(a - b) for a, b in zip(q[1:], self.q)) > R_EPS):
+            self.q = q[1:]
+            m['R'] = self.R = quat_to_R(*q[1:])
         return m
 
     async def frame(self) -> bool:
@@ -242,10 +269,10 @@ class LiveFeed:
         probe = self.post is None or self.sent % ACK_EVERY == 0
         self.sent += 1
         if not probe:
-            await self.post(json.dumps(m, separators=(',', ':')))
+            await self.post(_json(m))
             return True
         m['ack'] = self.sent
-        text = json.dumps(m, separators=(',', ':'))
+        text = _json(m)
         self.in_flight += 1
         task = asyncio.get_running_loop().create_task(self._send(text, self.sent, self._gen))
         self._tasks.add(task)

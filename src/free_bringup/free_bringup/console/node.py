@@ -62,6 +62,11 @@ SERVICE_TIMEOUT = 3.0
 VENT_PERIOD = 0.05     # s, the 0 Pa stream while latched
 RATE_WINDOW_MIN = 0.5  # s, the shortest window the /diagnostics rates are computed over
 REARM_CONFIRM = 3.0    # s, re-arm waits this long for the controller's state to say active
+# the executor's wait when nothing is ready: each return rebuilds rclpy's wait set over all the
+# console's entities (~0.5 ms of CPU here; at 0.1 s, 10 a second were half of its main thread);
+# a signal is handled when the wait returns, so this is also the added stop latency
+IDLE_SPIN = 0.5
+STATUS_PERIOD = 0.2    # s, /diagnostics and the recorder's count are taken this often (queued meanwhile)
 FEED_POLL_MIN_HZ = 10.0  # the feed (50 Hz, keep-last 10) is taken at least this often
 
 
@@ -114,6 +119,7 @@ class ConsoleNode(Node):
         self.frames_sent = 0           # live frames sent to all pages (page.py counts)
         self.live_feeds = {}           # NiceGUI client id -> that tab's LiveFeed (page.py, live_socket.py)
         self.frames_held = 0           # frame ticks held back: the browser had not answered
+        self._status_due = 0.0
         self._received_sub = self.loop.subscription(UInt64, f'{self.recorder_name}/received', 10, raw=False)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -141,8 +147,11 @@ class ConsoleNode(Node):
         for chan in self.channels.values():
             for sub, handler, limit in chan.polled:
                 HotLoop.take_all(sub, lambda raw, h=handler: self._safe(h, raw), limit=limit)
-        HotLoop.take_all(self._diag_sub, self._on_diag, limit=100)
-        HotLoop.take_all(self._received_sub, self._on_received, limit=100)
+        now = time.monotonic()
+        if now >= self._status_due:      # the status topics (~1-5 Hz each): a take per STATUS_PERIOD
+            self._status_due = now + STATUS_PERIOD
+            HotLoop.take_all(self._diag_sub, self._on_diag, limit=100)
+            HotLoop.take_all(self._received_sub, self._on_received, limit=100)
 
     def _safe(self, handler, raw):
         try:
@@ -487,7 +496,7 @@ class ConsoleNode(Node):
     def run(self, executor, stop_event) -> int:
         self.start_server()
         while not stop_event.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=IDLE_SPIN)
             if not self._server_thread.is_alive():
                 raise NodeExit('web server stopped', 1)
         return 0
