@@ -227,9 +227,23 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
         wait_until(lambda: 're-armed (set-point 0 rad)' in page.inner_text('body'), WAIT, 're-arm')
         # re-arm closes the loop on the controller's own state (a sample after the enable reply)
         assert '/free0: enabled, control active' in page.inner_text('body'), page.inner_text('body')
+        # the controller's rotation is the simulated BNO055's (IMU fusion mode: its yaw drifts from the
+        # truth, ~0.1°/s in the bag of a slow run), zeroed at the first sample: so the ground truth is
+        # checked for following the controller's own measurement over these seconds, not for the
+        # absolute 20° (a 150-s run had drifted 10°)
+        rot_a = math.degrees(_fresh(probe, 'rot', 'a fresh rotation sample after re-arm')[2][0])
+        sim_a = _sim_deg(probe)
         _retry_click(page, ('set-point (°)', '20'), 'Send set-point', 'set-point 20')
         wait_until(lambda: abs(_rot_deg(probe) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
-        wait_until(lambda: _sim_deg(probe) - rest > 12.0, WAIT, 'the simulated FREE (ground truth) near 20°')
+        moved = {}
+
+        def truth_follows():
+            moved['sim'], moved['rot'] = _sim_deg(probe) - sim_a, _rot_deg(probe) - rot_a
+            return moved['sim'] > 5.0 and abs(moved['sim'] - moved['rot']) < 3.0
+        try:
+            wait_until(truth_follows, WAIT, 'the simulated FREE (ground truth) moving as the controller measured')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc} (from {rot_a:.1f}° to 20°; last: {moved})') from None
         assert probe.bad() == 0
         assert 'Traceback' not in con.output(), con.output()
         assert 'SCHED_FIFO' not in con.output(), con.output()          # printed only when refused
