@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -136,6 +137,24 @@ def test_console_direct_without_recorder_and_switches(ros_domain, tmp_path, prob
         assert 'console' in _subscribers(probe, '/free0/rotation')
         out = con.output()
         assert out.count('live data from /free0/live') == 1 and out.count('sampling the topics directly') == 1, out
+
+        # a SIGKILLed recorder: no goodbye, so its publisher stays in the graph until its DDS
+        # lease ends; the console goes direct once the feed is silent, not when the graph says so
+        rec = subprocess.Popen([sys.executable, '-u', '-m', 'free_bringup.nodes.recorder', '--ros-args',
+                                '-p', f'bag_path:={tmp_path / "bag2"}', '-p', 'regex:=^/free0/'],
+                               stdout=open(tmp_path / 'recorder2.log', 'w'), stderr=subprocess.STDOUT,
+                               start_new_session=True)
+        diag.wait(lambda v: v.get('free0.source') == 'feed' and _streaming(v), 'the console on the second feed')
+        os.killpg(rec.pid, signal.SIGKILL)
+        rec.wait(30)
+        t_kill = time.monotonic()
+        diag.wait(lambda v: v.get('free0.source') == 'direct' and _streaming(v),
+                  'the console back on the topics after the recorder was killed')
+        took = time.monotonic() - t_kill
+        out = con.output()
+        assert '/free0/live silent for 3 s (its recorder gone?): sampling the topics directly' in out, out
+        assert took < 15.0, f'{took:.1f} s to notice the silent feed'
+        print(f'SIGKILLed recorder: console direct and streaming {took:.1f} s after the kill')
     finally:
         if rec is not None and rec.poll() is None:
             os.killpg(rec.pid, signal.SIGKILL)

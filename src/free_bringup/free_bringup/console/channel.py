@@ -11,8 +11,11 @@ Live data comes from one of two sources, chosen per channel every ~1 s (:meth:`C
   Every queued feed message becomes one row per series (header stamp as time; NaN fields
   are not appended).
 * ``direct`` (fallback, when ``/free<i>/live`` has no publisher: a graph with
-  ``record: false``, no recorder, or ``live_rate: 0``): today's best-effort, keep-last-1
-  polled subscriptions of the seven topics, the newest sample of each taken per tick.
+  ``record: false``, no recorder, or ``live_rate: 0``; or when the feed has sent nothing for
+  ``FEED_STALE`` s: a SIGKILLed recorder stays in the graph until its DDS lease ends, tens of
+  seconds of no data otherwise): best-effort, keep-last-1 polled subscriptions of the seven
+  topics, the newest sample of each taken per tick.  The feed stays subscribed meanwhile, so
+  its first message (a live recorder publishes while it has a subscriber) switches back.
 
 Both are polled subscriptions (``free_common.hot_loop``): the executor never wakes on them;
 the console's loop thread takes them at ``sample_rate`` from :attr:`Channel.polled`.  A
@@ -40,6 +43,7 @@ SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
 MODES = {0.0: 'waiting', 1.0: 'active', 2.0: 'FAULT'}
 DIRECT_LIMIT = 4       # takes per direct subscription and tick (keep-last 1: normally one)
 FEED_LIMIT = 50        # feed messages per tick (keep-last 10 on the wire)
+FEED_STALE = 3.0       # s without a feed message: its publisher is taken as gone
 _F = contract.LIVE_FIELDS
 # feed fields -> console series (buffers.CHANNEL_SERIES)
 FEED_SERIES = tuple((series, tuple(_F.index(f) for f in fields)) for series, fields in (
@@ -63,6 +67,7 @@ class Channel:
         self.enabled_reply = ''
         self.feed_topic = live_topic(ch)
         self.feed_rows = 0               # feed messages taken
+        self.feed_rx = -1e9              # monotonic time of the last one
         self._feed = (node.loop.subscription(JointState, self.feed_topic, contract.LIVE_QOS),
                       self._on_live, FEED_LIMIT)
         self.source = 'direct'           # until a feed is seen (check_source)
@@ -92,9 +97,12 @@ class Channel:
 
     # ------------------------------------------------------------ source (executor thread)
     def check_source(self) -> str:
-        """``feed`` while ``/free<i>/live`` has a publisher, else ``direct`` (switches logged)."""
+        """``feed`` while ``/free<i>/live`` has a publisher that sent within ``FEED_STALE`` s,
+        else ``direct`` (switches logged)."""
         node = self.node
-        has_feed = node.count_publishers(self.feed_topic) > 0
+        published = node.count_publishers(self.feed_topic) > 0
+        fresh = time.monotonic() - self.feed_rx < FEED_STALE
+        has_feed = published and fresh
         if has_feed and self.source == 'direct':
             with node.loop.lock:
                 old, self.direct = self.direct, []
@@ -109,7 +117,9 @@ class Channel:
                 self.direct = new
                 self.polled = [self._feed] + new
                 self.source = 'direct'
-            node.get_logger().info(f'{self.ns}: no {self.feed_topic} publisher: sampling the topics directly')
+            why = (f'{self.feed_topic} silent for {FEED_STALE:g} s (its recorder gone?)' if published
+                   else f'no {self.feed_topic} publisher')
+            node.get_logger().info(f'{self.ns}: {why}: sampling the topics directly')
         return self.source
 
     # ------------------------------------------------------------ handlers (loop thread)
@@ -118,7 +128,7 @@ class Channel:
         if len(pos) != len(_F):
             raise CdrError(f'{self.feed_topic}: {len(pos)} values, expected {len(_F)}')
         self.feed_rows += 1
-        now = time.monotonic()
+        now = self.feed_rx = time.monotonic()
         for series, idx in FEED_SERIES:
             vals = [pos[i] for i in idx]
             if any(v != v for v in vals):          # NaN: not received or stale at the recorder
