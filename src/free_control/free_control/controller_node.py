@@ -168,11 +168,11 @@ class ControllerNode(Node):
             else:                                          # wall clock: one thread wake-up per tick
                 self.loop.start_periodic(1.0 / self.rate, self._tick)
         else:
-            check_period = lambda: max(self.sensor_timeout / 2.0, 0.01)  # noqa: E731
             if self.HOT_LOOP:   # the silence check runs in the loop thread: no executor wake-ups
-                self.loop.start_on_messages(self._imu_sub, self._on_imu, check=(check_period, self._check_sensor))
+                self.loop.start_on_messages(self._imu_sub, self._on_imu,
+                                            check=(self._sensor_check_period, self._check_sensor))
             else:               # composed: the host hands the samples over; an executor timer checks
-                self.create_timer(check_period(), self._check_sensor)
+                self.create_timer(self._sensor_check_period(), self._check_sensor)
         self.get_logger().info(
             f'controller: {self.trigger} trigger, Kp={self.pid.gains.kp:g} Ki={self.pid.gains.ki:g} '
             f'Kd={self.pid.gains.kd:g}, p_max={self.pid.gains.output_max:.0f} Pa, σ={self.sigma:+.0f}')
@@ -318,6 +318,10 @@ class ControllerNode(Node):
             f'{bad} bad inputs dropped' if bad else 'ok')
         self.diag_pub.publish(diag_array(self, [diag_status(f'{self.get_fully_qualified_name()}: controller',
                                                             level, msg, vals)]))
+
+    def _sensor_check_period(self) -> float:
+        """Twice per ``sensor_timeout`` (read at each check: it may be set live)."""
+        return max(self.sensor_timeout / 2.0, 0.01)
 
     def _check_sensor(self):
         """At least twice per ``sensor_timeout``: in the loop thread (distributed; it holds
