@@ -14,7 +14,7 @@ import json
 import math
 import time
 
-from fastapi import WebSocket
+from fastapi import WebSocket, WebSocketDisconnect
 from nicegui import app, run, ui
 
 from free_bringup.console import live_socket
@@ -47,8 +47,10 @@ def register(node):
             return
         try:
             await live_socket.serve_frames(ws, feed, node.fps, count)
-        except Exception:  # noqa: BLE001 - the tab closed or its socket failed: it reconnects or is gone
+        except WebSocketDisconnect:      # the tab closed or reloads: it reconnects or is gone
             pass
+        except Exception as exc:  # noqa: BLE001 - logged; the page reconnects, the console runs on
+            node.get_logger().warning(f'live socket of a tab ended: {exc!r}', throttle_duration_sec=5.0)
 
     @ui.page('/')
     def index(token: str = ''):
