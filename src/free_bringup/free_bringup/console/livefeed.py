@@ -20,10 +20,10 @@ fewer frames carrying more rows each, never a backlog).  Plain Python + numpy.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 
 import numpy as np
-import orjson
 
 from free_common.units import PSI
 
@@ -163,8 +163,9 @@ def _series_points(rows: np.ndarray, cols, out: list) -> None:
 
 
 def _json(m: dict) -> str:
-    """The frame's JSON text (orjson: 3 µs against the standard library's 39 µs for a frame here)."""
-    return orjson.dumps(m).decode()
+    """The frame's JSON text (~40 µs here; orjson took 3 µs, 0.1 % of a core at 25 frames/s,
+    not worth a dependency of its own)."""
+    return json.dumps(m, separators=(',', ':'))
 
 
 class LiveFeed:
