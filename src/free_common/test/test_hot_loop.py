@@ -91,6 +91,27 @@ def test_periodic_loop_runs_under_the_lock_and_stops(node_and_executor):
     assert all(b > a for a, b in zip(ticks, ticks[1:]))
 
 
+def test_periodic_loop_follows_a_period_function(node_and_executor):
+    """``start_periodic(fn, body)``: the period is read after each tick.  The slow phase is
+    checked from above only: the loop never runs faster than its period (a late tick is not
+    made up), whatever the machine's load."""
+    node, ex = node_and_executor
+    loop = HotLoop(node)
+    ticks = []
+    period = {'s': 0.002}
+    loop.start_periodic(lambda: period['s'], lambda: ticks.append(time.monotonic()))
+    assert _spin_until(ex, lambda: len(ticks) >= 20)
+    period['s'] = 0.1
+    _spin_until(ex, lambda: False, 0.15)              # the tick in progress and the new period's first
+    n0, t0 = len(ticks), time.monotonic()
+    _spin_until(ex, lambda: False, 1.0)
+    n1, t1 = len(ticks), time.monotonic()
+    loop.stop()
+    # ticks are due on an absolute 100-ms grid: at most one per grid point in the window, plus
+    # one due before it that ran late (at 2 ms it would be ~500)
+    assert 1 <= n1 - n0 <= (t1 - t0) / 0.1 + 2, (n1 - n0, t1 - t0)
+
+
 def test_exception_in_the_loop_surfaces_on_the_executor(node_and_executor):
     node, ex = node_and_executor
     loop = HotLoop(node, 'failing_loop')
