@@ -185,8 +185,7 @@ class LiveFeed:
         self.key = None               # (channel, window) the browser holds
         self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
         self.readout = None
-        self.R = None
-        self.q = None                 # the quaternion R was sent for
+        self.q = None                 # the quaternion the end cap's last rotation was sent for
         self.frames_built = 0
         self.sent = 0                 # frames sent
         self.timeouts = 0             # probes the browser did not answer in time
@@ -202,7 +201,7 @@ class LiveFeed:
         so <= MAX_IN_FLIGHT * ACK_EVERY frames in the pipe."""
         self.detach()
         self.send, self.post = send, post
-        self.key, self.readout, self.R, self.q = None, None, None, None
+        self.key, self.readout, self.q = None, None, None
 
     def detach(self) -> None:
         for task in list(self._tasks):
@@ -251,7 +250,7 @@ class LiveFeed:
         q = bufs['quaternion'].last()
         if q is not None and (self.q is None or reset or max(abs(a - b) for a, b in zip(q[1:], self.q)) > R_EPS):
             self.q = q[1:]
-            m['R'] = self.R = quat_to_R(*q[1:])
+            m['R'] = quat_to_R(*q[1:])
         return m
 
     async def frame(self) -> bool:
