@@ -9,7 +9,7 @@ and times, in the same run and on the same (page-cached) file:
   iterate  rosbags Reader.messages() without deserialising (reference point)
   plain    rosbags Reader + typestore.deserialize_cdr per message, fields into numpy
            arrays -- "the plain approach" of the issue
-  bagio    free_bringup.bag.reader.read_bag(topics) -- the report path
+  bagio    free_analysis.bag.reader.read_bag(topics) -- the report path
 
 and, for MCAP, the ``mcap`` package's own reader (the file format's reference library):
 
@@ -39,14 +39,14 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('free_common', 'free_bringup', 'free_sim', 'free_control'):
+for pkg in ('free_common', 'free_analysis', 'free_sim', 'free_control'):
     p = ROOT / 'src' / pkg
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-from free_bringup.bag import synth as synthbag  # noqa: E402
-from free_bringup.bag.reader import read_bag  # noqa: E402
-from free_bringup.bag.types import typestore  # noqa: E402
+from free_analysis.bag import synth as synthbag  # noqa: E402
+from free_analysis.bag.reader import read_bag  # noqa: E402
+from free_analysis.bag.types import typestore  # noqa: E402
 
 RATE = 500.0
 TOPICS = ['/free0/pressure_cmd', '/free0/pressure', '/free0/imu/data', '/free0/rotation', '/free0/reference']
@@ -257,7 +257,7 @@ def format_result(r: dict) -> str:
              'plain': 'rosbags Reader + deserialize_cdr (plain)',
              'mcap_iterate': 'mcap make_reader().iter_messages, no decoding',
              'mcap_ros2': 'mcap reader + mcap_ros2 DecoderFactory (iter_decoded_messages)',
-             'bagio': 'free_bringup.bag.reader.read_bag'}
+             'bagio': 'free_analysis.bag.reader.read_bag'}
     for k in ('floor', 'iterate', 'plain', 'mcap_iterate', 'mcap_ros2', 'bagio'):
         if k not in r:
             continue

@@ -40,11 +40,11 @@ for pkg in ('free_common', 'free_sim', 'free_drivers'):
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_camera_tracker import procedure_calibration  # noqa: E402
+from free_vision.fusion import RotationFusion  # noqa: E402
+from free_vision.tracker import CapTracker  # noqa: E402
 from machine import machine_line  # noqa: E402
 
-from free_drivers.imu_types import twist_angle  # noqa: E402
-from free_drivers.vision.fusion import RotationFusion  # noqa: E402
-from free_drivers.vision.tracker import CapTracker  # noqa: E402
+from free_common.imu_types import twist_angle  # noqa: E402
 from free_sim.camera_render import CapRenderer, SimCamera  # noqa: E402
 from free_sim.imu_model import ImuModel, ImuNoise  # noqa: E402
 from free_sim.model import PSI, FreeModel, load_parameter_set  # noqa: E402

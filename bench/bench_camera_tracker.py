@@ -38,17 +38,17 @@ for pkg in ('free_common', 'free_sim', 'free_drivers'):
     sys.path.insert(0, str(ROOT / 'src' / pkg))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from machine import machine_line  # noqa: E402
-
-from free_drivers.vision.calibration import (  # noqa: E402
+from free_vision.calibration import (  # noqa: E402
     Calibration,
     CapGeometry,
-    calibrate_cap,
     calibrate_intrinsics,
     calibration_from_dict,
     plane_pose_from_board,
 )
-from free_drivers.vision.tracker import CapTracker  # noqa: E402
+from free_vision.cap_calibration import calibrate_cap
+from free_vision.tracker import CapTracker  # noqa: E402
+from machine import machine_line  # noqa: E402
+
 from free_sim.camera_render import CapRenderer, SimCamera, render_checkerboard, true_calibration  # noqa: E402
 from free_sim.model import load_parameter_set, static_equilibrium  # noqa: E402
 

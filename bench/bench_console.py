@@ -272,7 +272,7 @@ def main():
                                        tmp / f'sim{ch}-{k}.log'))
                 groups = {'graph': graph.pid}
                 if not a.direct:     # every channel recorded (and so fed): a recorder for /free1../free3
-                    rec = spawn([sys.executable, '-m', 'free_bringup.nodes.recorder', '--ros-args', '-r',
+                    rec = spawn([sys.executable, '-m', 'free_recording.recorder', '--ros-args', '-r',
                                  '__node:=recorder_free123', '-p', f'bag_path:={tmp / f"bag123-{k}"}', '-p',
                                  'regex:=^/free[123]/'], tmp / f'recorder123-{k}.log')
                     extra.append(rec)

@@ -4,7 +4,7 @@
 A publisher process (bench/blaster.py) sends numbered sensor_msgs/FluidPressure messages
 on TOPICS topics at RATE Hz each (default 20 x 500 Hz = 10 000 msg/s: the shape of the
 bench's own traffic, many topics at the control rate), with the bench's QoS (reliable,
-keep-last 1000).  The real recorder node (free_bringup recorder, separate process)
+keep-last 1000).  The real recorder node (free_recording recorder, separate process)
 records them with ``log_time: receive``; afterwards the bag is read back and each topic's
 sequence numbers are checked: lost = sent - recorded (also: duplicates, gaps).
 Reported: sustained rate, loss, recorder CPU (% of one core, /proc/<pid>/stat) during
@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 
 def _recorder_exe() -> str:
     from ament_index_python.packages import get_package_prefix
-    return os.path.join(get_package_prefix('free_bringup'), 'lib', 'free_bringup', 'recorder')
+    return os.path.join(get_package_prefix('free_recording'), 'lib', 'free_recording', 'recorder')
 
 
 def run_once(topics: int, rate: float, seconds: float, storage: str, tmp: Path, depth: int = 1000) -> dict:
@@ -77,7 +77,7 @@ def run_once(topics: int, rate: float, seconds: float, storage: str, tmp: Path, 
                 p.kill()
                 p.wait()
         log.close()
-    from free_bringup.bag.reader import read_bag
+    from free_analysis.bag.reader import read_bag
     b = read_bag(bag)
     recorded, lost, dups, lags = 0, 0, 0, []
     for name in names:

@@ -1,6 +1,6 @@
 """Independent bag reading for system tests: plain rosbags AnyReader + typestore.
 
-Deliberately not the project's fast path (free_bringup.bag.reader), so the system tests check
+Deliberately not the project's fast path (free_analysis.bag.reader), so the system tests check
 the recorder's output with the reference reader.
 """
 from pathlib import Path

@@ -33,7 +33,7 @@ def _decoder(kind):
             sec, nsec, p = decode_fluid_pressure(raw)
             return sec + nsec * 1e-9, p
     elif kind == 'joints':
-        from free_bringup.console.jointstate import decode_joint_state
+        from free_console.jointstate import decode_joint_state
 
         def dec(raw):
             t, pos, _ = decode_joint_state(raw)

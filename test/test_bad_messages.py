@@ -202,7 +202,7 @@ def test_bad_messages_sim_controller_recorder(ros_domain, probe, tmp_path):
             ok, lines = _log_rate_ok(log, elapsed)
             assert ok, f'{name}: {lines} warning lines in {elapsed:.0f} s'
     # the recorder kept every bad message it received and closed a readable bag
-    from free_bringup.bag.reader import BagReader
+    from free_analysis.bag.reader import BagReader
     with BagReader(bag) as r:
         assert r.counts().get(f'{NS}/pressure_cmd', 0) > 100
 

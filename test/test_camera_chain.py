@@ -25,13 +25,13 @@ import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from free_vision.calibration import calibration_from_dict
+from free_vision.tracker import CapTracker
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from sensor_msgs.msg import Imu, JointState
 
 from free_common import contract
-from free_drivers.imu_types import twist_angle
-from free_drivers.vision.calibration import calibration_from_dict
-from free_drivers.vision.tracker import CapTracker
+from free_common.imu_types import twist_angle
 from free_sim.camera_render import CapRenderer, SimCamera, true_calibration
 
 pytestmark = pytest.mark.system
@@ -183,10 +183,10 @@ def test_video_file_live_equals_offline(spawn, probe, tmp_path):
 
     rot = probe.collect(JointState, contract.CAMERA_ROTATION)
     ext = probe.collect(JointState, contract.CAMERA_EXTENSION)
-    tracker = spawn('free_drivers', 'camera_tracker', {'calibration': str(calib), 'queue_depth': 30})
+    tracker = spawn('free_vision', 'camera_tracker', {'calibration': str(calib), 'queue_depth': 30})
     probe.wait_matched(contract.CAMERA_ROTATION)
     probe.wait_matched(contract.CAMERA_EXTENSION)
-    camera = spawn('free_drivers', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
+    camera = spawn('free_vision', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
                                               'wait_for_subscribers': 1, 'calibration': str(calib)})
     try:
         probe.spin_until(lambda: len(rot) >= 20 and len(ext) >= 20, WAIT, '20 camera/rotation + extension samples')
@@ -212,8 +212,8 @@ def test_camera_sim_tracker_fusion_publish_the_true_rotation(spawn, probe, tmp_p
     drift = 1.0 * DEG / 60.0
     sim = spawn('free_sim', 'camera_sim', {'fps': 30.0, 'calibration_out': str(calib), 'seed': 3})
     probe.spin_until(lambda: calib.exists() and calib.stat().st_size > 0, WAIT, 'calibration written')
-    spawn('free_drivers', 'camera_tracker', {'calibration': str(calib)})
-    fusion = spawn('free_drivers', 'rotation_fusion', {'camera_timeout': 0.5})
+    spawn('free_vision', 'camera_tracker', {'calibration': str(calib)})
+    fusion = spawn('free_vision', 'rotation_fusion', {'camera_timeout': 0.5})
     pub_state = probe.node.create_publisher(JointState, contract.SIM_STATE, contract.BENCH_QOS)
     pub_imu = probe.node.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
     cam_rot = probe.collect(JointState, contract.CAMERA_ROTATION)
@@ -264,8 +264,8 @@ def test_camera_that_stops_degrades_fusion_to_imu_only(spawn, probe, tmp_path):
     diags = probe.collect(DiagnosticArray, '/diagnostics', contract.DIAG_QOS)
     fused = probe.collect(Imu, contract.IMU_FUSED)
     pub_imu = probe.node.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
-    fusion = spawn('free_drivers', 'rotation_fusion', {'camera_timeout': 0.5, 'diagnostics_period': 0.2})
-    spawn('free_drivers', 'camera_tracker', {'calibration': str(calib)})
+    fusion = spawn('free_vision', 'rotation_fusion', {'camera_timeout': 0.5, 'diagnostics_period': 0.2})
+    spawn('free_vision', 'camera_tracker', {'calibration': str(calib)})
     imu_angle = [phi + offset]
     nxt = [0.0]
 
@@ -285,9 +285,9 @@ def test_camera_that_stops_degrades_fusion_to_imu_only(spawn, probe, tmp_path):
     # history yet, every frame of the file was rejected and "fused" never came.
     probe.spin_until(lambda: len(fused) > 10 and int(_diag(diags, 'rotation fusion').get('camera_publishers', '0'))
                      >= 1, WAIT, 'the fusion fed by the IMU and matched to the tracker', tick=tick)
-    camera = spawn('free_drivers', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
+    camera = spawn('free_vision', 'camera', {'source': 'file', 'path': str(video), 'fps': 10.0,
                                               'wait_for_subscribers': 1, 'diagnostics_period': 0.2})
-    missing = spawn('free_drivers', 'camera', {'source': 'device', 'device': '/dev/video-free-missing',
+    missing = spawn('free_vision', 'camera', {'source': 'device', 'device': '/dev/video-free-missing',
                                                'reconnect_period': 0.2, 'diagnostics_period': 0.2},
                     name='camera_missing')
 

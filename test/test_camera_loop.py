@@ -39,7 +39,7 @@ def _experiment(out: Path, *extra) -> subprocess.Popen:
 
 
 def _twist(td):
-    from free_bringup.analysis.signals import quaternion_yaw
+    from free_analysis.signals import quaternion_yaw
     return quaternion_yaw(td['orientation.w'], td['orientation.x'], td['orientation.y'], td['orientation.z'])
 
 
@@ -49,7 +49,7 @@ def test_fig6_16_closes_the_loop_on_fused_rotation(ros_domain, tmp_path):
     log, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, log
     assert 'running the distributed lockstep graph' not in log      # asked for distributed
-    from free_bringup.bag.reader import read_bag
+    from free_analysis.bag.reader import read_bag
     bag = read_bag(out / 'bag')
     truth = bag.topic('sim/state')
     imu = bag.topic('imu/data')
@@ -147,7 +147,7 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     fusion_log = next((out / 'logs').glob('*rotation_fusion*')).read_text()
     assert 'rotation from the IMU only' in fusion_log
     assert 'Traceback' not in fusion_log
-    from free_bringup.bag.reader import read_bag
+    from free_analysis.bag.reader import read_bag
     bag = read_bag(out / 'bag')
     ctl = bag.topic('rotation')
     fused = bag.topic('imu/fused')
@@ -184,7 +184,7 @@ def test_lockstep_camera_sweep_measures_every_level(ros_domain, tmp_path):
     metrics = json.loads((out / 'metrics.json').read_text())
     sweep = metrics['sweep']
     assert sweep['rotation_source'].endswith('camera/rotation'), sweep['rotation_source']
-    from free_bringup.bag.reader import read_bag
+    from free_analysis.bag.reader import read_bag
     truth = read_bag(out / 'bag').topic('sim/state')
     holds = sweep['holds']
     assert len(holds) == 5

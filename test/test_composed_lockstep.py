@@ -1,5 +1,5 @@
 """System tests: the composed lockstep process (simulator + controller + recorder in one
-process, free_bringup.nodes.lockstep_composed) against the distributed graph (three
+process, free_bringup.graph.lockstep_composed) against the distributed graph (three
 processes over DDS): same recorded messages and stamps, and reproducible run to run."""
 import math
 import os

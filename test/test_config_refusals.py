@@ -65,7 +65,7 @@ def test_composed_experiment_names_the_node_and_parameter(ros_domain, tmp_path):
 
 
 def test_tools_take_paths_relative_to_the_callers_directory(tmp_path):
-    from free_bringup.bag import synth as sb
+    from free_analysis.bag import synth as sb
     run = sb.simulate_closed_loop(setpoints_deg=(30.0,), hold=0.4)
     sb.write_run_bag(tmp_path / 'mybag', run, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=0.4))
     env = dict(os.environ)

@@ -121,7 +121,7 @@ def test_console_direct_without_recorder_and_switches(ros_domain, tmp_path, prob
         for s in SOURCES:
             assert 'console' in _subscribers(probe, f'/free0/{s}'), s
 
-        rec = subprocess.Popen([sys.executable, '-u', '-m', 'free_bringup.nodes.recorder', '--ros-args',
+        rec = subprocess.Popen([sys.executable, '-u', '-m', 'free_recording.recorder', '--ros-args',
                                 '-p', f'bag_path:={tmp_path / "bag"}', '-p', 'regex:=^/free0/'],
                                stdout=open(tmp_path / 'recorder.log', 'w'), stderr=subprocess.STDOUT,
                                start_new_session=True)
@@ -140,7 +140,7 @@ def test_console_direct_without_recorder_and_switches(ros_domain, tmp_path, prob
 
         # a SIGKILLed recorder: no goodbye, so its publisher stays in the graph until its DDS
         # lease ends; the console goes direct once the feed is silent, not when the graph says so
-        rec = subprocess.Popen([sys.executable, '-u', '-m', 'free_bringup.nodes.recorder', '--ros-args',
+        rec = subprocess.Popen([sys.executable, '-u', '-m', 'free_recording.recorder', '--ros-args',
                                 '-p', f'bag_path:={tmp_path / "bag2"}', '-p', 'regex:=^/free0/'],
                                stdout=open(tmp_path / 'recorder2.log', 'w'), stderr=subprocess.STDOUT,
                                start_new_session=True)

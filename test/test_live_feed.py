@@ -105,7 +105,7 @@ class SourcePublisher:
 
 def _recorder(tmp_path, *params):
     import subprocess
-    args = [sys.executable, '-u', '-m', 'free_bringup.nodes.recorder', '--ros-args',
+    args = [sys.executable, '-u', '-m', 'free_recording.recorder', '--ros-args',
             '-p', f'bag_path:={tmp_path / "bag"}', '-p', 'regex:=^/free0/', *params]
     log = open(tmp_path / 'recorder.log', 'w')
     return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=dict(os.environ))

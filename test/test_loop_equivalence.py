@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 import pytest
+from free_analysis.bag.synth import simulate_closed_loop
 
-from free_bringup.bag.synth import simulate_closed_loop
 from free_control.loop import ControlLoop
 from free_control.pid import PidGains
 from free_control.tuning import verify_nonlinear

@@ -93,24 +93,24 @@ def _make(name, ctx, tmp_path):
         from free_control.pressure_schedule_node import PressureScheduleNode
         return PressureScheduleNode(context=ctx)
     if name == 'regulator':
-        from free_drivers.regulator_node import RegulatorNode
+        from free_drivers.regulator.node import RegulatorNode
         return RegulatorNode(context=ctx, parameter_overrides=[
             Parameter('backend', value='simulated'), Parameter('autostart', value=True)])
     if name == 'bno055_imu':
-        from free_drivers.bno055_node import Bno055Node
+        from free_drivers.bno055.node import Bno055Node
         return Bno055Node(context=ctx, parameter_overrides=[
             Parameter('port', value=str(tmp_path / 'no-such-tty'))])
     if name == 'module_commander':
-        from free_drivers.module_node import ModuleNode
+        from free_drivers.module.node import ModuleNode
         return ModuleNode(context=ctx)
     if name == 'recorder':
-        from free_bringup.nodes.recorder import RecorderNode
+        from free_recording.recorder import RecorderNode
         return RecorderNode(context=ctx, parameter_overrides=[
             Parameter('bag_path', value=str(tmp_path / 'rec')), Parameter('topics', value=['/free0/pressure'])])
     if name == 'free_player':
-        from free_bringup.bag import synth as sb
-        from free_bringup.bag.writer import BagWriter
-        from free_bringup.nodes.player import PlayerNode
+        from free_analysis.bag import synth as sb
+        from free_analysis.bag.writer import BagWriter
+        from free_recording.player import PlayerNode
         with BagWriter(tmp_path / 'play') as w:
             w.add('/free0/pressure', sb.FLUID_PRESSURE, 1, sb.encode_fluid_pressure(1, 1.0))
         player = PlayerNode(tmp_path / 'play', context=ctx)

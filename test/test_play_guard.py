@@ -15,8 +15,7 @@ import time
 
 import numpy as np
 import pytest
-
-from free_bringup.bag import synth as sb
+from free_analysis.bag import synth as sb
 
 sys.path.insert(0, os.path.dirname(__file__))
 from test_lifetime import FrontEnd, graph_pids, rig_simulated, volts_rows  # noqa: E402

@@ -20,8 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from free_bringup.bag import tools as bagtools
+from free_analysis.bag import tools as bagtools
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.system

@@ -23,7 +23,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 from bagread import metadata, read_raw, read_series  # noqa: E402
 
-from free_bringup.analysis import sweep  # noqa: E402
+from free_analysis import sweep  # noqa: E402
 
 pytestmark = pytest.mark.system
 PSI = 6894.757293168

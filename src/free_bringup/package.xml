@@ -3,7 +3,7 @@
 <package format="3">
   <name>free_bringup</name>
   <version>0.1.0</version>
-  <description>Launcher, launch files, YAML configs, recorder and bag tools for the FREE bench.</description>
+  <description>Launch files, graph configs, the graph launcher and the experiment front end (./free) of the FREE bench.</description>
   <maintainer email="bench@free-bench.invalid">FREE bench developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>free_common</exec_depend>
@@ -22,22 +22,13 @@
   <exec_depend>free_sim</exec_depend>
   <exec_depend>free_control</exec_depend>
   <exec_depend>free_drivers</exec_depend>
+  <exec_depend>free_vision</exec_depend>
+  <exec_depend>free_analysis</exec_depend>
+  <exec_depend>free_recording</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- image_compressor and the report frames: OpenCV (pip: opencv-python-headless) -->
-  <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
-  <exec_depend>python3-ruamel.yaml</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <!-- console (free_bringup.console): -->
-  <exec_depend>std_srvs</exec_depend>
-  <exec_depend>python3-nicegui-pip</exec_depend>
-  <exec_depend>python3-fastapi</exec_depend>
-  <exec_depend>python3-uvicorn</exec_depend>
-  <test_depend>python3-playwright-pip</test_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

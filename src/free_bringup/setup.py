@@ -25,16 +25,13 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description='Launcher, launch files, YAML configs, recorder and bag tools for the FREE bench.',
+    description=('Launch files, graph configs, the graph launcher and '
+                 'the experiment front end (./free) of the FREE bench.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = free_bringup.nodes.recorder:main',
-            'lockstep_composed = free_bringup.nodes.lockstep_composed:main',
+            'lockstep_composed = free_bringup.graph.lockstep_composed:main',
             'free_bench = free_bringup.cli:main',
-            'player = free_bringup.nodes.player_node:main',
-            'console = free_bringup.console.node:main',
-            'image_compressor = free_bringup.nodes.image_compressor:main',
         ],
     },
 )

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description='FREE bench shared core: topic contract, QoS, units, raw CDR, hot loop, parameters, run_node.',
+    description=('FREE bench shared core: topic contract, QoS, units, '
+                 'raw CDR, hot loop, parameters, run_node.'),
     license='Apache-2.0',
     entry_points={'console_scripts': []},
 )

@@ -25,7 +25,8 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description='PID and cubic-trajectory control of FREE rotation, controller node and tuning tools.',
+    description=('PID and cubic-trajectory control of FREE rotation, '
+                 'controller node and tuning tools.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -3,7 +3,7 @@
 <package format="3">
   <name>free_drivers</name>
   <version>0.1.0</version>
-  <description>Rig drivers: TR regulators via NI USB-6001 DAQ, serial IMUs, four-FREE module commander.</description>
+  <description>Rig drivers, per device a protocol module (no rclpy) and its node: TR regulators via NI USB-6001 DAQ, serial IMUs, four-FREE module commander; byte-exact pty emulators of the serial devices.</description>
   <maintainer email="bench@free-bench.invalid">FREE bench developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>free_common</exec_depend>
@@ -14,13 +14,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
-  <exec_depend>free_sim</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-nidaqmx-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- camera, tracker, calibration: OpenCV (pip: opencv-python-headless, pinned in requirements-py.txt) -->
-  <exec_depend>python3-opencv</exec_depend>
   <!-- nidaqmx (pip) + the NI-DAQmx driver are needed only for backend:=nidaqmx; no rosdep key -->
   <test_depend>python3-pytest</test_depend>
   <export>

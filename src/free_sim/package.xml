@@ -7,6 +7,8 @@
   <maintainer email="bench@free-bench.invalid">FREE bench developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>free_common</exec_depend>
+  <!-- stand-ins implement the drivers' interfaces: the simulated DAQ backend, the IMU emulator node -->
+  <exec_depend>free_drivers</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

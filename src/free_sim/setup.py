@@ -25,12 +25,19 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description='Lumped dynamic model of a FREE (thesis ch. 2-3) and the simulator node (drop-in for the rig).',
+    description=('Lumped dynamic model of a FREE (thesis ch. 2-3) '
+                 'and the simulator node (drop-in for the rig).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'simulator = free_sim.simulator_node:main',
             'camera_sim = free_sim.camera_sim_node:main',
+            'camera_sim_calibration = free_sim.camera_render:calibration_main',
+            'imu_emulator = free_sim.imu_emulator_node:main',
+        ],
+        # stand-ins that plug into the rig drivers without those drivers importing the simulator
+        'free_drivers.daq_backends': [
+            'simulated = free_sim.daq_backend:SimulatedDaqBackend',
         ],
     },
 )

@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from free_bringup.bag import synth as sb
-from free_bringup.bag import tools as bagtools
-from free_bringup.bag.data import BagError
-from free_bringup.bag.reader import read_bag
+from free_analysis.bag import synth as sb
+from free_analysis.bag import tools as bagtools
+from free_analysis.bag.data import BagError
+from free_analysis.bag.reader import read_bag
 
 N_FLIPPED = 40          # bit-flipped copies (seeded)
 CASE_LIMIT_S = 10.0     # per case and tool
@@ -84,8 +83,8 @@ def _check_one_line(exc: BaseException, what: str):
 
 def _exercise(bag: Path, good: dict, what: str, validate: bool, report: bool = False):
     """Every tool on one bad copy: a BagError with one line, or data that is a correct prefix."""
-    from free_bringup.analysis.report import report_run
-    from free_bringup.analysis.validate import validate_bag
+    from free_analysis.report import report_run
+    from free_analysis.validate import validate_bag
     outcomes = []
     with time_limit(CASE_LIMIT_S, f'{what} read'):
         try:
@@ -374,7 +373,7 @@ def _rosbags_count(bag: Path) -> int:
 def test_malformed_metadata_is_reported_malformed_never_missing(tmp_path, capsys, storage, kind):
     """metadata.yaml present but not a rosbag2 metadata file: info / export / report say it
     is malformed and to run recover -- never that it is missing; recover rewrites it."""
-    from free_bringup.analysis import report as report_mod
+    from free_analysis import report as report_mod
     bag = tmp_path / 'bag'
     run = sb.simulate_closed_loop(setpoints_deg=(30.0,), hold=0.6)
     sb.write_run_bag(bag, run, storage=storage, metadata=sb.run_metadata(setpoints_deg=(30.0,), hold=0.6))

@@ -5,8 +5,7 @@ import sys
 
 import numpy as np
 import pytest
-
-from free_bringup.bag import synth as sb
+from free_analysis.bag import synth as sb
 
 
 @pytest.fixture(scope='module')

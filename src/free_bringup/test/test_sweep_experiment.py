@@ -5,9 +5,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from free_analysis.bag import synth as sb
 
-from free_bringup.analysis import report, sweep
-from free_bringup.bag import synth as sb
+from free_analysis import report, sweep
 from free_bringup.experiment.config import (
     ExperimentError,
     build_config,

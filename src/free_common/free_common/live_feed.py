@@ -1,6 +1,6 @@
 """The live monitoring feed ``/free<i>/live``: the console's seven topics, decimated, in one message.
 
-What for: the bench console (free_bringup.console) shows per FREE ``rotation``,
+What for: the bench console (free_console) shows per FREE ``rotation``,
 ``reference``, ``pressure_cmd``, ``pressure``, ``extension``, ``controller/state`` and
 ``imu/data`` — seven topics at 500 Hz in the sim graph — but plots only 50 rows/s.
 Sampling them through keep-last-1 best-effort subscriptions does not help: Fast DDS still

@@ -75,7 +75,7 @@ _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
 
 class ControllerNode(Node):
     # False: no imu/data subscription nor loop thread; whoever hosts the node calls _on_imu
-    # itself (free_bringup.nodes.lockstep_composed)
+    # itself (free_bringup.graph.lockstep_composed)
     HOT_LOOP = True
 
     def __init__(self, **kwargs):

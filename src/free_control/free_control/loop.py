@@ -8,7 +8,7 @@ check, the winding sign σ, the first cycle, and PID + reference generation.  Us
 * ``free_control.controller_node`` — a thin adapter: decodes messages, calls these methods,
   encodes what they return;
 * :func:`free_control.tuning.verify_nonlinear` — the in-process nonlinear check;
-* ``free_bringup.bag.synth.simulate_closed_loop`` — offline runs for tests and tools.
+* ``free_analysis.bag.synth.simulate_closed_loop`` — offline runs for tests and tools.
 
 So the three loops give the same commands sample for sample (``test_loop_equivalence``).
 

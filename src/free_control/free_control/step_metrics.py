@@ -14,7 +14,7 @@ definitions are those of python-control's ``control.step_info`` for time-series 
   *below* the band (a sample at exactly the band counts as outside, as in step_info).
 
 Users: :mod:`free_control.tuning` (linear step analysis and the nonlinear check) and
-``free_bringup.analysis.metrics`` (per-step metrics of a recorded run).
+``free_analysis.metrics`` (per-step metrics of a recorded run).
 """
 from __future__ import annotations
 

@@ -33,9 +33,8 @@ from __future__ import annotations
 import math
 from typing import Optional
 
+from free_common.imu_types import ImuSample, Vec3, quat_from_axis_angle, quat_multiply, twist_angle
 from free_common.units import DEG, STANDARD_GRAVITY
-
-from .imu_types import ImuSample, Vec3, quat_from_axis_angle, quat_multiply, twist_angle
 
 DEFAULT_MAX_BIAS = 5.0 * DEG     # rad/s: MPU-9250 initial ZRO tolerance ±5 °/s (product spec.)
 

@@ -48,11 +48,10 @@ from free_common.diagnostics import (
     diag_array,
     diag_status,
 )
+from free_common.imu_types import axis_vector
 from free_common.params import ParamHelper
-
-from .gyro_bias import DEFAULT_MAX_BIAS, RestCalibrator
-from .imu_types import axis_vector
-from .serial_link import SerialLink
+from free_drivers.gyro_bias import DEFAULT_MAX_BIAS, RestCalibrator
+from free_drivers.serial_link import SerialLink
 
 UNREPORTED = [-1.0] + [0.0] * 8
 # Yaw variance of a relative heading: uniform over (-π, π] → π²/3.  REP 145 leaves "no

@@ -9,7 +9,7 @@ because that first line is usually the tail of a line joined mid-way (counted as
 """
 from __future__ import annotations
 
-from .counters import DropCounter
+from free_common.counters import DropCounter
 
 
 class LineFramer:

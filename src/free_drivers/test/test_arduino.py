@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from free_drivers.arduino import ArduinoLineParser, ArduinoSession
-from free_drivers.imu_types import twist_angle
+from free_common.imu_types import twist_angle
+from free_drivers.arduino.protocol import ArduinoLineParser, ArduinoSession
 
 
 def test_three_field_pid_sketch_line():

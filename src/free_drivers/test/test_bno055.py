@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from free_drivers import bno055 as B
+from free_common.imu_types import twist_angle
+from free_drivers.bno055 import protocol as B
 from free_drivers.emulators import Bno055Emulator, StaticMotion
-from free_drivers.imu_types import twist_angle
 from free_drivers.serial_link import SerialLink
 
 
@@ -265,7 +265,7 @@ def test_wrong_chip_id_fails_initialisation(tmp_path):
 
 
 def test_latency_timer_warning_names_the_cap_and_the_fix(tmp_path):
-    from free_drivers.bno055 import latency_advice, latency_timer_ms
+    from free_drivers.bno055.protocol import latency_advice, latency_timer_ms
     dev = tmp_path / 'sys' / 'bus' / 'usb-serial' / 'devices' / 'ttyUSB7'
     dev.mkdir(parents=True)
     (dev / 'latency_timer').write_text('16\n')

@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from free_drivers.razor import RazorSession
+from free_drivers.razor.protocol import RazorSession
 from free_drivers.serial_link import SerialLink
 
 

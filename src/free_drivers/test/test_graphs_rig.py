@@ -38,7 +38,7 @@ def test_rig_graph_bucknell():
     assert (ctl.package, ctl.executable, ctl.namespace) == ('free_control', 'controller', '/free0')
     assert ctl.parameters == {'use_sim_time': False, 'trigger': 'timer', 'sensor_timeout': 0.5,
                               **(c.get('controller') or {})}
-    assert (rec.package, rec.executable) == ('free_bringup', 'recorder')
+    assert (rec.package, rec.executable) == ('free_recording', 'recorder')
     # the recorder gets the graph's topics (always published) + a regex for the optional ones
     assert set(rec.parameters['topics']) == {f'/free0/{t}' for t in (
         'pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'controller/state')} | {'/diagnostics'}
@@ -112,9 +112,9 @@ def test_config_parameters_load_into_the_real_nodes(rclpy_context, config):
     from rclpy.parameter import Parameter
 
     from free_bringup.graph.rig import module_graph, rig_graph
-    from free_drivers.bno055_node import Bno055Node
-    from free_drivers.module_node import ModuleNode
-    from free_drivers.regulator_node import RegulatorNode
+    from free_drivers.bno055.node import Bno055Node
+    from free_drivers.module.node import ModuleNode
+    from free_drivers.regulator.node import RegulatorNode
     c = cfg(config)
     specs = by_exe(rig_graph(c)) | by_exe(module_graph(c))
     for exe, cls in (('regulator_driver', RegulatorNode), ('bno055_imu', Bno055Node),

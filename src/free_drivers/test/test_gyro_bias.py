@@ -4,8 +4,8 @@ import random
 
 import pytest
 
+from free_common.imu_types import ImuSample, quat_from_axis_angle, twist_angle
 from free_drivers.gyro_bias import RestCalibrator
-from free_drivers.imu_types import ImuSample, quat_from_axis_angle, twist_angle
 
 
 def feed(cal, bias=(0.01, -0.02, 0.03), noise=0.001, drift=0.0, n=200, dt=0.01):

@@ -17,8 +17,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
+from free_common.imu_types import twist_angle
 from free_drivers.emulators import ArduinoEmulator, Bno055Emulator, RazorEmulator, StaticMotion, Vmu931Emulator
-from free_drivers.imu_types import twist_angle
 
 pytestmark = pytest.mark.system
 WAIT = 30.0      # s: generous, a condition ends the wait as soon as it holds

@@ -3,9 +3,9 @@ import math
 
 import pytest
 
+from free_common.imu_types import quat_from_euler_zyx
 from free_common.units import PSI
-from free_drivers.imu_types import quat_from_euler_zyx
-from free_drivers.module import ModuleCommander, case_of, module_orientation, motions
+from free_drivers.module.motions import ModuleCommander, case_of, module_orientation, motions
 
 
 def test_fifteen_distinct_motions_by_case():

@@ -6,8 +6,8 @@ from sensor_msgs.msg import FluidPressure, Imu
 from std_msgs.msg import Float64MultiArray, String
 
 from free_common import contract
+from free_common.imu_types import quat_from_euler_zyx
 from free_common.units import PSI
-from free_drivers.imu_types import quat_from_euler_zyx
 
 pytestmark = pytest.mark.system
 WAIT = 30.0      # s: generous (shared 2-core machine); a condition ends each wait early

@@ -4,11 +4,11 @@ import time
 
 import pytest
 
+from free_common.imu_types import euler_zyx_from_quat
 from free_common.units import DEG, STANDARD_GRAVITY
 from free_drivers.emulators import RazorEmulator, StaticMotion
-from free_drivers.imu_types import euler_zyx_from_quat
 from free_drivers.line_framer import LineFramer
-from free_drivers.razor import (
+from free_drivers.razor.protocol import (
     DEFAULT_GROUPS,
     DEFAULT_LAYOUT,
     RazorCsvParser,

@@ -4,9 +4,9 @@ import math
 import pytest
 
 from free_common.units import PSI
-from free_drivers.regulator_logic import RegulatorBank
-from free_drivers.scaling import PressureScaling
-from free_drivers.smoothing import MovingAverage
+from free_drivers.regulator.logic import RegulatorBank
+from free_drivers.regulator.scaling import PressureScaling
+from free_drivers.regulator.smoothing import MovingAverage
 
 
 def bank(**kw):

@@ -213,7 +213,7 @@ def test_missing_nidaqmx_driver_clear_error_and_node_stays_up(spawn, probe, diag
 def _node(ctx, **params):
     from rclpy.parameter import Parameter as P
 
-    from free_drivers.regulator_node import RegulatorNode
+    from free_drivers.regulator.node import RegulatorNode
     return RegulatorNode(context=ctx, parameter_overrides=[P(k, value=v) for k, v in params.items()])
 
 

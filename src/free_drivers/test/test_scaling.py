@@ -4,7 +4,7 @@ import math
 import pytest
 
 from free_common.units import PSI
-from free_drivers.scaling import DEFAULT_P_MAX, DEFAULT_V_MAX, CommandLimiter, PressureScaling
+from free_drivers.regulator.scaling import DEFAULT_P_MAX, DEFAULT_V_MAX, CommandLimiter, PressureScaling
 
 
 def test_thesis_defaults():

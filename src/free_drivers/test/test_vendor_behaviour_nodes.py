@@ -11,6 +11,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
+from free_common.imu_types import euler_zyx_from_quat
 from free_drivers.emulators import (
     ConstantRateMotion,
     RazorAhrsEmulator,
@@ -18,8 +19,7 @@ from free_drivers.emulators import (
     StaticMotion,
     Vmu931Emulator,
 )
-from free_drivers.imu_types import euler_zyx_from_quat
-from free_drivers.vmu931 import STREAM_ACCEL, STREAM_GYRO, STREAM_QUAT
+from free_drivers.vmu931.protocol import STREAM_ACCEL, STREAM_GYRO, STREAM_QUAT
 
 pytestmark = pytest.mark.system
 WAIT = 40.0

@@ -5,10 +5,10 @@ import time
 
 import pytest
 
-from free_drivers import vmu931 as V
+from free_common.imu_types import twist_angle
 from free_drivers.emulators import StaticMotion, Vmu931Emulator
-from free_drivers.imu_types import twist_angle
 from free_drivers.serial_link import SerialLink
+from free_drivers.vmu931 import protocol as V
 
 
 def test_frame_sizes_and_big_endian_payload():

@@ -19,7 +19,7 @@ looking at the cap centre, rolled ``roll`` about its optical axis.  Imaging effe
 Gaussian defocus blur, motion blur along the indicator's motion, sensor noise, lighting
 change (global gain drifting in time + a linear gradient), occasional occlusion (a dark
 bar — a hand or a tube — crossing the view).  :func:`true_calibration` is the exact
-calibration of this camera in the YAML schema of ``free_drivers.vision.calibration``.
+calibration of this camera in the YAML schema of ``free_vision.calibration``.
 
 Rendering is by ray casting with analytic anti-aliasing: each pixel's ray meets the cap
 plane at z = s; the signed distances to the pattern's edges, over the pixel's footprint,
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -317,3 +318,34 @@ def board_object_points(board=(9, 6), square: float = 0.004) -> np.ndarray:
     for :func:`render_checkerboard` (row-major from corner (1, 1))."""
     xs, ys = np.meshgrid(np.arange(1, board[0] + 1), np.arange(1, board[1] + 1))
     return np.stack([xs.ravel() * square, ys.ravel() * square, np.zeros(xs.size)], 1).astype(np.float32)
+
+
+def write_true_calibration(cam: SimCamera, out) -> str:
+    """Write :func:`true_calibration` of ``cam`` as the tracker's calibration YAML, atomically
+    (a tracker may be waiting for the file); returns the path."""
+    from pathlib import Path
+
+    import yaml
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + '.tmp')
+    tmp.write_text('# simulated camera (stand-in): exact calibration\n'
+                   + yaml.safe_dump(true_calibration(cam), sort_keys=False))
+    tmp.replace(out)
+    return str(out)
+
+
+def calibration_main(argv=None) -> int:
+    """``camera_sim_calibration -o FILE``: the simulated camera's (stand-in) exact calibration, for
+    a tracker run against the stand-in outside a launched graph.  (A real camera's comes from
+    ``free_vision camera_calibrate``.)"""
+    import argparse
+    ap = argparse.ArgumentParser(prog='camera_sim_calibration', description=calibration_main.__doc__.split('\n')[0])
+    ap.add_argument('-o', '--output', required=True, help='calibration YAML to write')
+    a = ap.parse_args(argv)
+    try:
+        print(f'wrote {write_true_calibration(SimCamera(), a.output)}')
+    except OSError as exc:
+        print(f'camera_sim_calibration: cannot write {a.output}: {exc.strerror or exc}', file=sys.stderr)
+        return 2
+    return 0

@@ -32,8 +32,7 @@ from free_common.image_msg import encode_image_cdr
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
 from free_common.qos import IMAGE_QOS, latest_qos
-
-from .camera_render import CapRenderer, SimCamera, true_calibration
+from free_sim.camera_render import CapRenderer, SimCamera, write_true_calibration
 
 
 class CameraSimNode(Node):
@@ -67,14 +66,7 @@ class CameraSimNode(Node):
                   'need be (measurement-only lockstep runs)', lo=1, hi=100000, read_only=True)
         self.renderer = CapRenderer(cam, seed=seed)
         if out:
-            from pathlib import Path
-
-            import yaml
-            Path(out).parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(out).with_name(Path(out).name + '.tmp')   # atomic: a tracker may be waiting for it
-            tmp.write_text('# simulated camera (stand-in): exact calibration\n'
-                           + yaml.safe_dump(true_calibration(cam), sort_keys=False))
-            tmp.replace(out)
+            write_true_calibration(cam, out)
         self.info = CameraInfo()
         self.info.header.frame_id = self.frame_id
         self.info.width, self.info.height = cam.width, cam.height

@@ -25,7 +25,7 @@ from typing import Tuple
 
 import numpy as np
 
-from .params import FreeParams
+from free_sim.params import FreeParams
 
 
 class ModelDomainError(ValueError):

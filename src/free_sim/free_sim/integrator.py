@@ -22,8 +22,8 @@ from typing import Callable, Tuple, Union
 
 import numpy as np
 
-from .equations import ModelDomainError, accelerations, fiber_angle, radius
-from .params import FreeParams
+from free_sim.equations import ModelDomainError, accelerations, fiber_angle, radius
+from free_sim.params import FreeParams
 
 
 def _constants(p: FreeParams) -> tuple:

@@ -17,8 +17,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .equations import accelerations
-from .params import FreeParams
+from free_sim.equations import accelerations
+from free_sim.params import FreeParams
 
 
 def linear_constants(p: FreeParams) -> Tuple[float, float]:

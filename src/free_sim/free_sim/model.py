@@ -12,8 +12,7 @@ Sign convention: Γ is signed and γ = sign(Γ)·acos((L+s)cosΓ/L), so r > 0 al
 FREE with Γ < 0 rotates positively (right-handed about +s) under positive pressure.
 """
 from free_common.units import PSI
-
-from .equations import (
+from free_sim.equations import (
                         ModelDomainError,
                         accelerations,
                         fiber_angle,
@@ -22,8 +21,8 @@ from .equations import (
                         radius,
                         twist_denominator,
 )
-from .integrator import FreeModel, simulate
-from .linear import (
+from free_sim.integrator import FreeModel, simulate
+from free_sim.linear import (
                         critical_pressure,
                         linear_constants,
                         linear_state_space,
@@ -31,7 +30,7 @@ from .linear import (
                         pressure_for_rotation,
                         static_equilibrium,
 )
-from .params import FreeParams, available_parameter_sets, default_params_path, load_parameter_set
+from free_sim.params import FreeParams, available_parameter_sets, default_params_path, load_parameter_set
 
 __all__ = [
     'FreeParams', 'load_parameter_set', 'available_parameter_sets', 'default_params_path',

@@ -167,11 +167,14 @@ def default_params_path() -> str:
         candidates.append(os.path.join(share, 'config', PARAMS_FILE))
     except Exception:  # ImportError, PackageNotFoundError (a LookupError), ...
         pass
-    candidates.append(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                   'config', PARAMS_FILE))
+    here = os.path.dirname(os.path.abspath(__file__))
+    # colcon's install tree without ament_index (a plain Python on a laptop):
+    # <prefix>/lib/pythonX.Y/site-packages/free_sim -> <prefix>/share/free_sim/config
+    candidates.append(os.path.join(here, *[os.pardir] * 4, 'share', 'free_sim', 'config', PARAMS_FILE))
+    candidates.append(os.path.join(os.path.dirname(here), 'config', PARAMS_FILE))   # the source tree
     for c in candidates:
         if os.path.isfile(c):
-            return c
+            return os.path.normpath(c)
     raise FileNotFoundError(f'{PARAMS_FILE} not found; looked in: {", ".join(candidates)}')
 
 

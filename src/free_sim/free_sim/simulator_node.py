@@ -65,7 +65,7 @@ DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale comma
 
 class SimulatorNode(Node):
     # False: no pressure_cmd subscription nor loop thread; whoever hosts the node calls
-    # _on_command itself (free_bringup.nodes.lockstep_composed)
+    # _on_command itself (free_bringup.graph.lockstep_composed)
     HOT_LOOP = True
 
     def __init__(self, **kwargs):

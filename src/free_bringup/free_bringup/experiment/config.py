@@ -7,11 +7,10 @@ import os
 
 import yaml
 
+from free_bringup.experiment.schedules import SWEEP_KEYS, Experiment
 from free_bringup.graph import registry
 from free_bringup.graph.launcher import apply_overrides, load_config
 from free_common.units import PSI
-
-from .schedules import SWEEP_KEYS, Experiment
 
 
 class ExperimentError(RuntimeError):

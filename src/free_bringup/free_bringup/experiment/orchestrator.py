@@ -7,15 +7,13 @@ import os
 import time
 from typing import TYPE_CHECKING
 
+from free_bringup.experiment.config import ExperimentError
 from free_bringup.graph.launcher import describe_death
 from free_common import contract
 
-from .config import ExperimentError
-
 if TYPE_CHECKING:
+    from free_bringup.experiment.schedules import Experiment
     from free_bringup.graph.launcher import GraphRunner
-
-    from .schedules import Experiment
 
 
 class Orchestrator:

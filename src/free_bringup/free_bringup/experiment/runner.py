@@ -6,7 +6,7 @@
    acknowledged by the controller and the recorder) and start the simulator;
 4. wait for the end of the experiment (sim time in lockstep, wall time in realtime),
    watching that no node dies; stop the graph (the recorder closes the bag);
-5. derive ``metrics.json`` and ``plot.png`` from the bag alone (``free_bringup.analysis.report``)
+5. derive ``metrics.json`` and ``plot.png`` from the bag alone (``free_analysis.report``)
    and print the run directory and a short table.
 
 Open-loop experiments (kind ``sweep``: the static pressure sweep of thesis Sec. 6.1) run
@@ -26,6 +26,15 @@ from pathlib import Path
 
 import yaml
 
+from free_bringup.experiment.config import (
+    ExperimentError,
+    build_config,
+    experiment_overrides,
+    load_experiments,
+    resolve,
+)
+from free_bringup.experiment.orchestrator import Orchestrator
+from free_bringup.experiment.schedules import Experiment, from_config
 from free_bringup.graph import registry
 from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
@@ -33,10 +42,6 @@ from free_bringup.graph.sim import SIM_TOPICS
 from free_bringup.graph.spec import hosted
 from free_common import contract
 from free_common.units import PSI, positive_finite
-
-from .config import ExperimentError, build_config, experiment_overrides, load_experiments, resolve
-from .orchestrator import Orchestrator
-from .schedules import Experiment, from_config
 
 
 def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', echo: bool = False,
@@ -153,7 +158,7 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         codes = runner.stop()
         orch.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
-    from free_bringup.nodes.recorder import WriteFailed
+    from free_recording.recorder import WriteFailed
     lost = [p for p in runner.procs if p.popen.returncode == WriteFailed.code]
     if lost:   # the recording stopped (disk full mid-run): its one line is the experiment's error
         from free_bringup.graph.liveness import last_error
@@ -238,7 +243,7 @@ def _main(a) -> int:
     print(f'run finished: {exp.duration:g} s of experiment in {timing["wall_s"]:.1f} s wall '
           f'({timing["real_time_factor"]:.1f}x real time)')
     if not a.no_report:
-        from free_bringup.analysis.report import format_table, report_run
+        from free_analysis.report import format_table, report_run
         try:
             metrics = report_run(out)
         except Exception as exc:  # report problems must not hide that the bag exists

@@ -88,9 +88,9 @@ SWEEP_BOUNDS = {'p_max_psi': (0.0, 145.0), 'n_steps': (1, 1000), 'hold': (0.01, 
 def sweep_experiment(name: str, entry: dict) -> Experiment:
     """Static pressure sweep (thesis Sec. 6.1, Figs. 6.1-6.5), open loop: 0 → p_max → 0 in
     ``n_steps`` equal steps each way, each level held ``hold`` s, ``repeats`` cycles
-    (:func:`free_bringup.analysis.sweep.sweep_schedule`).  ``settle_fraction``: the first part of each
-    hold left out of the statistics (:func:`free_bringup.analysis.sweep.sweep_statistics`)."""
-    from free_bringup.analysis.sweep import PSI, sweep_duration, sweep_schedule
+    (:func:`free_analysis.sweep.sweep_schedule`).  ``settle_fraction``: the first part of each
+    hold left out of the statistics (:func:`free_analysis.sweep.sweep_statistics`)."""
+    from free_analysis.sweep import PSI, sweep_duration, sweep_schedule
     cfg = {k: entry.get(k, v) for k, v in SWEEP_KEYS.items()}
     for key, (lo, hi) in SWEEP_BOUNDS.items():   # size-like settings are bounded (memory, run time)
         v = cfg[key]

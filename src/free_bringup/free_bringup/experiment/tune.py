@@ -6,7 +6,7 @@ This front end adds the check of the gains (the searched ones with ``--search``)
 the *real lockstep graph*: simulator (with its regulator and IMU stand-ins), controller and
 recorder as separate processes over DDS, run by the experiment machinery
 (:func:`free_bringup.experiment.runner.run_experiment`) and reported from the bag
-(:func:`free_bringup.analysis.report.report_run`) — the same path as ``./free experiment``.  Both
+(:func:`free_analysis.report.report_run`) — the same path as ``./free experiment``.  Both
 results are printed side by side.
 
 What the lockstep check adds over the in-process one: the regulator lag/slew
@@ -68,7 +68,8 @@ def run_lockstep_check(params_set: str, gains, setpoints, hold: float, dt: float
                        imu_profile: str | None = None, regulator: str | None = None,
                        overrides=()) -> tuple[dict, dict]:
     """Run the check through the lockstep graph; returns (report metrics, graph config)."""
-    from free_bringup.analysis.report import report_run
+    from free_analysis.report import report_run
+
     from free_bringup.experiment.config import build_config
     from free_bringup.experiment.runner import run_experiment
     exp = lockstep_experiment(params_set, gains, setpoints, hold, dt, trajectory_time)
@@ -113,10 +114,9 @@ def lockstep_row(s: dict | None) -> dict:
 
 def tail_error(nonlinear, t0: float, t1: float, target: float) -> float | None:
     """φ − φ_d of the in-process run, mean over the last 20 % of [t0, t1) — the report's
-    steady-state window (free_bringup.analysis.metrics.SSE_FRACTION), so both columns compare."""
+    steady-state window (free_analysis.metrics.SSE_FRACTION), so both columns compare."""
     import numpy as np
-
-    from free_bringup.analysis.metrics import SSE_FRACTION
+    from free_analysis.metrics import SSE_FRACTION
     idx = np.nonzero((nonlinear.t >= t0 - 1e-12) & (nonlinear.t < t1 - 1e-12))[0]
     if idx.size == 0:
         return None
@@ -158,7 +158,8 @@ def _default_out(args) -> Path:
 
 
 def _lockstep_check(params, gains, setpoints, nonlinear, args) -> int:
-    from free_bringup.bag.data import BagError
+    from free_analysis.bag.data import BagError
+
     from free_bringup.experiment.config import ExperimentError
     from free_bringup.graph.launcher import LaunchError
     out = _default_out(args).resolve()

@@ -27,7 +27,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from .spec import NodeSpec, merged
+from free_bringup.graph.spec import NodeSpec, merged
 
 # what the camera chain publishes (relative to the channel namespace): recorded with it
 CAMERA_TOPICS = ['camera/image_raw/compressed', 'camera/rotation', 'camera/extension', 'camera/cap_pose',
@@ -76,20 +76,20 @@ def camera_chain(cfg: dict, ns: str, simulated: bool, use_sim_time: bool = False
         calib = cfg.get('camera_calibration') or (cfg.get('camera_tracker') or {}).get('calibration')
         if not calib:
             raise ValueError('camera: true on the rig graph needs camera_calibration: <calibration YAML> '
-                             '(free_drivers camera_calibrate) in the rig config')
+                             '(free_vision camera_calibrate) in the rig config')
         calib = str(Path(calib).expanduser().resolve())
-        source = NodeSpec('free_drivers', 'camera', 'camera', ns,
+        source = NodeSpec('free_vision', 'camera', 'camera', ns,
                           merged(merged(common, {'source': 'device', 'calibration': calib}), cfg.get('camera_driver')))
         wait = 0.0
-    tracker = NodeSpec('free_drivers', 'camera_tracker', 'camera_tracker', ns,
+    tracker = NodeSpec('free_vision', 'camera_tracker', 'camera_tracker', ns,
                        merged(merged(common, {'calibration_wait': wait, **extra.get('camera_tracker', {})}),
                               cfg.get('camera_tracker')))
     tracker.parameters['calibration'] = calib
-    fusion = NodeSpec('free_drivers', 'rotation_fusion', 'rotation_fusion', ns,
+    fusion = NodeSpec('free_vision', 'rotation_fusion', 'rotation_fusion', ns,
                       merged(merged(common, extra.get('rotation_fusion', {})), cfg.get('rotation_fusion')))
     specs = [tracker, fusion, source]      # the tracker before the camera: no frame lost at start
     if cfg.get('record', True):
-        specs.append(NodeSpec('free_bringup', 'image_compressor', 'image_compressor', ns,
+        specs.append(NodeSpec('free_vision', 'image_compressor', 'image_compressor', ns,
                               merged(common, cfg.get('image_compressor'))))
     # a camera (or tracker, compressor) that stops is not the end of the run: the fusion
     # degrades to IMU only (warning, diagnostics WARN) and the controller goes on; the

@@ -49,8 +49,8 @@ from free_bringup.graph.spec import NodeSpec, console_spec
 # the commanders stop first (no new pressure commands), then every other node (the drivers
 # write 0 V on exit), then the recorders, which record until the others are gone.
 STOP_FIRST = {('free_control', 'controller'), ('free_control', 'pressure_schedule'),
-              ('free_drivers', 'module_commander'), ('free_bringup', 'player')}
-STOP_LAST = {('free_bringup', 'recorder')}
+              ('free_drivers', 'module_commander'), ('free_recording', 'player')}
+STOP_LAST = {('free_recording', 'recorder')}
 FRONT_END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 

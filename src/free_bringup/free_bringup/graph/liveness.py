@@ -16,13 +16,12 @@ from __future__ import annotations
 import os
 import time
 
+from free_bringup.graph.spec import NodeSpec
 from free_common import contract
-
-from .spec import NodeSpec
 
 IMU_EXECUTABLES = {'razor_imu', 'bno055_imu', 'vmu931_imu', 'arduino_bridge'}
 # publishers that command a pressure (another bench driving "our" FREE)
-CONSOLE = '/console'   # free_bringup console (./free console, graph.spec.console_spec)
+CONSOLE = '/console'   # free_console console (./free console, graph.spec.console_spec)
 COMMANDERS = {'controller', 'pressure_schedule', 'module_commander', 'free_player'}
 
 

@@ -2,7 +2,7 @@
 
 A full disk or an unwritable run directory must be a clear error *before* an experiment
 starts, not a dead recorder after it.  The recorder checks its own ``bag_path`` at start
-(``free_bringup.nodes.recorder.check_output_dir``); the launcher and the experiment runner check the run
+(``free_recording.recorder.check_output_dir``); the launcher and the experiment runner check the run
 directory first (:func:`preflight`), so the user sees one line before any node starts.
 """
 from __future__ import annotations

@@ -39,10 +39,9 @@ import re
 import tempfile
 import uuid
 
+from free_bringup.graph import camera as camera_mod
+from free_bringup.graph.spec import NodeSpec, merged, recorder_spec
 from free_common.contract import DEFAULT_IMU_RATE, channel_namespace, sensor_timeout_for
-
-from . import camera as camera_mod
-from .spec import NodeSpec, merged, recorder_spec
 
 IMU_DRIVERS = {'razor': 'razor_imu', 'bno055': 'bno055_imu', 'vmu931': 'vmu931_imu',
                'arduino': 'arduino_bridge'}
@@ -95,7 +94,7 @@ def _imu(cfg: dict, namespace: str) -> list:
         eparams = merged({'device': kind}, emu if isinstance(emu, dict) else {})
         eparams['link_path'] = params['port']
         eparams['device'] = kind
-        specs.append(NodeSpec('free_drivers', 'imu_emulator', 'imu_emulator', namespace, eparams))
+        specs.append(NodeSpec('free_sim', 'imu_emulator', 'imu_emulator', namespace, eparams))
     elif params.get('port') == 'auto':
         raise ValueError("imu.parameters.port 'auto' only makes sense with imu.emulator")
     params.setdefault('use_sim_time', _common(cfg)['use_sim_time'])

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import sys
 
+from free_bringup.graph import camera as camera_mod
+from free_bringup.graph.spec import NodeSpec, merged, recorder_spec
 from free_common.contract import channel_namespace, sensor_timeout_for
-
-from . import camera as camera_mod
-from .spec import NodeSpec, merged, recorder_spec
 
 SIM_TOPICS = ['pressure_cmd', 'pressure', 'imu/data', 'rotation', 'reference', 'sim/state', 'extension',
               'controller/state', 'rotation_setpoint', 'rotation_trajectory']

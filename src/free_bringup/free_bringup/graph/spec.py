@@ -49,13 +49,13 @@ def merged(base: dict, override: dict | None) -> dict:
 
 
 def recorder_spec(parameters: dict) -> NodeSpec:
-    """The bench recorder (``free_bringup recorder``, global namespace) with ``parameters``."""
-    return NodeSpec('free_bringup', 'recorder', 'recorder', '', parameters)
+    """The bench recorder (``free_recording recorder``, global namespace) with ``parameters``."""
+    return NodeSpec('free_recording', 'recorder', 'recorder', '', parameters)
 
 
 def console_spec(parameters: dict | None, runs_dir) -> NodeSpec:
-    """The bench console (``free_bringup console``, ``/console``) beside a launched graph
+    """The bench console (``free_console console``, ``/console``) beside a launched graph
     (``./free launch … --console``): not required — the graph runs on without it — and
     listing the runs beside this run's directory unless ``runs_dir`` is set."""
-    return NodeSpec('free_bringup', 'console', 'console', '', merged({'runs_dir': str(runs_dir)}, parameters),
+    return NodeSpec('free_console', 'console', 'console', '', merged({'runs_dir': str(runs_dir)}, parameters),
                     required=False)

@@ -11,14 +11,14 @@ They are never part of a rig configuration (``graphs_rig`` refuses an emulator i
 ``rig_run`` config).  ``python -m free_drivers.emulators`` / ``device_emulator`` runs one as
 a process (see :mod:`free_drivers.emulators.cli`).
 """
-from .arduino import ArduinoEmulator
-from .base import DeviceEmulator
-from .bno055 import Bno055Emulator
-from .motion import ConstantRateMotion, FollowMotion, SineMotion, StaticMotion
-from .pty_port import PtyPort
-from .razor import RazorEmulator
-from .razor_ahrs import RazorAhrsEmulator
-from .vmu931 import Vmu931Emulator
+from free_drivers.emulators.arduino import ArduinoEmulator
+from free_drivers.emulators.base import DeviceEmulator
+from free_drivers.emulators.bno055 import Bno055Emulator
+from free_drivers.emulators.motion import ConstantRateMotion, FollowMotion, SineMotion, StaticMotion
+from free_drivers.emulators.pty_port import PtyPort
+from free_drivers.emulators.razor import RazorEmulator
+from free_drivers.emulators.razor_ahrs import RazorAhrsEmulator
+from free_drivers.emulators.vmu931 import Vmu931Emulator
 
 EMULATORS = {'razor': RazorEmulator, 'razor_ahrs': RazorAhrsEmulator, 'bno055': Bno055Emulator,
              'vmu931': Vmu931Emulator,

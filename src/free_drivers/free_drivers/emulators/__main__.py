@@ -1,3 +1,3 @@
-from .cli import main
+from free_drivers.emulators.cli import main
 
 raise SystemExit(main())

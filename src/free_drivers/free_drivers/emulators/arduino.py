@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import time
 
-from .base import DeviceEmulator
+from free_drivers.emulators.base import DeviceEmulator
 
 
 class ArduinoEmulator(DeviceEmulator):

@@ -6,8 +6,8 @@ import threading
 import time
 from collections import Counter
 
-from .motion import StaticMotion
-from .pty_port import PtyPort
+from free_drivers.emulators.motion import StaticMotion
+from free_drivers.emulators.pty_port import PtyPort
 
 
 class DeviceEmulator:

@@ -4,9 +4,9 @@ from __future__ import annotations
 import math
 import time
 
-from .. import bno055 as B
-from ..imu_types import euler_zyx_from_quat
-from .base import DeviceEmulator
+from free_common.imu_types import euler_zyx_from_quat
+from free_drivers.bno055 import protocol as B
+from free_drivers.emulators.base import DeviceEmulator
 
 _WRITABLE = {B.PAGE_ID, B.UNIT_SEL, B.OPR_MODE, 0x3E, B.SYS_TRIGGER, 0x40, 0x41, 0x42} | set(range(0x55, 0x6B))
 _ANY_MODE = {B.PAGE_ID, B.OPR_MODE, B.SYS_TRIGGER, 0x3E}

@@ -22,10 +22,10 @@ import signal
 import sys
 import threading
 
-from ..razor import parse_layout
-from ..vmu931 import streams_mask
-from . import EMULATORS
-from .motion import SineMotion, StaticMotion
+from free_drivers.emulators import EMULATORS
+from free_drivers.emulators.motion import SineMotion, StaticMotion
+from free_drivers.razor.protocol import parse_layout
+from free_drivers.vmu931.protocol import streams_mask
 
 
 def build(args):

@@ -5,9 +5,8 @@ import math
 import threading
 import time
 
+from free_common.imu_types import quat_from_axis_angle, quat_multiply
 from free_common.units import STANDARD_GRAVITY
-
-from ..imu_types import quat_from_axis_angle, quat_multiply
 
 
 def _rotate_inv(q, v):

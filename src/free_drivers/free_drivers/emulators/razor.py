@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import math
 
-from ..imu_types import euler_zyx_from_quat, quat_from_axis_angle, quat_multiply
-from .base import DeviceEmulator
+from free_common.imu_types import euler_zyx_from_quat, quat_from_axis_angle, quat_multiply
+from free_drivers.emulators.base import DeviceEmulator
 
 GROUP_ORDER = ('time', 'accel', 'gyro', 'mag', 'quat', 'euler', 'heading')
 FLASH_DEFAULT = ('time', 'accel', 'gyro', 'mag')          # config.h ENABLE_*_LOG

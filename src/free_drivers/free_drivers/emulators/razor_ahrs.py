@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from .base import DeviceEmulator
+from free_drivers.emulators.base import DeviceEmulator
 
 _G = 9.80665
 _GRAVITY_UNITS = 256.0

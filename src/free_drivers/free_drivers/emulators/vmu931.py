@@ -5,10 +5,10 @@ import math
 import struct
 import time
 
+from free_common.imu_types import euler_zyx_from_quat
 from free_common.units import STANDARD_GRAVITY
-
-from ..imu_types import euler_zyx_from_quat
-from ..vmu931 import (
+from free_drivers.emulators.base import DeviceEmulator
+from free_drivers.vmu931.protocol import (
     STREAM_ACCEL,
     STREAM_CHARS,
     STREAM_EULER,
@@ -21,7 +21,6 @@ from ..vmu931 import (
     text_frame,
     vector_frame,
 )
-from .base import DeviceEmulator
 
 _CHAR_STREAM = {v: k for k, v in STREAM_CHARS.items()}
 

@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'free_console'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='FREE bench developers',
+    maintainer_email='bench@free-bench.invalid',
+    description=('Live bench console: a web page (NiceGUI) for whatever graph runs: '
+                 'charts, 3D cap, set-points, gains, experiments, vent-all, runs.'),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'console = free_console.node:main',
+        ],
+    },
+)

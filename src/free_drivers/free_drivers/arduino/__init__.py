@@ -1,0 +1,1 @@
+"""Arduino bridge (the thesis sketch's ``angle , setpoint , millis`` lines): protocol and node."""

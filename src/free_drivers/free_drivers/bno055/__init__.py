@@ -1,0 +1,1 @@
+"""Bosch BNO055 over UART (register protocol): protocol and node."""

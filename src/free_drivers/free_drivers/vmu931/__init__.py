@@ -1,0 +1,1 @@
+"""Variense VMU931 (binary frames): protocol and node."""

@@ -1,0 +1,1 @@
+"""The bench's recorder and player nodes: every run to a bag (MCAP), a bag back into a graph."""
