@@ -47,9 +47,17 @@ def _allocate_domain():
     raise RuntimeError('no free ROS_DOMAIN_ID')
 
 
-@pytest.fixture
-def ros_domain(monkeypatch):
-    """An isolated ROS 2 domain for this test: returns the domain id (also in os.environ)."""
+def pytest_collection_modifyitems(config, items):
+    """A test that joins a ROS 2 domain (DDS: nodes in this process or as processes) is a
+    ``system`` test, marked or not: ``-m "not system"`` leaves the pure-Python tests."""
+    system = pytest.mark.system
+    for item in items:
+        names = getattr(item, 'fixturenames', ())
+        if ('ros_domain' in names or 'module_ros_domain' in names) and not item.get_closest_marker('system'):
+            item.add_marker(system)
+
+
+def _domain(monkeypatch):
     dom, path = _allocate_domain()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(dom))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -64,6 +72,23 @@ def ros_domain(monkeypatch):
                 fh.write(f'released {time.time():.3f}')
         except OSError:
             pass
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """An isolated ROS 2 domain for this test: returns the domain id (also in os.environ)."""
+    yield from _domain(monkeypatch)
+
+
+@pytest.fixture(scope='module')
+def module_ros_domain():
+    """An isolated ROS 2 domain shared by a module's tests, for a graph (or runs) that several
+    tests of the module look at: started once, not once per test."""
+    mp = pytest.MonkeyPatch()
+    try:
+        yield from _domain(mp)
+    finally:
+        mp.undo()
 
 
 @pytest.fixture

@@ -44,13 +44,25 @@ def _run(exp, out, distributed, rate=None):
     return read_raw(out / 'bag')
 
 
-def test_composed_and_distributed_record_the_same_messages(ros_domain, tmp_path):
+RATE = 1000.0   # a non-default rate: the rate reaches every process of both modes
+
+
+@pytest.fixture(scope='module')
+def lockstep_runs(module_ros_domain, tmp_path_factory):
+    """Four lockstep runs of one short experiment, shared by the tests below (a run is mostly
+    graph start-up): two composed, two distributed, all at :data:`RATE`."""
     exp = _experiment()
-    rate = 1000.0
-    comp = _run(exp, tmp_path / 'composed', distributed=False, rate=rate)
-    dist = _run(exp, tmp_path / 'distributed', distributed=True, rate=rate)
+    d = tmp_path_factory.mktemp('lockstep_runs')
+    runs = {name: _run(exp, d / name, distributed=name.startswith('distributed'), rate=RATE)
+            for name in ('composed_a', 'composed_b', 'distributed_a', 'distributed_b')}
+    return exp, runs
+
+
+def test_composed_and_distributed_record_the_same_messages(lockstep_runs):
+    exp, runs = lockstep_runs
+    comp, dist = runs['composed_a'], runs['distributed_a']
     assert set(comp) == set(dist)
-    n = int(exp.duration * rate)
+    n = int(exp.duration * RATE)
     for topic in dist:
         # log time and bytes of every message; file order may differ (the distributed
         # recorder interleaves topics as they arrive)
@@ -59,19 +71,33 @@ def test_composed_and_distributed_record_the_same_messages(ros_domain, tmp_path)
               'controller/state'):
         assert len(comp[f'{NS}/{t}']) == n, t
     assert len(comp[f'{NS}/rotation_trajectory']) == len(exp.commands)
-    assert max(t for t, _ in comp[f'{NS}/pressure_cmd']) == int(exp.duration * 1e9) - int(1e9 / rate)
+    assert max(t for t, _ in comp[f'{NS}/pressure_cmd']) == int(exp.duration * 1e9) - int(1e9 / RATE)
 
 
-def test_composed_runs_give_identical_bags(ros_domain, tmp_path):
-    exp = _experiment()
-    a = _run(exp, tmp_path / 'a', distributed=False)
-    b = _run(exp, tmp_path / 'b', distributed=False)
+def test_composed_runs_give_identical_bags(lockstep_runs):
+    exp, runs = lockstep_runs
+    a, b = runs['composed_a'], runs['composed_b']
     # same topics; their order of first appearance in the file is not: the commands reach the
     # hosted recorder over DDS, beside the process's own batches
     assert sorted(a) == sorted(b)
     for topic in a:
         assert a[topic] == b[topic], topic        # same bytes and log times, in file order
-    assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)
+    assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * RATE)
+
+
+def test_distributed_runs_are_reproducible(lockstep_runs):
+    """Two distributed lockstep runs give the same messages with the same (sim-time) log stamps."""
+    exp, runs = lockstep_runs
+    a, b = runs['distributed_a'], runs['distributed_b']
+    assert set(a) == set(b)
+    for topic in a:
+        if topic.endswith('rotation_trajectory'):
+            continue  # stamped with the command start time, identical, but sent before the clock exists
+        assert sorted(a[topic]) == sorted(b[topic]), topic
+    # no wall-clock stamps in lockstep: every log time lies on the sim-time grid
+    step = int(1e9 / RATE)
+    for t_ns, _ in a[f'{NS}/imu/data']:
+        assert t_ns % step == 0 and t_ns <= exp.duration * 1e9
 
 
 def _fifo_permitted(prefix=()) -> bool:

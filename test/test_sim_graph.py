@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
-from bagread import metadata, read_raw, read_series  # noqa: E402
+from bagread import metadata, read_series  # noqa: E402
 
 from free_bringup.experiment.config import build_config  # noqa: E402
 from free_bringup.experiment.runner import run_experiment  # noqa: E402
@@ -74,26 +74,6 @@ def test_main_job_fig6_16_lockstep(ros_domain, tmp_path):
     metrics = json.loads((out / 'metrics.json').read_text())
     assert len(metrics['steps']) == 3
     assert (out / 'plot.png').stat().st_size > 10_000
-
-
-def test_lockstep_is_reproducible(ros_domain, tmp_path):
-    """Two lockstep runs give the same messages with the same (sim-time) log stamps."""
-    exp = _short_experiment()
-    bags = []
-    for k in range(2):
-        cfg = build_config(exp, _Args(set=['simulator.imu_profile=razor']))
-        out = run_experiment(exp, cfg, tmp_path / f'run{k}')
-        bags.append(read_raw(out / 'bag'))
-    a, b = bags
-    assert set(a) == set(b)
-    for topic in a:
-        if topic.endswith('rotation_trajectory'):
-            continue  # stamped with the command start time, identical, but sent before the clock exists
-        assert sorted(a[topic]) == sorted(b[topic]), topic
-    assert len(a[f'{NS}/pressure_cmd']) == int(exp.duration * 500)
-    # no wall-clock stamps in lockstep: every log time lies on the sim-time grid
-    for t_ns, _ in a[f'{NS}/imu/data']:
-        assert t_ns % 2_000_000 == 0 and t_ns <= exp.duration * 1e9
 
 
 def test_realtime_smoke(ros_domain, tmp_path):
