@@ -1,5 +1,6 @@
-"""Diagnostics and logging helpers shared by nodes: ``/diagnostics`` statuses, rate
-meters, a de-duplicating logger adapter for the pure-Python protocol sessions."""
+"""Diagnostics and logging helpers shared by nodes: ``/diagnostics`` statuses and a node's
+status publisher, rate meters, a de-duplicating logger adapter for the pure-Python protocol
+sessions, rate-limited logging of dropped inputs."""
 from __future__ import annotations
 
 import time
@@ -34,6 +35,26 @@ def diag_array(node, statuses) -> DiagnosticArray:
     arr.header.stamp = node.get_clock().now().to_msg()
     arr.status = list(statuses)
     return arr
+
+
+class StatusPublisher:
+    """A node's own status on ``/diagnostics``: :meth:`publish` sends one ``DiagnosticArray``
+    (stamped with the node clock) holding one status named ``'<fully qualified node name>:
+    <component>'``.
+
+    Why one piece: every bench node reports itself the same way — the same topic and QoS
+    (:data:`DIAGNOSTICS_TOPIC`, ``DIAG_QOS``) and a name (namespace included) that tells
+    the nodes of a graph apart.  The node calls :meth:`publish` from its own diagnostics
+    timer."""
+
+    def __init__(self, node, component: str):
+        self.node = node
+        self.component = component
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+
+    def publish(self, level: int, message: str, values: dict, hardware_id: str = '') -> None:
+        name = f'{self.node.get_fully_qualified_name()}: {self.component}'
+        self.pub.publish(diag_array(self.node, [diag_status(name, level, message, values, hardware_id)]))
 
 
 class RateMeter:

@@ -32,9 +32,7 @@ control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 import functools
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
@@ -43,17 +41,9 @@ from trajectory_msgs.msg import JointTrajectory
 from free_common import contract
 from free_common.cdr import CdrError, JointStateEncoder, decode_fluid_pressure, decode_imu, encode_fluid_pressure
 from free_common.contract import DEFAULT_SENSOR_TIMEOUT
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    OK,
-    WARN,
-    InputDrops,
-    RateLimitedLog,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import OK, WARN, StatusPublisher
 from free_common.hot_loop import HotLoop
+from free_common.hot_loop_node import HotLoopNode
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
 from free_common.params import declare
@@ -73,7 +63,7 @@ _GAIN_PARAMS = ('kp', 'ki', 'kd', 'p_max', 'anti_windup', 'derivative_mode',
                 'feedforward_gain')
 
 
-class ControllerNode(Node):
+class ControllerNode(HotLoopNode):
     # False: no imu/data subscription nor loop thread; whoever hosts the node calls _on_imu
     # itself (free_bringup.graph.lockstep_composed)
     HOT_LOOP = True
@@ -124,9 +114,6 @@ class ControllerNode(Node):
         self.sigma = float(plant_sign(None if handedness == 'auto' else handedness,
                                       self.free_params.winding_angle))
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
-        # one bad message must never starve the loop through its logging (free_common.diagnostics)
-        self._log = RateLimitedLog(self.get_logger())
-        self.drops = InputDrops(self.get_logger().warning)
         self.control_loop = ControlLoop(
             self._gains_from(self._param_values()), self.sigma,
             feedforward=lambda phi_d: pressure_for_rotation(self.free_params, phi_d),
@@ -142,12 +129,7 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(JointState, contract.CONTROLLER_STATE, q)
         # hot path: raw CDR (free_common.cdr) — rclpy's Imu deserialisation alone costs ~90 µs —
         # taken by the control loop's own thread (free_common.hot_loop), not by the executor
-        prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
-                  '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
-        nice = ro('loop_nice', 0, 'nice value of the node\'s threads under normal scheduling '
-                  '(-20..19; below 0 needs CAP_SYS_NICE or RLIMIT_NICE; free_common.hot_loop), 0: unchanged',
-                  lo=-20, hi=19)
-        self.loop = HotLoop(self, 'control_loop', priority=prio, nice=nice)
+        self.declare_hot_loop('control_loop')
         # (a composed lockstep process hands the samples over in-process: no subscription)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q) if self.HOT_LOOP else None
         # measured pressure (regulator feedback / simulator): driver-side saturation
@@ -159,7 +141,7 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, contract.ROTATION_TRAJECTORY, self._on_trajectory,
                                  contract.SCHEDULE_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'controller')
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if self.trigger == 'timer':
@@ -316,8 +298,7 @@ class ControllerNode(Node):
         level = WARN if cl.mode == MODE_FAULT or bad else OK
         msg = 'FAULT: commanding 0 Pa until ~/enable' if cl.mode == MODE_FAULT else (
             f'{bad} bad inputs dropped' if bad else 'ok')
-        self.diag_pub.publish(diag_array(self, [diag_status(f'{self.get_fully_qualified_name()}: controller',
-                                                            level, msg, vals)]))
+        self.status_pub.publish(level, msg, vals)
 
     def _sensor_check_period(self) -> float:
         """Twice per ``sensor_timeout`` (read at each check: it may be set live)."""
@@ -354,14 +335,6 @@ class ControllerNode(Node):
             self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (out.phi,), (out.phi_dot,)))
             self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (out.phi_d,), (out.phi_d_dot,)))
         self.pub_state.publish(self._enc_state.encode(sec, nsec, out.state))
-
-    def on_exit(self):
-        """Process exit (free_common.node_main): stop the loop before the publishers are flushed."""
-        self.loop.stop()
-
-    def destroy_node(self):
-        self.loop.stop()
-        super().destroy_node()
 
 
 def main(args=None):

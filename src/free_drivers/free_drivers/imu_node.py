@@ -30,24 +30,13 @@ import math
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
 
 from free_common import contract
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    ERROR,
-    OK,
-    WARN,
-    DedupLogger,
-    RateMeter,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import ERROR, OK, WARN, DedupLogger, RateMeter, StatusPublisher
 from free_common.imu_types import axis_vector
 from free_common.params import ParamHelper
 from free_drivers.gyro_bias import DEFAULT_MAX_BIAS, RestCalibrator
@@ -117,7 +106,7 @@ class SerialImuNode(Node):
                                     initial_bias=tuple(float(b) for b in bias0))
         self.pub = self.create_publisher(Imu, contract.IMU, contract.BENCH_QOS)
         self.create_extra_publishers()
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, self.device)
         self.rate = RateMeter()
         self.init_failures = 0
         self.poll_errors = 0
@@ -304,8 +293,7 @@ class SerialImuNode(Node):
             level, msg = WARN, f'streaming; rest calibration rejected ({self.calib.reason})'
         else:
             level, msg = OK, f'streaming {rate:.0f} Hz'
-        st = diag_status(f'{self.get_fully_qualified_name()}: {self.device}', level, msg, vals, self.port)
-        self.diag_pub.publish(diag_array(self, [st]))
+        self.status_pub.publish(level, msg, vals, self.port)
 
     def stop(self):
         self._stop.set()

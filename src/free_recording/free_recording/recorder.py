@@ -28,9 +28,7 @@
 """
 import functools
 import importlib
-import os
 import re
-import shutil
 import struct
 import sys
 import threading
@@ -46,6 +44,7 @@ from free_common import live_feed
 from free_common.node_main import NodeExit, run_node
 from free_common.params import declare
 from free_common.qos import LIVE_QOS
+from free_common.writable_dir import check_free_space, check_writable_dir
 
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -77,30 +76,8 @@ def check_output_dir(bag_path: Path, min_free_bytes: int) -> None:
     """Fail early if ``bag_path`` cannot be created or the disk is (nearly) full."""
     if bag_path.exists():
         raise RecorderError(f'bag path {bag_path} already exists (rosbag2 bags are never overwritten)')
-    parent = bag_path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RecorderError(f'cannot create run directory {parent}: {exc.strerror}') from exc
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise RecorderError(f'run directory {parent} is not writable')
-    probe = parent / f'.free-write-probe-{os.getpid()}'
-    try:
-        with open(probe, 'wb') as fh:
-            fh.write(b'\0' * 4096)
-            fh.flush()
-            os.fsync(fh.fileno())
-    except OSError as exc:
-        raise RecorderError(f'cannot write to {parent}: {exc.strerror}') from exc
-    finally:
-        try:
-            probe.unlink()
-        except OSError:
-            pass
-    free = shutil.disk_usage(parent).free
-    if free < min_free_bytes:
-        raise RecorderError(f'only {free / 1e6:.1f} MB free under {parent}; need at least '
-                            f'{min_free_bytes / 1e6:.1f} MB (parameter min_free_mb)')
+    check_writable_dir(bag_path.parent, 'run directory', error=RecorderError)
+    check_free_space(bag_path.parent, min_free_bytes, 'parameter min_free_mb', error=RecorderError)
 
 
 def _msg_class(type_name: str):

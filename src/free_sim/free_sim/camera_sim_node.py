@@ -22,12 +22,11 @@ from __future__ import annotations
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from free_common import contract
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, RateMeter, diag_array, diag_status
+from free_common.diagnostics import OK, WARN, RateMeter, StatusPublisher
 from free_common.image_msg import encode_image_cdr
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -78,7 +77,7 @@ class CameraSimNode(Node):
         self.info.p = [k[0, 0], 0.0, k[0, 2], 0.0, 0.0, k[1, 1], k[1, 2], 0.0, 0.0, 0.0, 1.0, 0.0]
         self.pub = self.create_publisher(Image, contract.CAMERA_IMAGE, IMAGE_QOS)
         self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, IMAGE_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'simulated camera (stand-in)')
         # newest state only (depth 1): a camera that cannot keep up drops frames, it never lags
         # behind; depth N: every due frame, lagging behind if need be
         self.create_subscription(JointState, contract.SIM_STATE, self._on_state, latest_qos(depth))
@@ -133,8 +132,7 @@ class CameraSimNode(Node):
                 'last_frame_stamp': self.last_stamp,
                 'dropped_states': self.dropped, 'render_ms': self.render_ms, 'stand_in': True}
         level, msg = (OK, f'rendering {rate:.1f} Hz (stand-in)') if rate > 0 else (WARN, 'no sim/state')
-        st = diag_status(f'{self.get_fully_qualified_name()}: simulated camera (stand-in)', level, msg, vals)
-        self.diag_pub.publish(diag_array(self, [st]))
+        self.status_pub.publish(level, msg, vals)
 
 
 def main(args=None):

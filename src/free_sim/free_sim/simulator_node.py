@@ -25,9 +25,7 @@ import functools
 import math
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Bool
@@ -41,17 +39,9 @@ from free_common.cdr import (
     encode_fluid_pressure,
     encode_imu,
 )
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    OK,
-    WARN,
-    InputDrops,
-    RateLimitedLog,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import OK, WARN, StatusPublisher
 from free_common.hot_loop import HotLoop
+from free_common.hot_loop_node import HotLoopNode
 from free_common.node_main import run_node
 from free_common.params import declare
 from free_common.units import PSI
@@ -63,7 +53,7 @@ from free_sim.regulator import RegulatorModel
 DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale commands, watchdog trips
 
 
-class SimulatorNode(Node):
+class SimulatorNode(HotLoopNode):
     # False: no pressure_cmd subscription nor loop thread; whoever hosts the node calls
     # _on_command itself (free_bringup.graph.lockstep_composed)
     HOT_LOOP = True
@@ -117,9 +107,6 @@ class SimulatorNode(Node):
                                               'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
         ) if v >= 0.0}
 
-        # a flood of bad commands must not starve the loop through its logging
-        self._log = RateLimitedLog(self.get_logger())
-        self.drops = InputDrops(self.get_logger().warning)
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         self.model = FreeModel(self.free_params)
         self.regulator = RegulatorModel.from_profile(self.regulator_profile, **reg_over)
@@ -132,12 +119,7 @@ class SimulatorNode(Node):
         self.pub_ext = self.create_publisher(JointState, contract.EXTENSION, q)
         # hot path: raw CDR in and out (free_common.cdr; rclpy message objects cost 40-90 µs each),
         # run by the loop's own thread (free_common.hot_loop), not by the executor
-        prio = ro('loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
-                       '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99)
-        nice = ro('loop_nice', 0, 'nice value of the node\'s threads under normal scheduling '
-                  '(-20..19; below 0 needs CAP_SYS_NICE or RLIMIT_NICE; free_common.hot_loop), 0: unchanged',
-                  lo=-20, hi=19)
-        self.loop = HotLoop(self, 'sim_loop', priority=prio, nice=nice)
+        self.declare_hot_loop('sim_loop')
         # (a composed lockstep process hands the commands over in-process: no subscription)
         self._cmd_sub = self.loop.subscription(FluidPressure, contract.PRESSURE_CMD, q) if self.HOT_LOOP else None
         self._frame = self.imu_frame_id.encode()
@@ -171,7 +153,7 @@ class SimulatorNode(Node):
         self.create_subscription(
             Bool, 'sim/run', self._on_run, contract.COMMAND_LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'simulator')
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(
             f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
@@ -274,9 +256,7 @@ class SimulatorNode(Node):
                 'stale_commands': st.stale_commands, 'model_faults': st.model_faults,
                 'watchdog_trips': self.watchdog_trips, 'malformed_commands': self.drops.total}
         bad = st.rejected_commands + st.model_faults
-        self.diag_pub.publish(diag_array(self, [diag_status(
-            f'{self.get_fully_qualified_name()}: simulator', WARN if bad else OK,
-            f'{bad} bad commands dropped' if bad else 'ok', vals)]))
+        self.status_pub.publish(WARN if bad else OK, f'{bad} bad commands dropped' if bad else 'ok', vals)
 
     def _lockstep_watch(self):
         with self.loop.lock:
@@ -325,14 +305,6 @@ class SimulatorNode(Node):
         sec, nsec = divmod(now_ns, 1_000_000_000)
         imu = self.k // self.imu_every != k_before // self.imu_every
         self._publish_sensors(sec, nsec, self.stepper.measure(imu=imu, imu_dt=self.dt * self.imu_every))
-
-    def on_exit(self):
-        """Process exit (free_common.node_main): stop the loop before the publishers are flushed."""
-        self.loop.stop()
-
-    def destroy_node(self):
-        self.loop.stop()
-        super().destroy_node()
 
 
 def main(args=None):

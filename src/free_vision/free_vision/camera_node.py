@@ -24,23 +24,12 @@ import threading
 import time
 
 import cv2
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from free_common import contract
 from free_common.counters import DropCounter
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    ERROR,
-    OK,
-    WARN,
-    DedupLogger,
-    RateMeter,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import ERROR, OK, WARN, DedupLogger, RateMeter, StatusPublisher
 from free_common.image_msg import encode_image_cdr, to_gray
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -103,7 +92,7 @@ class CameraNode(Node):
         self.dlog = DedupLogger(self.get_logger(), period=5.0)
         self.pub = self.create_publisher(Image, contract.CAMERA_IMAGE, IMAGE_QOS)
         self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, IMAGE_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'camera')
         self.rate = RateMeter()
         self.drops = DropCounter()
         self.state = 'starting'
@@ -216,8 +205,7 @@ class CameraNode(Node):
             level, msg = WARN, 'no frames'
         else:
             level, msg = OK, f'streaming {rate:.1f} Hz'
-        st = diag_status(f'{self.get_fully_qualified_name()}: camera', level, msg, vals, self.source.describe())
-        self.diag_pub.publish(diag_array(self, [st]))
+        self.status_pub.publish(level, msg, vals, self.source.describe())
 
     def stop(self):
         self._stop.set()

@@ -22,23 +22,13 @@ import os
 import time
 
 import cv2
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 
 from free_common import contract
 from free_common.counters import DropCounter
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    OK,
-    WARN,
-    DedupLogger,
-    RateMeter,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import OK, WARN, DedupLogger, RateMeter, StatusPublisher
 from free_common.image_msg import ImageFormatError, image_to_numpy, to_gray
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -87,7 +77,7 @@ class CameraTrackerNode(Node):
         self.pub_rot = self.create_publisher(JointState, contract.CAMERA_ROTATION, contract.BENCH_QOS)
         self.pub_ext = self.create_publisher(JointState, contract.CAMERA_EXTENSION, contract.BENCH_QOS)
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE, contract.BENCH_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'camera tracker')
         self.create_subscription(Image, contract.CAMERA_IMAGE, self._on_image, latest_qos(depth))
         self.create_timer(diag_period, self._diagnostics)
         self.get_logger().info(
@@ -155,8 +145,7 @@ class CameraTrackerNode(Node):
             level, msg = WARN, f'cap found in {found} of {frames} frames'
         else:
             level, msg = OK, f'tracking {rate:.1f} Hz'
-        st = diag_status(f'{self.get_fully_qualified_name()}: camera tracker', level, msg, vals)
-        self.diag_pub.publish(diag_array(self, [st]))
+        self.status_pub.publish(level, msg, vals)
 
 
 def main(args=None):

@@ -20,23 +20,13 @@ from __future__ import annotations
 
 import math
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from free_common import contract
 from free_common.counters import DropCounter
-from free_common.diagnostics import (
-    DIAG_QOS,
-    DIAGNOSTICS_TOPIC,
-    OK,
-    WARN,
-    DedupLogger,
-    RateMeter,
-    diag_array,
-    diag_status,
-)
+from free_common.diagnostics import OK, WARN, DedupLogger, RateMeter, StatusPublisher
 from free_common.imu_types import quat_multiply, twist_angle
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -72,7 +62,7 @@ class RotationFusionNode(Node):
         self.last = None
         self.pub = self.create_publisher(Imu, contract.IMU_FUSED, contract.BENCH_QOS)
         self.pub_state = self.create_publisher(JointState, contract.FUSION_STATE, contract.BENCH_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'rotation fusion')
         self.sub_imu = self.create_subscription(Imu, contract.IMU, self._on_imu, contract.BENCH_QOS)
         self.sub_cam = self.create_subscription(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE,
                                                 self._on_camera, contract.BENCH_QOS)
@@ -156,8 +146,7 @@ class RotationFusionNode(Node):
             level, msg = WARN, 'waiting for the camera (zeroed IMU)'
         if rate == 0.0:
             level, msg = WARN, 'no imu/data'
-        st = diag_status(f'{self.get_fully_qualified_name()}: rotation fusion', level, msg, vals)
-        self.diag_pub.publish(diag_array(self, [st]))
+        self.status_pub.publish(level, msg, vals)
 
 
 def main(args=None):

@@ -3,13 +3,15 @@
 A full disk or an unwritable run directory must be a clear error *before* an experiment
 starts, not a dead recorder after it.  The recorder checks its own ``bag_path`` at start
 (``free_recording.recorder.check_output_dir``); the launcher and the experiment runner check the run
-directory first (:func:`preflight`), so the user sees one line before any node starts.
+directory first (:func:`preflight`), so the user sees one line before any node starts.  Both
+go through :mod:`free_common.writable_dir`.
 """
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
+
+from free_common.writable_dir import check_free_space, check_writable_dir
 
 # Bytes per recorded message incl. MCAP/sqlite3 overhead, generous (Imu ≈ 330 B, others 80-200 B).
 BYTES_PER_MESSAGE = 400
@@ -19,42 +21,6 @@ class RunDirError(RuntimeError):
     """Clear, user-facing run-directory problem (bad path, read-only, full disk, ...)."""
 
 
-def _probe_write(directory: Path) -> None:
-    probe = directory / f'.free-write-probe-{os.getpid()}'
-    try:
-        with open(probe, 'wb') as fh:
-            fh.write(b'\0' * 4096)
-            fh.flush()
-            os.fsync(fh.fileno())
-    except OSError as exc:
-        raise RunDirError(f'cannot write to {directory}: {exc.strerror}') from exc
-    finally:
-        try:
-            probe.unlink()
-        except OSError:
-            pass
-
-
-def check_writable_dir(directory: Path, what: str = 'run directory') -> None:
-    """Create ``directory`` if needed and prove a file can be written into it."""
-    directory = Path(directory)
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunDirError(f'cannot create {what} {directory}: {exc.strerror or exc}') from exc
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise RunDirError(f'{what} {directory} is not writable')
-    _probe_write(directory)   # root ignores permission bits; a read-only mount does not
-
-
-def check_free_space(directory: Path, min_free_bytes: int, why: str = 'parameter min_free_mb') -> int:
-    free = shutil.disk_usage(directory).free
-    if free < min_free_bytes:
-        raise RunDirError(f'only {free / 1e6:.1f} MB free under {directory}; need at least '
-                            f'{min_free_bytes / 1e6:.1f} MB ({why})')
-    return free
-
-
 def preflight(out: Path, cfg: dict, expected_messages: int = 0) -> None:
     """Checks of a run directory before a graph is launched (launcher, experiment runner).
 
@@ -62,19 +28,19 @@ def preflight(out: Path, cfg: dict, expected_messages: int = 0) -> None:
     exist and the disk must hold ``recorder.min_free_mb`` (default 50 MB) plus twice the
     estimated size of ``expected_messages`` messages.  Raises :class:`RunDirError`.
     """
-    check_writable_dir(Path(out))
+    check_writable_dir(Path(out), error=RunDirError)
     if not cfg.get('record', True):
         return
     rec = cfg.get('recorder') or {}
     bag = Path(rec.get('bag_path') or Path(out) / 'bag').expanduser().resolve()
     if bag.exists():
         raise RunDirError(f'bag path {bag} already exists (rosbag2 bags are never overwritten)')
-    check_writable_dir(bag.parent, 'bag directory')
+    check_writable_dir(bag.parent, 'bag directory', error=RunDirError)
     need, why = float(rec.get('min_free_mb', 50.0)) * 1e6, 'recorder parameter min_free_mb'
     estimate = 2 * BYTES_PER_MESSAGE * int(expected_messages)
     if estimate > need:
         need, why = estimate, f'twice the estimated bag size of {expected_messages} messages'
-    check_free_space(bag.parent, int(need), why)
+    check_free_space(bag.parent, int(need), why, error=RunDirError)
 
 
 def runs_base() -> Path:

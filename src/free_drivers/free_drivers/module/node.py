@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -32,7 +31,7 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from free_common import contract
-from free_common.diagnostics import DIAG_QOS, DIAGNOSTICS_TOPIC, OK, WARN, InputDrops, diag_array, diag_status
+from free_common.diagnostics import OK, WARN, InputDrops, StatusPublisher
 from free_common.msgs import fluid_pressure
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
@@ -76,7 +75,7 @@ class ModuleNode(Node):
         self.pub_orient = self.create_publisher(Vector3Stamped, 'orientation', contract.BENCH_QOS)
         self.pub_state = self.create_publisher(JointState, 'state', contract.BENCH_QOS)
         self.drops = InputDrops(self.get_logger().warning)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
+        self.status_pub = StatusPublisher(self, 'module commander')
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.create_subscription(String, 'motion', self._on_motion, contract.BENCH_QOS)
         self.create_subscription(Float64MultiArray, 'pressures', self._on_pressures, contract.BENCH_QOS)
@@ -161,9 +160,7 @@ class ModuleNode(Node):
                 'dropped_inputs': self.drops.total}
         vals.update(self.drops.as_dict())
         bad = self.drops.total
-        self.diag_pub.publish(diag_array(self, [diag_status(
-            f'{self.get_fully_qualified_name()}: module commander', WARN if bad else OK,
-            f'{bad} bad inputs dropped' if bad else 'ok', vals)]))
+        self.status_pub.publish(WARN if bad else OK, f'{bad} bad inputs dropped' if bad else 'ok', vals)
 
     def _tick(self):
         now = time.monotonic()
