@@ -539,7 +539,7 @@ def test_launcher_reports_the_recorders_startup_error(ros_domain, tmp_path, caps
         runner.stop()
     err = capsys.readouterr().err
     assert rc == 1
-    assert 'node /recorder (free_bringup/recorder) died: exit code 3' in err
+    assert 'node /recorder (free_recording/recorder) died: exit code 3' in err
     assert 'recorder: only' in err and 'min_free_mb' in err
     assert time.monotonic() - t0 < 60.0
 
