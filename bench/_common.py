@@ -1,8 +1,30 @@
-"""Helpers shared by the bench scripts: a private ROS domain, process CPU, percentiles."""
+"""Helpers shared by the bench scripts: a private ROS domain, process CPU, percentiles,
+and the machine-readable figure lines that ``run_all.py`` collects into docs/benchmarks.md."""
 from __future__ import annotations
 
+import json
+import math
 import os
 import tempfile
+
+FIGURE_PREFIX = 'FIGURE\t'
+
+
+def figure(key: str, label: str, value, unit: str = '', *, digits: int = 2, target: tuple | None = None) -> None:
+    """Print one figure as a machine-readable line, beside the script's human output.
+
+    The line is ``FIGURE<TAB>{json}`` with the fields ``key`` (unique within a ``./free
+    bench`` run: it names the case, e.g. ``rt.500.sample.fifo50.on_time``), ``label`` (what
+    it is, in words), ``value`` (a number, or null when not measured), ``unit``, ``digits``
+    (decimals to show) and, when the figure has one, ``target`` = ``[op, bound]`` with op one
+    of ``>=``, ``<=``, ``==``.  ``run_all.py`` parses these lines; which figures become rows of
+    the table and which ones are their peers is decided there (``TABLE``).
+    """
+    v = None if value is None or (isinstance(value, float) and not math.isfinite(value)) else value
+    rec = {'key': key, 'label': label, 'value': v, 'unit': unit, 'digits': digits}
+    if target is not None:
+        rec['target'] = [target[0], target[1]]
+    print(FIGURE_PREFIX + json.dumps(rec, ensure_ascii=False), flush=True)
 
 _DOMAIN_DIR = os.path.join(tempfile.gettempdir(), 'free-bench-domains')   # same locks as the tests
 

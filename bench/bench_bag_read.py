@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark: extracting the control topics of a long 500 Hz recording (issue 4, "Speed").
+"""Benchmark: extracting the control topics of a long 500 Hz recording (the report path's speed).
 
 Generates a synthetic bag (default 10 minutes of 500 Hz control: pressure_cmd, pressure,
 imu/data, rotation, reference -- 2500 messages/s, written with rosbags like the recorder)
@@ -21,7 +21,7 @@ and, for MCAP, the ``mcap`` package's own reader (the file format's reference li
 
 The one-hour figures are the measured ones scaled by 60/minutes (all four methods are
 linear in the number of messages).  ``run()`` returns a dict; the script prints a table
-and, with ``--markdown FILE``, writes the table into FILE between marker comments.
+and a machine-readable figure line per method (bench/_common.py ``figure``).
 
     .venv/bin/python bench/bench_bag_read.py [--minutes 10] [--storage mcap|sqlite3|both]
 """
@@ -50,8 +50,6 @@ from free_analysis.bag.types import typestore  # noqa: E402
 
 RATE = 500.0
 TOPICS = ['/free0/pressure_cmd', '/free0/pressure', '/free0/imu/data', '/free0/rotation', '/free0/reference']
-MARK_BEGIN = '<!-- bench_bag_read:begin -->'
-MARK_END = '<!-- bench_bag_read:end -->'
 
 
 def machine() -> dict:
@@ -274,28 +272,17 @@ def format_result(r: dict) -> str:
     return '\n'.join(lines)
 
 
-NOTE = ('Re-run: `.venv/bin/python bench/bench_bag_read.py --minutes 10 --storage both --repeat 2 '
-        '--markdown docs/benchmarks.md`.  "Control topics" = pressure_cmd, pressure, imu/data, rotation, '
-        'reference at 500 Hz each; the one-hour column is the 10-minute measurement x6 (all methods are linear '
-        'in the message count; a 10-minute report incl. plot measured 2.5 s end to end).  The floor is a raw '
-        'read of the page-cached file; MCAP is read through mmap with vectorised CDR decoding, so what remains '
-        'above the floor is numpy gather work.  The sqlite3 path is bound by SQLite\'s own row scan (rosbags\' '
-        'iteration without deserialising costs about the same); MCAP is the recorder default.  The mcap rows are the '
-        'file format\'s own Python library (mcap 1.6.0 + mcap-ros2-support 0.6.0 in the venv): its reader\'s raw '
-        'record iteration, and its ROS 2 DecoderFactory decoding each message into an object, fields gathered like '
-        'the plain path and checked equal to read_bag\'s arrays.')
-
-
-def write_markdown(path: Path, text: str) -> None:
-    block = f'{MARK_BEGIN}\n## Bag extraction (bench/bench_bag_read.py)\n\n{text}\n\n{NOTE}\n{MARK_END}\n'
-    old = path.read_text() if path.exists() else '# Benchmarks\n\n'
-    if MARK_BEGIN in old and MARK_END in old:
-        a = old.index(MARK_BEGIN)
-        b = old.index(MARK_END) + len(MARK_END)
-        new = old[:a] + block.rstrip('\n') + old[b:]
-    else:
-        new = old.rstrip('\n') + '\n\n' + block
-    path.write_text(new)
+def figures(r: dict) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _common import figure
+    names = {'floor': 'raw read of the file (page cache)', 'iterate': 'rosbags Reader, no deserialising',
+             'plain': 'rosbags Reader + deserialize_cdr per message', 'mcap_iterate': 'mcap reader, no decoding',
+             'mcap_ros2': 'mcap reader + mcap_ros2 decoder', 'bagio': 'free_analysis read_bag'}
+    for k, what in names.items():
+        if k in r:
+            figure(f'bag.{r["storage"]}.{k}', f'bag extraction, {r["minutes"]:g} min of 500 Hz control '
+                   f'({r["messages"] / 1e6:.1f} M messages, {r["storage"]}): {what}', r[k]['seconds'], 's',
+                   digits=3 if r[k]['seconds'] < 1 else 2)
 
 
 def main(argv=None) -> int:
@@ -304,16 +291,12 @@ def main(argv=None) -> int:
     ap.add_argument('--storage', choices=['mcap', 'sqlite3', 'both'], default='mcap')
     ap.add_argument('--repeat', type=int, default=1, help='repetitions (best time is reported)')
     ap.add_argument('--workdir', help='directory for the temporary bag (default: system temp)')
-    ap.add_argument('--markdown', help='write the tables into this Markdown file (between markers)')
     a = ap.parse_args(argv)
-    texts = []
     for st in (['mcap', 'sqlite3'] if a.storage == 'both' else [a.storage]):
         r = run(a.minutes, st, a.repeat, a.workdir)
-        texts.append(format_result(r))
-        print(texts[-1], flush=True)
+        print(format_result(r), flush=True)
+        figures(r)
         print()
-    if a.markdown:
-        write_markdown(Path(a.markdown), '\n\n'.join(texts))
     return 0
 
 

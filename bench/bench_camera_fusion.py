@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""5-minute closed loop on fused rotation with an IMU drifting 1 °/min (issue 13).
+"""5-minute closed loop on fused rotation with an IMU drifting 1 °/min.
 
-In-process (the node-graph version is phase 2): the pure FREE model
+In-process (the graph's fusion node runs the same RotationFusion): the pure FREE model
 (``free_sim.model.FreeModel``, thesis_sec6_2_40deg) under the Fig. 6.16 PI controller
 (kp 10342 Pa/rad, ki 94803 Pa/(rad·s), output clamped to 0-10 psi, as bench_model.py) at
 the IMU rate (500 Hz, the bench's control rate): the Fig. 6.16 steps (50°, 20°, 80°, 3 s
@@ -35,10 +35,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('free_common', 'free_sim', 'free_drivers'):
+for pkg in ('free_common', 'free_sim', 'free_vision'):
     sys.path.insert(0, str(ROOT / 'src' / pkg))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _common import figure  # noqa: E402
 from bench_camera_tracker import procedure_calibration  # noqa: E402
 from free_vision.fusion import RotationFusion  # noqa: E402
 from free_vision.tracker import CapTracker  # noqa: E402
@@ -138,6 +139,12 @@ def main(argv=None):
           f'camera samples rejected {st["camera_rejected"]})')
     drift = 1.0 * a.minutes
     ok = math.degrees(e_fused) <= 0.3 and math.degrees(e_imu) >= drift - 0.05
+    lab = (f'closed loop {a.minutes:g} min (simulated) at 50°, IMU drifting 1 °/min, camera {a.camera_rate:g} Hz, '
+           f'{a.latency * 1e3:.0f} ms latency')
+    figure('fusion.fused', f'{lab}, on fused rotation: final |φ − φ_d|', math.degrees(e_fused), '°', digits=3,
+           target=('<=', 0.3))
+    figure('fusion.imu_only', f'{lab}, on the IMU alone: final |φ − φ_d|', math.degrees(e_imu), '°', digits=3,
+           target=('>=', drift - 0.05))
     print(machine_line())
     print(f'targets (fused ≤ 0.3°; IMU only ≥ the accumulated drift {drift:g}° - 0.05°): '
           + ('met' if ok else 'NOT met'))

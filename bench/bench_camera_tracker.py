@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Camera tracker accuracy and speed on rendered frames of known truth (issue 13).
+"""Camera tracker accuracy and speed on rendered frames of known truth.
 
 Frames of the simulated camera (stand-in; 640x480, tilted 4°, lens distortion) at random
 states over the Fig. 6.16 range: φ uniform in 0-80°, s the model's static extension for
@@ -10,7 +10,7 @@ calibration procedure (checkerboard views → calibrateCamera, board on the cap 
 rest frames → ring scale + zero).  Figures: RMS / max error of rotation and extension
 over the tracked frames, detection rate, occluded frames rejected vs accepted.
 
-Tilt: the same frames (no occlusion) from cameras tilted 3°, 4° and 5° (the issue's mount
+Tilt: the same frames (no occlusion) from cameras tilted 3°, 4° and 5° (the mount's
 tolerance) through the calibration from images (cap-plane pose from the board on the cap)
 and through one that ignores the tilt (camera assumed square to the cap): rotation RMS / max
 of each — what the plane pose removes, measured, not the α²/4 estimate.
@@ -34,10 +34,11 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('free_common', 'free_sim', 'free_drivers'):
+for pkg in ('free_common', 'free_sim', 'free_vision'):
     sys.path.insert(0, str(ROOT / 'src' / pkg))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _common import figure  # noqa: E402
 from free_vision.calibration import (  # noqa: E402
     Calibration,
     CapGeometry,
@@ -128,6 +129,11 @@ def tilt_figures(n, seed, s_of_phi) -> bool:
               f'(max {m["rot_max"]:.4f}°), extension RMS {m["ext_rms"]:.4f} mm, tracked {m["tracked"]}/{n}; '
               f'tilt ignored: rotation RMS {u["rot_rms"]:.4f}° (max {u["rot_max"]:.4f}°), extension RMS '
               f'{u["ext_rms"]:.4f} mm, tracked {u["tracked"]}/{n}')
+        lab = f'camera tracker, camera tilted {tilt:g}°, {n} frames'
+        figure(f'camera.tilt{tilt:g}.plane.rot_rms', f'{lab}, calibrated from images (cap-plane pose): rotation RMS',
+               m['rot_rms'], '°', digits=4, target=('<=', 0.2))
+        figure(f'camera.tilt{tilt:g}.ignored.rot_rms', f'{lab}, tilt ignored: rotation RMS', u['rot_rms'], '°',
+               digits=4)
     return ok
 
 
@@ -174,11 +180,20 @@ def main(argv=None):
               f'{m["ext_rms"]:.4f} mm (max {m["ext_max"]:.4f} mm); tracked {m["tracked"]}/{m["frames"]}; '
               f'occluded frames rejected {m["occ_rejected"]}, accepted {m["occ_accepted"]}; clean frames missed '
               f'{m["clean_missed"]}; not found {m["counts"]}')
+        k = 'exact' if name.startswith('exact') else 'images'
+        lab = f'camera tracker, {a.frames} rendered frames over 0-80°, {name}'
+        figure(f'camera.{k}.rot_rms', f'{lab}: rotation RMS', m['rot_rms'], '°', digits=4, target=('<=', 0.2))
+        figure(f'camera.{k}.ext_rms', f'{lab}: extension RMS', m['ext_rms'], 'mm', digits=4, target=('<=', 0.05))
+        figure(f'camera.{k}.clean_missed', f'{lab}: clean frames not tracked', m['clean_missed'], '', digits=0)
     ok &= tilt_figures(a.tilt_frames, a.seed + 1, s_of_phi)
     fps_cpu, fps_wall, med, p99 = speed(cam, calibration_from_dict(true_calibration(cam)), a.speed_frames)
     print(f'tracker speed, 640x480, one core: {fps_cpu:.0f} frames/s of CPU time, {fps_wall:.0f} frames/s wall '
           f'(median {med:.2f} ms, p99 {p99:.2f} ms per frame)')
     ok &= fps_cpu >= 60
+    figure('camera.fps_cpu', 'camera tracker speed, 640x480 on one core: frames per second of CPU time', fps_cpu,
+           'frames/s', digits=0, target=('>=', 60))
+    figure('camera.fps_wall', 'camera tracker speed, 640x480 on one core: frames per second of wall time', fps_wall,
+           'frames/s', digits=0)
     print(machine_line())
     print('targets (≤ 0.2° RMS, ≤ 0.05 mm RMS, ≥ 60 frames/s): ' + ('met' if ok else 'NOT met'))
     return 0 if ok else 1

@@ -36,7 +36,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
+from _common import DomainEnv, cpu_seconds, figure, loadavg  # noqa: E402
 
 
 def group_pids(root: int) -> list[int]:
@@ -340,6 +340,38 @@ def main():
         print(f"    sampled per channel: {c['rates']}; console side: {c['frames']}")
     print(f"  load {res['load_before']} → {res['load_after']}")
     print(json.dumps(res))
+    figures(res, a.seconds)
+
+
+def figures(res: dict, seconds: float) -> None:
+    src = 'feed' if res['mode'].startswith('feed') else 'direct'
+    lab = ('console, 1 FREE, 500 Hz graph' + (' with the recorder' if src == 'feed' else ' (record: false)')
+           + f', one tab, {seconds:g} s')
+    feed = res['feed']['percent_at_50hz'] if res.get('feed') else 0.0
+    if src == 'feed':
+        figure('console.added', f'{lab}: CPU added (console process + the recorder\'s live feed)',
+               res['B_console_cpu'] + feed, '% of a core', digits=1, target=('<=', 5))
+        figure('console.feed', f'{lab}: the recorder\'s live feed (its own count, at 50 Hz)', feed if res.get('feed')
+               else None, '% of a core', digits=2)
+    figure(f'console.{src}.process', f'{lab}: console process', res['B_console_cpu'], '% of a core', digits=1)
+    figure(f'console.{src}.no_page', f'{lab}: console process with no page open', res['B0_console_cpu_no_page'],
+           '% of a core', digits=1)
+    figure(f'console.{src}.fps', f'{lab}: live frames applied per second in the browser', res['B_fps'], 'frames/s',
+           digits=1, target=('>=', 20))
+    figure(f'console.{src}.browser', f'{lab}: headless Chromium', res['B_browser_cpu'], '% of a core', digits=0)
+    try:
+        sent = float(res['B_frames'].get('frames_sent_hz'))
+    except (TypeError, ValueError):
+        sent = None
+    figure(f'console.{src}.sent', f'{lab}: frames the console sent per second', sent, 'frames/s', digits=1)
+    for c in res['C']:
+        lab4 = f'console, 4 FREEs (/free1-3 simulators at {c["rate"]:g} Hz), one tab'
+        k = f'console.{src}.four{c["rate"]:g}'
+        figure(f'{k}.fps', f'{lab4}: live frames applied per second in the browser', c['fps'], 'frames/s',
+               digits=1, target=('>=', 20))
+        figure(f'{k}.process', f'{lab4}: console process', c['console_cpu'], '% of a core', digits=1)
+        figure(f'{k}.busy', f'{lab4}: all measured processes (of the machine\'s {os.cpu_count() * 100} %)',
+               c['machine_busy'], '% of a core', digits=0)
 
 
 if __name__ == '__main__':

@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
-"""Lockstep real-time factor of the thesis experiments (issue 12 targets, with the recorder:
+"""Lockstep real-time factor of the thesis experiments (targets, with the recorder:
 Fig. 6.16 at 500 Hz >= 5x, Figs. 6.17/6.18 at their 2 kHz >= 2x real time).
 
 Runs each experiment through the real graph, composed (simulator + controller + recorder in
 one process, the lockstep default) and distributed (three processes over DDS), back to
 back, and prints wall time, real-time factor, ms per step and the composed/distributed
-ratio, with the load average of each run.  The floor it is compared with is the model
-alone (bench_model.py: ~76x real time at 500 Hz).
+ratio, with the load average of each run.  The peer of each composed figure is the
+distributed run of the same experiment, measured right after it; the floor of a step is
+the model alone (bench_model.py).
 
     ./free bench lockstep            (or: python bench/bench_lockstep.py after ./free set-up)
     python bench/bench_lockstep.py --quick          (Fig. 6.16, 2 s, with the recorder)
@@ -20,9 +21,15 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+from _common import figure  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 TARGETS = {'fig6_16': 5.0, 'fig6_17': 2.0, 'fig6_18': 2.0}   # x real time, with the recorder
+
+
+def _fig(name: str) -> str:
+    """'fig6_16' -> 'Fig. 6.16' (the thesis's figure the experiment reproduces)."""
+    return 'Fig. ' + name[3:].replace('_', '.') if name.startswith('fig') else name
 
 
 def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distributed'),
@@ -58,6 +65,12 @@ def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distr
                 print(f'{key:36} {exp.duration:5.1f} s sim  wall {t["wall_s"]:6.2f} s  '
                       f'RTF {t["real_time_factor"]:6.2f}x  {out[key]["ms_per_step"]:.3f} ms/step  [load {load:.2f}]',
                       flush=True)
+                how = 'composed (one process)' if mode == 'composed' else 'distributed (a process per node, DDS)'
+                figure(f'lockstep.{name}.{mode}.{"rec" if rec else "norec"}',
+                       f'lockstep {_fig(name)} ({rate:g} Hz, {exp.duration:g} s simulated), {how}, '
+                       f'{"with" if rec else "without"} the recorder',
+                       t['real_time_factor'], '× real time', digits=2,
+                       target=('>=', TARGETS[name]) if rec and mode == 'composed' and name in TARGETS else None)
             line = f'  {name} {"with" if rec else "without"} the recorder:'
             if 'composed' in rtf and 'distributed' in rtf:
                 line += f' composed / distributed = {rtf["composed"] / rtf["distributed"]:.2f}'

@@ -9,7 +9,7 @@ factor; regulator and IMU costs are reported separately.  The same ZOH pressure 
 is then replayed with one solve_ivp call per step (the slow alternative) and with a tight
 DOP853 reference to compare accuracy.
 
-    ./free bench                  (if bench/run_all.py calls run())
+    ./free bench model
     .venv/bin/python bench/bench_model.py [--dt 0.002] [--t-end 9] [--json]
 """
 from __future__ import annotations
@@ -200,6 +200,17 @@ def _print(res: dict) -> None:
     print(f"target >= 50x real time: {verdict}")
 
 
+def _figures(res: dict, repeat: int) -> None:
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _common import figure
+    figure('model.rtf', f'pure-Python FREE model, Fig. 6.16 PI closed loop at 500 Hz (best of {repeat})',
+           res['real_time_factor'], '× real time', digits=1, target=('>=', 50))
+    figure('model.step_us_median', 'FreeModel.step, median per 2 ms step', res['step_us_median'], 'µs', digits=1)
+    if 'solve_ivp_real_time_factor' in res:
+        figure('model.solve_ivp_rtf', 'scipy solve_ivp RK45, one call per step', res['solve_ivp_real_time_factor'],
+               '× real time', digits=1)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--dt', type=float, default=0.002, help='ZOH step, s (default 0.002 = 500 Hz)')
@@ -216,6 +227,7 @@ def main(argv=None) -> int:
         print(json.dumps(res, indent=2))
     else:
         _print(res)
+        _figures(res, a.repeat)
     return 0
 
 

@@ -1,9 +1,8 @@
 #!/usr/bin/env python3
 """Realtime closed loop at 500 Hz: simulator and controller as separate processes.
 
-Targets: >= 99.5 % of control periods on time; sensor-to-command latency median <= 0.5 ms
-(issue 5), p99 <= 2 ms; controller CPU <= 10 % of one core (issue 12; was 15 % in issue 5);
-no false sensor fault.
+Targets: >= 99.5 % of control periods on time; sensor-to-command latency median <= 0.5 ms,
+p99 <= 2 ms; controller CPU <= 10 % of one core; no false sensor fault.
 
 The sim graph runs in realtime mode (``free_sim simulator`` + ``free_control controller``,
 each its own process, Fast DDS between them, no recorder) while the set-point steps
@@ -46,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
+from _common import DomainEnv, cpu_seconds, figure, loadavg  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 PROBE_PRIORITY = 60   # SCHED_FIFO of the measuring process (nodes use 50 when asked to)
@@ -368,6 +367,46 @@ def fmt(r: dict) -> str:
     return '\n'.join(lines)
 
 
+def case_key(r: dict) -> str:
+    """The figure-key prefix of one run: rate, trigger, scheduling, load and recorder."""
+    k = f'rt.{r["rate_hz"]:g}.{r["trigger"]}.' + (f'fifo{r["loop_priority"]}' if r['loop_priority'] else 'normal')
+    if r.get('loop_nice'):
+        k += f'.nice{r["loop_nice"]}'
+    if r.get('hogs'):
+        k += f'.hogs{r["hogs"]}'
+    if r.get('slice_us'):
+        k += f'.slice{r["slice_us"]:g}'
+    return k + ('.rec' if r.get('record') else '')
+
+
+def case_label(r: dict) -> str:
+    return (f'{r["rate_hz"]:g} Hz, {r["trigger"]} trigger, '
+            + (f'SCHED_FIFO {r["loop_priority"]}' if r['loop_priority'] else 'normal scheduling')
+            + (f' at nice {r["loop_nice"]}' if r.get('loop_nice') else '')
+            + (f', beside {r["hogs"]} busy processes' if r.get('hogs') else '')
+            + (f', EEVDF slice {r["slice_us"]:g} µs' if r.get('slice_us') else '')
+            + (', with the recorder' if r.get('record') else '') + f', {r["seconds"]:.0f} s')
+
+
+def figures(r: dict) -> None:
+    """The machine-readable figure lines of one run (bench/_common.py ``figure``)."""
+    k, lab = case_key(r), case_label(r)
+    figure(f'{k}.on_time', f'realtime {lab}: control periods on time', r['on_time_percent'], '%',
+           target=('>=', TARGETS['on_time_percent']))
+    figure(f'{k}.latency_median', f'realtime {lab}: sensor-to-command latency, median', r['latency_ms']['median'],
+           'ms', digits=3, target=('<=', TARGETS['latency_median_ms']))
+    figure(f'{k}.latency_p99', f'realtime {lab}: sensor-to-command latency, p99', r['latency_ms']['p99'], 'ms',
+           digits=3, target=('<=', TARGETS['latency_p99_ms']))
+    figure(f'{k}.controller_cpu', f'realtime {lab}: controller CPU', r['controller_cpu_percent'], '% of a core',
+           digits=1, target=('<=', TARGETS['controller_cpu_percent']))
+    figure(f'{k}.simulator_on_time', f'realtime {lab}: simulator ticks on time (the controller\'s input)',
+           r['simulator_ticks_on_time_percent'], '%')
+    figure(f'{k}.sensor_faults', f'realtime {lab}: sensor faults logged (the simulated IMU never stops)',
+           r['faults_logged'], '', digits=0, target=('==', 0))
+    figure(f'{k}.scheduling_gaps', f'realtime {lab}: reception gaps the controller classed as scheduling',
+           r.get('late_wakeups_logged', 0) + r.get('late_deliveries_logged', 0), '', digits=0)
+
+
 def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 50), with_recorder=True,
         slice_us=0.0, nices=(0,), hogs=0) -> list:
     out = []
@@ -379,6 +418,7 @@ def run(seconds=30.0, rate=500.0, triggers=('timer', 'sample'), priorities=(0, 5
         for trig, prio, nice, rec in cases:
             r = run_once(trig, rate, seconds, Path(d), prio, rec, slice_us=slice_us, nice=nice, hogs=hogs)
             print(fmt(r), flush=True)
+            figures(r)
             out.append(r)
     return out
 

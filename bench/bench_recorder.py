@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Recorder throughput (issue 5 target: >= 10 000 messages/s sustained, zero loss).
+"""Recorder throughput (target: >= 10 000 messages/s sustained, zero loss).
 
 A publisher process (bench/blaster.py) sends numbered sensor_msgs/FluidPressure messages
 on TOPICS topics at RATE Hz each (default 20 x 500 Hz = 10 000 msg/s: the shape of the
@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import DomainEnv, cpu_seconds, loadavg  # noqa: E402
+from _common import DomainEnv, cpu_seconds, figure, loadavg  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -112,16 +112,28 @@ def fmt(r: dict) -> str:
             f'[load {r["load"]}]  {ok}')
 
 
+def figures(r: dict) -> None:
+    k = f'recorder.{r["storage"]}.{r["topics"]}x{r["rate_per_topic"]:g}'
+    lab = f'recorder, {r["topics"]} topic{"s" if r["topics"] > 1 else ""} × {r["rate_per_topic"]:g} Hz, {r["storage"]}'
+    figure(f'{k}.rate', f'{lab}: messages recorded per second', r['recorded'] / max(r['seconds'], 1e-9), 'msg/s',
+           digits=0, target=('>=', 10000) if r['topics'] * r['rate_per_topic'] >= 10000 else None)
+    figure(f'{k}.lost', f'{lab}: messages lost (of {r["sent"]} sent)', r['lost'], '', digits=0, target=('==', 0))
+    figure(f'{k}.cpu', f'{lab}: recorder CPU', r['recorder_cpu_percent'], '% of a core', digits=0)
+    figure(f'{k}.lag_p99', f'{lab}: receive lag p99', r['lag_p99_ms'], 'ms', digits=1)
+
+
 def run(topics=20, rate=500.0, seconds=10.0, storages=('mcap', 'sqlite3'), extra=((1, 10000.0, 10000),)) -> list:
     out = []
     with DomainEnv(), tempfile.TemporaryDirectory(prefix='bench-rec-') as d:
         for storage in storages:
             r = run_once(topics, rate, seconds, storage, Path(d))
             print(fmt(r), flush=True)
+            figures(r)
             out.append(r)
         for t, rt, depth in extra:   # one topic at 10 kHz (writer history 1 s)
             r = run_once(t, rt, seconds, 'mcap', Path(d), depth=depth)
             print(fmt(r), flush=True)
+            figures(r)
             out.append(r)
     return out
 

@@ -31,7 +31,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import bench_realtime_loop as rt  # noqa: E402
-from _common import CLK_TCK, DomainEnv  # noqa: E402
+from _common import CLK_TCK, DomainEnv, figure  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 
@@ -154,6 +154,14 @@ def main(argv=None):
         print(f'FLOOR: the controller replaced by bench/_floor_controller.py --publishes {a.floor} '
               '(wake per IMU sample, take pressure, publish; no control law)')
     print(fmt(res), flush=True)
+    what = (f'floor{a.floor}' if a.floor else 'cprofile' if a.cprofile else 'controller') + ('.rec' if a.record else '')
+    who = (f'floor of the controller (bench/_floor_controller.py, {a.floor} publish{"es" if a.floor > 1 else ""} '
+           'per period, no control law)' if a.floor else 'controller' + (' under cProfile' if a.cprofile else ''))
+    where = f'{a.rate:g} Hz, {a.trigger} trigger, {res["seconds"]:.0f} s'
+    figure(f'controller.{what}.cpu', f'{who}: CPU, {where}', res['controller_cpu_percent'], '% of a core', digits=1)
+    for k, v in res['threads_us_per_period'].items():
+        figure(f'controller.{what}.{k.split()[0]}_us', f'{who}: {k}, per control period, {where}', v, 'µs',
+               digits=0)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0
