@@ -1,4 +1,4 @@
-"""Issue 9: one bad message must never kill a node (real processes, real DDS).
+"""One bad message must never kill a node (real processes, real DDS).
 
 Every subscription of the simulator, the controller, the recorder, the module commander
 and the regulator driver gets structurally valid but semantically bad messages —
@@ -100,7 +100,7 @@ def _trajectories(joint=contract.JOINT_ROTATION):
         return m
     out = [
         traj([joint], []),                                    # no points
-        traj([joint], [(1.0, [])]),                           # a point without positions (issue 9)
+        traj([joint], [(1.0, [])]),                           # a point without positions
         traj([], [(1.0, [])]),
         traj(['wrong'], [(1.0, [0.5])]),                      # wrong joint name
         traj([joint, 'other'], [(1.0, [0.5])]),               # mismatched arrays

@@ -1,4 +1,4 @@
-"""Camera chain over real processes and real DDS (issue 13, phase 1).
+"""Camera chain over real processes and real DDS (camera → tracker → fusion, no controller).
 
 * a video file (written here with cv2.VideoWriter from rendered frames of known truth)
   through the ``camera`` node → ``camera_tracker``: the angles on ``camera/rotation`` are

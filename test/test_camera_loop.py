@@ -1,4 +1,4 @@
-"""Camera chain → controller over real processes (issue 13, phase 2).
+"""Camera chain → controller over real processes (the loop closed on the fused rotation).
 
 ``./free experiment fig6.16 --set camera=true``: camera_sim (stand-in) → camera_tracker →
 rotation_fusion → controller (``imu/data:=imu/fused``), with the simulator's IMU drifting

@@ -1,4 +1,4 @@
-"""Issue 9: a setting the bench does not have is refused, never silently ignored (real processes).
+"""A setting the bench does not have is refused, never silently ignored (real processes).
 
 rclpy (like rclcpp) drops a start-up override of a parameter the node never declares
 without a word: ``ros2 run free_control controller --ros-args -p kpp:=3`` would run with

@@ -1,4 +1,4 @@
-"""System tests: where the console's live data comes from (issue 14) — the recorder's feed
+"""System tests: where the console's live data comes from — the recorder's feed
 ``/free0/live`` when a recorder runs, the seven topics directly when none does, switching
 at runtime both ways.  Real launched sim graphs, real DDS; the console's own /diagnostics
 (``free0.source``, sampled rates) and graph introspection (who subscribes to what).

@@ -1,8 +1,8 @@
-"""Issue 9: the controller's state after a pause, over real processes.
+"""The controller's state after a pause, over real processes.
 
 * A 1 s SIGSTOP/SIGCONT of the controller in the middle of a step, in a running realtime
-  sim graph: the integrator must not integrate over the gap (the issue saw 0.985 rad for a
-  0.873 rad target).
+  sim graph: the integrator must not integrate over the gap (integrating over it gives 0.985 rad for
+  a 0.873 rad target).
 * The regulator's ``p_max`` lowered live through its parameter service (the driver clamps
   below what the controller wants) and restored: the controller must not have wound up to its
   own clamp (10 psi) meanwhile; it holds near the measured pressure + ``saturation_tolerance``.

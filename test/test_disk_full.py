@@ -1,4 +1,4 @@
-"""Disk full mid-run (issue 9), over real node processes and real DDS.
+"""Disk full mid-run, over real node processes and real DDS.
 
 The recorder writes its bag on a small tmpfs; once it records, the test fills that file
 system to the last byte.  The recorder must not die with an ENOSPC traceback: it stops

@@ -1,4 +1,4 @@
-"""Fault tests (issue 5): every fault over real node processes and real DDS.
+"""Fault tests: every fault over real node processes and real DDS.
 
 * controller SIGKILLed mid-maneuver (rig graph, simulated DAQ) → the regulator driver's
   watchdog vents within ``command_timeout``, the recorder keeps recording, ``./free

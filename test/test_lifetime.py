@@ -1,4 +1,4 @@
-"""Issue 9: the graph never outlives the command that started it (real processes, real DDS).
+"""The graph never outlives the command that started it (real processes, real DDS).
 
 For ``./free launch`` and ``./free experiment``, sim and rig graphs: SIGTERM, SIGHUP,
 SIGKILL of the front end and a double Ctrl-C (0.1 s and 1 s apart) stop every node of the
@@ -23,7 +23,7 @@ import pytest
 
 pytestmark = pytest.mark.system
 CLI = [sys.executable, '-m', 'free_bringup.cli']
-GONE_WITHIN = 5.0        # s: issue 9, "no process of the graph survives 5 s"
+GONE_WITHIN = 5.0        # s: the guarantee, "no process of the graph survives 5 s"
 
 
 def rig_simulated() -> str:
@@ -214,7 +214,7 @@ def _setpoint_publisher(domain: int, value: float):
     return close
 
 
-# ------------------------------------------------------------- issue 11: drivers that did not come up
+# ------------------------------------------------------------- drivers that did not come up
 def test_rig_graph_says_when_the_regulator_did_not_come_up(ros_domain, tmp_path):
     """No NI-DAQmx here: the regulator driver stays unconfigured.  The launcher says so on
     the console and exits 1 (not "rig graph running"); --allow-degraded keeps it running."""
@@ -236,7 +236,7 @@ def test_rig_graph_says_when_the_regulator_did_not_come_up(ros_domain, tmp_path)
     assert fe.p.returncode == 0 and not graph_pids(str(tmp_path / 'b'))
 
 
-# ------------------------------------------------------------- issue 9: benches on one host
+# ------------------------------------------------------------- benches on one host
 def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_path):
     """Two graphs on one ROS domain: the second refuses with a clear line (no lockstep
     deadlock, no mixed bags).  Default run directories never collide: runs/<graph>-<second>

@@ -1,4 +1,4 @@
-"""System tests of the live feed /free<i>/live (issue 14): a real recorder process, a test
+"""System tests of the live feed /free<i>/live: a real recorder process, a test
 publisher of the seven console topics, real DDS, the bag read back with rosbags.
 
 The composed process (recorder fed by write_batch) feeds it too (last test). The console paths

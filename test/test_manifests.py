@@ -1,4 +1,4 @@
-"""package.xml declares what the code imports (a small rosdep-style check, issue 10).
+"""package.xml declares what the code imports (a small rosdep-style check).
 
 For each ``src/<pkg>``: every top-level module imported by its installed code
 (``<pkg>/<pkg>/**.py`` and ``launch/*.py``) must be the package itself, the standard

@@ -1,4 +1,4 @@
-"""Every node's parameters through the real rcl_interfaces services (issue 10).
+"""Every node's parameters through the real rcl_interfaces services.
 
 For each node (simulator, controller, pressure schedule, regulator driver, an IMU driver,
 module commander, recorder, player) a client node walks the parameters the way
@@ -270,7 +270,7 @@ def test_every_parameter_is_applied_live_or_refused(rclpy_context, tmp_path, nam
 
 
 def test_controller_atomic_gain_and_rate_is_refused_and_the_loop_keeps_its_rate(rclpy_context):
-    """The issue's case: {kp, rate=100} atomically used to succeed while the loop stayed at 500 Hz."""
+    """{kp, rate=100} set atomically must be refused: accepting it would leave the loop at 500 Hz."""
     from free_control.controller_node import ControllerNode
     target = ControllerNode(context=rclpy_context)
     w = Walker(rclpy_context, target)

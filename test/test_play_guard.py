@@ -1,4 +1,4 @@
-"""Issue 9: ``./free play`` into a live rig does not replay command topics onto the drivers.
+"""``./free play`` into a live rig does not replay command topics onto the drivers.
 
 Real processes, real DDS: the rig graph with its stand-ins (simulated DAQ backend, whose AO
 writes are logged) and a foreign subscriber of ``pressure_cmd`` (another lab's valve node).

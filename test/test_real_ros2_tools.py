@@ -1,5 +1,5 @@
 """The graph under the real tools: ``ros2 launch free_bringup sim.launch.py`` and
-``./free run free_sim simulator --ros-args -p step_rate:=1000`` (issue 10).
+``./free run free_sim simulator --ros-args -p step_rate:=1000``.
 
 ``ros2 launch`` needs launch_ros, which is not on PyPI (CI and wheel-only installs have no
 ROS 2 install): that test is skipped unless launch_ros is importable -- in this interpreter

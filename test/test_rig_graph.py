@@ -1,4 +1,4 @@
-"""System tests of the rig graphs without hardware (issue 3, last bullet).
+"""System tests of the rig graphs without hardware.
 
 ``rig``: regulator driver (simulated DAQ backend) + imu_emulator (a byte-exact BNO055 on a
 pty whose FREE is free_sim's model driven by the *measured* regulator pressure) + the real

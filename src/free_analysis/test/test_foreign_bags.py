@@ -1,4 +1,4 @@
-"""Bags from other writers (issue 10): the bag tools read them with the same numbers as an
+"""Bags from other writers: the bag tools read them with the same numbers as an
 independent reader, or refuse them with a one-line reason.
 
 Fixtures are written at test time from one offline closed-loop run (free_sim model +

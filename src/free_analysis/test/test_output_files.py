@@ -1,4 +1,4 @@
-"""Issue 9: every output file is written whole or not at all (free_analysis.bag.atomic).
+"""Every output file is written whole or not at all (free_analysis.bag.atomic).
 
 ``identify -o``, ``report`` (metrics.json, plot.png), ``validate --out`` and ``recover`` on
 an unwritable path or a full disk (a real tmpfs, filled up): one line saying which file

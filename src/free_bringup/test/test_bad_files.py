@@ -1,4 +1,4 @@
-"""Issue 9: bad bag files reach a clear one-line error (or correct partial data), never a
+"""Bad bag files reach a clear one-line error (or correct partial data), never a
 traceback or a hang.  Bit-flipped copies and truncations at every record boundary of a
 small MCAP bag (every page boundary of a sqlite3 one), each read, summarised, exported,
 reported, validated and recovered under a time limit.  A failed recover leaves the bag

@@ -1,4 +1,4 @@
-"""The launch/*.launch.py files and ``./free launch`` start the same graph (issue 10).
+"""The launch/*.launch.py files and ``./free launch`` start the same graph.
 
 Without launch_ros (CI, wheel-only installs) this still checks that each launch file goes
 through ``launch_support`` for its graph and that the ``launch_ros`` Node arguments it

@@ -1,5 +1,5 @@
-"""Issue 9: ``--rate 0`` / ``inf`` / ``nan`` are refused with one line (they were silently ignored
-or taken as-is) by ``play``, ``export`` and ``experiment``."""
+"""``--rate 0`` / ``inf`` / ``nan`` are refused with one line (never silently ignored or taken
+as-is) by ``play``, ``export`` and ``experiment``."""
 import subprocess
 import sys
 

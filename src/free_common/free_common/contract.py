@@ -27,7 +27,7 @@ CONTROLLER_STATE = 'controller/state'  # sensor_msgs/JointState, PID terms (see 
 PRESSURE_SCHEDULE = 'pressure_schedule'  # trajectory_msgs/JointTrajectory ['pressure'], open-loop
                                          # program: stamped start, levels held (free_control.pressure_program)
 
-# camera tracking (issue 13; docs/camera.md).  The camera's measurements get their own
+# camera tracking (docs/camera.md).  The camera's measurements get their own
 # names so that they never collide with the simulator's ``extension`` mirror or the
 # controller's ``rotation``; stamps are the frame's exposure stamp (not the arrival time).
 CAMERA_IMAGE = 'camera/image_raw'      # sensor_msgs/Image (mono8 by default), IMAGE_QOS
@@ -45,7 +45,7 @@ FUSION_STATE = 'fusion/state'          # sensor_msgs/JointState ['rotation', 'im
                                        # estimated IMU offset (position), φ̇ and drift rate (velocity)
 JOINT_IMU_OFFSET = 'imu_offset'
 
-# Live monitoring feed (issue 14; free_common.live_feed): the recorder publishes, per channel
+# Live monitoring feed (free_common.live_feed): the recorder publishes, per channel
 # that it records, one decimated aggregate of the console's seven 500 Hz topics at
 # ``live_rate`` (50 Hz), only while someone subscribes.  A monitoring topic, not a joint:
 # names in JointState.name, values in position (SI units), header.stamp = the newest source

@@ -26,11 +26,10 @@ what keeps a 500 Hz loop on time.  Default 0: normal scheduling.
 that nice value, like ``renice``: the kernel's fair scheduler (EEVDF since Linux 6.6)
 weighs a nice −20 thread ~86× a nice-0 one and gives it an earlier virtual deadline, so a
 loop that wakes 500 times per second preempts CPU-bound work at once instead of waiting
-for a time slice to end (measured in docs/benchmarks.md beside two busy processes: 95.4 %
-of the periods on time at nice 0, 97.5–99.6 % at nice −20 — better, but only SCHED_FIFO
-held 99.5 % over 5 minutes).  Below 0 needs CAP_SYS_NICE or an RLIMIT_NICE grant
-(``limits.conf``: ``@realtime - nice -20``), which many labs give where SCHED_FIFO is
-not; otherwise a warning and nice 0.  Default 0: unchanged.
+for a time slice to end (docs/benchmarks.md measures it beside two busy processes against
+nice 0 and SCHED_FIFO: better than nice 0, but not the guarantee SCHED_FIFO is).  Below 0
+needs CAP_SYS_NICE or an RLIMIT_NICE grant (``limits.conf``: ``@realtime - nice -20``),
+which many labs give where SCHED_FIFO is not; otherwise a warning and nice 0.  Default 0: unchanged.
 
 The loop starts when an executor first spins the node (a one-shot steady timer), so a node
 built in a unit test and driven by direct method calls never gets a second thread.  An

@@ -3,7 +3,8 @@
 rclpy 7 (Jazzy) has no public wait-set class; ``rclpy.wait_for_message`` itself builds one
 from ``rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`` (the C extension),
 and so does this module, for the hot loop's event-driven mode (:mod:`free_common.hot_loop`).
-The executor's own wait set would add 270-460 µs of Python per wake-up (docs/benchmarks.md).
+The executor's own wait set would rebuild itself in Python at every wake-up (every
+subscription, timer, service and QoS-event handler of the node): hundreds of µs each.
 
 ``test/test_rclpy_private_api.py`` (free_common) checks the API this depends on, so a change
 of the pinned rclpy fails there with a message naming this module, not deep in a node.

@@ -2,14 +2,14 @@
 
 Why: sending a frame through NiceGUI (``client.run_javascript``) costs a socket.io emit (an
 engine.io packet, NiceGUI's outbox, a JavaScript ``eval`` in the browser) and, for the frames
-that ask for a reply, a request the server tracks and a reply it parses — ~1.2 ms of the page
-thread per frame at 25 frames/s here, the largest part of the console's CPU
-(docs/benchmarks.md, "console").  A plain Starlette WebSocket on the same server (the FastAPI
-app NiceGUI runs on) carries the frame's JSON as one text message; the browser hands it to
-``freeLive.push`` (:mod:`.livefeed`).  Everything else on the page (labels, buttons, gains,
-the 3D scene's set-up) stays on NiceGUI.
+that ask for a reply, a request the server tracks and a reply it parses — the largest part of
+the console's CPU at 25 frames/s (its figures: docs/benchmarks.md, "console").  A plain
+Starlette WebSocket on the same server (the FastAPI app NiceGUI runs on) carries the
+frame's JSON as one text message; the browser hands it to ``freeLive.push``
+(:mod:`.livefeed`).  Everything else on the page (labels, buttons, gains, the 3D scene's
+set-up) stays on NiceGUI.
 
-Flow control is the same rule as before (:class:`~.livefeed.LiveFeed`): one frame in
+Flow control is :class:`~.livefeed.LiveFeed`'s rule: one frame in
 ``ACK_EVERY`` carries ``"ack": n`` and the browser answers ``n`` on the socket once it has
 applied it; at most ``MAX_IN_FLIGHT`` such probes unanswered.
 

@@ -1,6 +1,6 @@
 """The runs/* directories: their metrics.json figures, plots and curves (no rclpy).
 
-Curves come from the run's bag through the project's fast reader (``bagio.read_bag``).
+Curves come from the run's bag through the project's fast reader (``free_analysis.bag.reader.read_bag``).
 """
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def _thin(t: np.ndarray, y: np.ndarray, max_points: int):
 
 def run_curves(run: RunInfo, max_points: int = 2000) -> dict:
     """{'rotation_deg': (t, y), 'reference_deg': ..., 'pressure_cmd_kpa': ..., 'pressure_kpa': ...,
-    'extension_mm': ...} from the run's bag (bagio fast reader); missing topics are skipped."""
+    'extension_mm': ...} from the run's bag (free_analysis's fast reader); missing topics are skipped."""
     if run.bag is None:
         raise FileNotFoundError(f'{run.name}: no bag/')
     from free_analysis.bag.reader import read_bag  # numpy/rosbags: only when a run is opened

@@ -46,7 +46,7 @@ at least :data:`LONG_PERIOD_MIN`; the ordinary scheduling delays of a loaded mac
 shorter and integrated with their real length:
 the process was stopped — SIGSTOP, a debugger, a swapped-out machine — or starved) is
 not integrated over: the integrator would add ``Ki e dt`` for the whole gap at once and
-overshoot (issue 9: 0.985 rad against 0.873 after a 1 s stop).  That cycle uses the
+overshoot (a 1 s SIGSTOP of the controller mid-step: 0.985 rad for a 0.873 rad target).  That cycle uses the
 nominal period instead (the integral is *held* across the gap, bumpless — resetting it
 would drop the pressure the FREE is holding), and the gap is counted and logged.
 

@@ -126,7 +126,7 @@ def test_rotation_samples_are_zeroed_like_imu_samples():
     assert a.phi_dot == b.phi_dot == pytest.approx(0.1)
 
 
-# ---------------------------------------------------------------- issue 9: pauses, driver saturation
+# ---------------------------------------------------------------- pauses, driver saturation
 def _timer_loop(log=None, **kw):
     return ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, log=log,
                        nominal_period=0.002, **kw)
@@ -224,7 +224,7 @@ def test_a_regulator_lagging_a_step_is_not_driver_saturation():
     assert c.pid.state.output == pytest.approx(P_MAX)
 
 
-# ---------------------------------------------------------------- console re-arm (issue 14)
+# ---------------------------------------------------------------- console re-arm
 def _tick_run(c, t0_ns, n, period=MS2, phi=0.0):
     outs = []
     for k in range(n):

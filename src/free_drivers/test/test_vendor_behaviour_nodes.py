@@ -1,7 +1,8 @@
-"""Issue 11: real-device behaviours, over the installed driver executables on a pty.
+"""Real-device behaviours, over the installed driver executables on a pty.
 
 Each emulator models the vendor's own firmware / datasheet behaviour (see the emulator
-docstrings for the source); each test here failed on the drivers before issue 11.
+docstrings for the source); each test is a behaviour of the real device that a driver
+written against the protocol summary alone gets wrong.
 The machine is shared and loaded: waits are on conditions with generous timeouts, and
 timing checks use the drivers' header stamps (device clock / request time), with margins.
 """
@@ -71,7 +72,7 @@ def test_vmu931_1khz_stream_is_published_at_most_max_rate_evenly(spawn, probe, d
         stamps = [_stamp(m) for _, m in imu[100:700]]
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]
         rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-        # at most max_rate (the old driver let 20 % slack through: 250 Hz); device-clock
+        # at most max_rate (a 20 % slack would let 250 Hz through); device-clock
         # stamps make this independent of how the host read the bursts
         assert 190.0 <= rate <= 202.0, rate
         # evenly: every 5th 1 ms frame.  A stamp may shift by the transport-latency jitter
@@ -124,7 +125,7 @@ def test_razor_ahrs_ned_output_is_published_enu_flu(mode, spawn, probe, tmp_path
         m0, m1 = imu[5][1], imu[-1][1]
         yaw0 = euler_zyx_from_quat(_q(m0))[2]
         yaw1 = euler_zyx_from_quat(_q(m1))[2]
-        # ENU yaw grows with a CCW turn (the old driver published 90° − yaw, turning the other way)
+        # ENU yaw grows with a CCW turn (publishing 90° − yaw would turn it the other way)
         dt = _stamp(m1) - _stamp(m0)
         assert (yaw1 - yaw0) / dt == pytest.approx(rate, rel=0.25)
         roll, pitch, _ = euler_zyx_from_quat(_q(m1))
@@ -139,8 +140,8 @@ def test_razor_ahrs_ned_output_is_published_enu_flu(mode, spawn, probe, tmp_path
 
 
 def test_razor_m0_ambiguous_flash_layout_never_publishes_mag_as_gyro(spawn, probe, diag, tmp_path):
-    """time+accel+mag+quat has the field count of time+accel+gyro+quat: the old driver
-    published the magnetometer (22.5, -4.1, 40.3 µT) as angular velocity in °/s."""
+    """time+accel+mag+quat has the field count of time+accel+gyro+quat: a driver that
+    guesses from the count publishes the magnetometer (22.5, -4.1, 40.3 µT) as angular velocity."""
     link = str(tmp_path / 'ttyRazor')
     emu = RazorEmulator(link, motion=StaticMotion(0.0), layout=('time', 'accel', 'mag', 'quat'))
     emu.start()
@@ -220,7 +221,7 @@ def test_bno055_overrun_bursts_are_backed_off_and_duplicates_dropped(spawn, prob
         probe.spin_until(lambda: emu.faults_done['overrun_burst'] >= 3, WAIT, 'three EE 07 bursts')
         n = len(imu)
         probe.spin_until(lambda: len(imu) > n + 50, WAIT, 'stream after the bursts')
-        # the old driver re-sent at ~600 requests/s through a burst; back-off keeps it far lower
+        # re-sending at once through a burst runs at hundreds of requests/s; back-off keeps it far lower
         assert emu.burst_requests / emu.burst_seconds < 100.0, (emu.burst_requests, emu.burst_seconds)
         # polled at 200 Hz, the chip's 100 Hz fusion samples come twice: never published twice
         ms = [m for _, m in imu]

@@ -14,7 +14,7 @@
   any other write error) mid-run stops the recording: the bag is kept as far as it reached
   the disk and the recorder exits (code 4) with one line, ``disk full at <path>, bag kept
   up to t = <s>, run `./free recover <bag>```, which the launcher shows as its death.
-* Live feed (issue 14, :mod:`free_common.live_feed`): for every recorded channel with
+* Live feed (:mod:`free_common.live_feed`): for every recorded channel with
   console topics (``rotation``, ``reference``, ``pressure_cmd``, ``pressure``, ``extension``,
   ``controller/state``, ``imu/data``) the newest raw message of each is kept (one
   assignment per message, nothing else on the write path) and, at ``live_rate`` (50 Hz;

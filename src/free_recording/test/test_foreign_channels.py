@@ -1,4 +1,4 @@
-"""Foreign MCAP channels and foreign complete bags (issue 9).
+"""Foreign MCAP channels and foreign complete bags.
 
 * An MCAP written by the ``mcap`` package's own Writer with one ROS 2 channel (schema
   ``ros2msg``, encoding ``cdr``, serialised by mcap-ros2-support's encoder) and one JSON

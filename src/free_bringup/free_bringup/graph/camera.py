@@ -1,13 +1,13 @@
-"""The camera chain of a graph (issue 13 phase 2), as :class:`NodeSpec` lists.  No rclpy.
+"""The camera chain of a graph, as :class:`NodeSpec` lists.  No rclpy.
 
 ``camera: true`` in a graph config adds, in the channel's namespace:
 
 * sim graphs: ``camera_sim`` (free_sim, the **simulated camera, a stand-in**; renders the
   cap from ``sim/state`` and writes its exact calibration to ``camera_calibration``) →
   ``camera_tracker`` → ``rotation_fusion``;
-* the rig graph: ``camera`` (free_drivers driver, ``source: device``) → ``camera_tracker``
+* the rig graph: ``camera`` (free_vision capture node, ``source: device``) → ``camera_tracker``
   (calibration YAML from ``camera_calibration``, required) → ``rotation_fusion``;
-* with a recorder: ``image_compressor`` (free_bringup): JPEG ``camera/image_raw/compressed``
+* with a recorder: ``image_compressor`` (free_vision): JPEG ``camera/image_raw/compressed``
   decimated to ``image_compressor.rate`` (5 Hz) — raw frames are never recorded.
 
 A controller in the graph reads ``imu/fused`` (remap ``imu/data:=imu/fused``).

@@ -305,7 +305,7 @@ class GraphRunner:
     # commands), and the recorder's drain still takes everything the others flush
     STAGE_GAPS = (0.5, 0.5)
     # s from the first SIGINT: whatever is still running then gets SIGKILL, so no node outlives
-    # the stop by more than this (issue 9: "no process of the graph survives 5 s").  Within it:
+    # the stop by more than this (the guarantee: no process of the graph survives 5 s).  Within it:
     # the stages (1 s), a node's flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the
     # recorder's drain (drain_max, 2.5 s) from its own SIGINT, then the bag's close.
     STOP_DEADLINE = 4.6

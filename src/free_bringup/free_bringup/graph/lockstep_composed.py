@@ -3,7 +3,8 @@ without a DDS round trip per step and without the stock executor on the hot path
 
 Why: a distributed lockstep step is two DDS hops in series (``imu/data`` to the
 controller, ``pressure_cmd`` back) plus the recorder's takes of eight messages, which
-bounds it at ~2-4x real time at 500 Hz on the 2-core bench machine (docs/benchmarks.md);
+bounds it to a few times real time at 500 Hz on the 2-core bench machine (docs/benchmarks.md,
+the lockstep rows: composed against distributed);
 two nodes in one process on rclpy's SingleThreadedExecutor are no faster (252 µs median
 ping-pong measured).  Here one loop thread hands the two hot messages over in-process:
 
