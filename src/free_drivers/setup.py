@@ -25,8 +25,8 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description=('Rig drivers: TR regulators via NI USB-6001 DAQ, serial IMUs, camera tracking + fusion, '
-                 'four-FREE module commander.'),
+    description=('Rig drivers, per device a protocol (no rclpy) and its node: TR regulators via NI USB-6001 '
+                 'DAQ, serial IMUs, four-FREE module commander; byte-exact pty emulators.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -3,7 +3,7 @@
 <package format="3">
   <name>free_sim</name>
   <version>0.1.0</version>
-  <description>Lumped dynamic model of a FREE (thesis ch. 2-3) and the simulator node (drop-in for the rig).</description>
+  <description>Lumped dynamic model of a FREE (thesis ch. 2-3), the simulator node (drop-in for the rig) and the stand-ins that need its physics: simulated camera, IMU emulator node, simulated DAQ backend.</description>
   <maintainer email="bench@free-bench.invalid">FREE bench developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>free_common</exec_depend>

@@ -25,8 +25,8 @@ setup(
     zip_safe=True,
     maintainer='FREE bench developers',
     maintainer_email='bench@free-bench.invalid',
-    description=('Lumped dynamic model of a FREE (thesis ch. 2-3) '
-                 'and the simulator node (drop-in for the rig).'),
+    description=('Lumped dynamic model of a FREE (thesis ch. 2-3), the simulator node and the stand-ins '
+                 'that need its physics: simulated camera, IMU emulator node, simulated DAQ backend.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -30,7 +30,7 @@ imu:
     rate: 100.0
     reconnect_min: 0.05
     reconnect_max: 1.0
-  emulator:                      # free_drivers/imu_emulator parameters
+  emulator:                      # free_sim/imu_emulator parameters
     motion: free_model
     params_set: thesis_sec6_2_40deg
     model_rate: 500.0
