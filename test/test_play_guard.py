@@ -8,7 +8,6 @@ and ``--allow-commands`` replays them.
 from __future__ import annotations
 
 import os
-import re
 import subprocess
 import sys
 import time
@@ -30,7 +29,12 @@ def _cmd_bag(path, n=150, rate=100.0, psi=5.0):
     sb.write_series_bag(path, pressure_cmd=(t, np.full(n, psi * PSI)), rotation=(t, np.zeros(n)))
 
 
-def _play(bag, *extra, timeout=90):
+# With a driver on the graph: the player's discovery before the first message ends when it
+# finds the driver; a generous bound, since how long discovery takes depends on the load.
+FIND_DRIVER = ('--discovery', '60')
+
+
+def _play(bag, *extra, timeout=120):
     return subprocess.run(CLI + ['play', str(bag), '--no-keyboard', '--delay', '0.2', *extra],
                           capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
 
@@ -44,15 +48,13 @@ def test_play_refuses_commands_into_the_rig_unless_allowed(ros_domain, tmp_path)
                    '--set', f'regulator.sim_volts_log={vlog}'])
     try:
         fe.wait_for(lambda: 'graph running' in fe.text(), 120.0, 'the rig graph running')
-        r = _play(bag)
+        r = _play(bag, *FIND_DRIVER)
         assert r.returncode == 0, r.stderr
         assert 'not replaying command topics /free0/pressure_cmd' in r.stderr, r.stderr
         assert '/regulator' in r.stderr and '--allow-commands' in r.stderr and 'Traceback' not in r.stderr
-        # the other topics were all played (150 rotation samples); command messages may have gone
-        # to identified non-driver readers (the recorder) before the driver was discovered — what
-        # must never happen is a command reaching the driver, checked on the AO below
-        published = int(re.search(r'published (\d+) messages', r.stderr).group(1))
-        assert published >= 150, r.stderr
+        # the driver was found before the first message: the other topics were all played (150
+        # rotation samples), not one command (checked on the AO below too)
+        assert 'published 150 messages' in r.stderr and 'held' not in r.stderr, r.stderr
         time.sleep(0.5)
         assert not any(v > 0.1 for _, c, v, e in volts_rows(vlog) if e == 'write'), 'a replayed command reached the AO'
         r = _play(bag, '--allow-commands', '--wait-subscribers', '10')
@@ -88,7 +90,7 @@ def test_play_refuses_commands_with_a_foreign_subscriber(rclpy_context, tmp_path
                             daemon=True)
     spin.start()
     try:
-        r = _play(bag)
+        r = _play(bag, *FIND_DRIVER)
     finally:
         done.set()
         spin.join(5)
@@ -96,8 +98,6 @@ def test_play_refuses_commands_with_a_foreign_subscriber(rclpy_context, tmp_path
     assert r.returncode == 0, r.stderr
     assert 'not replaying command topics /free0/pressure_cmd' in r.stderr, r.stderr
     assert '/free0/lab_valve (subscribes to /free0/pressure_cmd)' in r.stderr, r.stderr
-    # what matters: not one recorded command reached the foreign subscriber.  (Commands played
-    # before DDS had matched its reader went to no reader at all; on a loaded machine discovery
-    # can take longer than the player's 2 s window, so the count of published messages varies.)
+    # found before the first message: the 50 rotation samples played, no command held or sent
+    assert 'published 50 messages' in r.stderr and 'held' not in r.stderr, r.stderr
     assert got == [], f'{len(got)} command(s) reached /free0/lab_valve'
-    assert 'published' in r.stderr

@@ -3,7 +3,9 @@
 Safety: command topics (``pressure_cmd``, ``rotation_setpoint``, ``rotation_trajectory``,
 ``pressure_schedule``, ``motion``) are not replayed while a driver is on the graph (a driver node,
 or any non-bench subscriber of a command topic); the player says which it left out, and
-``--allow-commands`` replays them.
+``--allow-commands`` replays them.  Before the first message the player discovers the graph
+(``--discovery``: at least that long, longer while the graph is still changing; see
+:meth:`PlayerNode.discover`); a driver found later blocks the rest.
 
 Features (the rosbag2 ``play`` options a bench needs): topic selection (``--topics``,
 ``--exclude``, ``--regex``), remapping (``--remap FROM:=TO``, FROM an exact topic or a
@@ -179,6 +181,10 @@ class Playback:
     def stop(self):
         self._stop.set()
 
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
     # -- time mapping
     def bag_time_now(self) -> int:
         """Current playback position on the bag's clock (ns)."""
@@ -296,8 +302,14 @@ class PlayOptions:
     wait_for_subscribers: float = 0.0            # s to wait until every publisher is matched
     delay: float = 0.0                           # s before the first message
     allow_commands: bool = False                 # replay command topics even with a driver on the graph
-    discovery: float = 2.0                       # s (from the node's creation) to discover the graph before
-                                                 # the command check: 1 s was too short on a loaded machine
+    discovery: float = 4.0                       # s (from the node's creation) to discover the graph before
+                                                 # the first message, at least (see PlayerNode.discover)
+
+
+# Discovery before the first message (PlayerNode.discover): the graph counts as settled when
+# nothing in it changed for SETTLE_S; the wait ends at DISCOVERY_CAP x the discovery time.
+SETTLE_S = 1.0
+DISCOVERY_CAP = 3.0
 
 
 class PlayerNode:
@@ -423,21 +435,60 @@ class PlayerNode:
             self._matched[topic] = state
         return state[1]
 
-    def drivers_on_graph(self) -> list[str]:
+    def graph(self) -> tuple[list, dict]:
+        """The graph as this node sees it: its nodes ((name, namespace) pairs) and the
+        subscribers of every command topic on it (topic -> sorted (name, namespace) pairs)."""
         node = self.node
         subs = {}
         for topic, _types in node.get_topic_names_and_types():
             if is_command_topic(topic):
                 infos = node.get_subscriptions_info_by_topic(topic)
-                subs[topic] = [(i.node_name, i.node_namespace) for i in infos]
-        return find_drivers(node.get_node_names_and_namespaces(), subs, self.node_name)
+                subs[topic] = sorted((i.node_name, i.node_namespace) for i in infos)
+        return sorted(node.get_node_names_and_namespaces()), subs
 
-    def _guard_commands(self) -> list[str]:
+    def drivers_on_graph(self) -> list[str]:
+        return find_drivers(*self.graph(), self.node_name)
+
+    def discover(self):
+        """Wait, before the first message, until the graph shows whether a driver is on it.
+
+        DDS cannot tell when discovery is complete: a process started next to a running graph
+        sees its nodes one participant at a time, the first after 0.4-3.5 s on the loaded 2-core
+        machine (a missed first exchange waits for the next periodic announcement, 3 s in Fast
+        DDS).  So the wait lasts at least ``discovery`` s from the node's creation, and longer
+        while the graph is still changing (a node, a command-topic reader or a match within the
+        last SETTLE_S) or a matched command reader is not identified by its node yet; at most
+        DISCOVERY_CAP x ``discovery``.  A driver ends it at once: the command topics are blocked
+        before any message is played.  Playback checks again later (a driver that joins late).
+        """
+        o = self.options
+        begin, end = self._created + max(o.discovery, 0.0), self._created + DISCOVERY_CAP * max(o.discovery, 0.0)
+        last, changed = None, time.monotonic()
+        while not self.blocked and not self._stopping and not self.playback.stop_requested:
+            try:
+                nodes, subs = self.graph()
+                matched = [self.publishers[t].get_subscription_count() for t in self.command_topics]
+            except Exception:  # noqa: BLE001 - graph query during shutdown
+                return
+            if self._guard_commands((nodes, subs)):
+                return
+            now = time.monotonic()
+            view = (nodes, sorted(subs.items()), matched)
+            if view != last:
+                last, changed = view, now
+            # DDS reports a reader before its participant's node names ('_NODE_NAME_UNKNOWN_')
+            unnamed = any(n > sum(1 for name, _ in subs.get(self.out_names[t], ()) if not name.startswith('_'))
+                          for t, n in zip(self.command_topics, matched))
+            if now >= end or (now >= begin and now - changed >= SETTLE_S and not unnamed):
+                return
+            time.sleep(0.05)
+
+    def _guard_commands(self, graph=None) -> list[str]:
         """Block the command topics while a driver is on the graph; says so once. Returns the drivers."""
         if self.options.allow_commands or not self.command_topics or self.blocked:
             return []
         try:
-            drivers = self.drivers_on_graph()
+            drivers = find_drivers(*(graph or self.graph()), self.node_name)
         except Exception:  # noqa: BLE001 - graph query during shutdown
             return []
         if drivers:
@@ -490,10 +541,7 @@ class PlayerNode:
         self._spin()
         try:
             if self.command_topics and not self.options.allow_commands:
-                end = self._created + max(self.options.discovery, 0.0)
-                while time.monotonic() < end and not self.blocked:   # wait for discovery
-                    self._guard_commands()
-                    time.sleep(0.05)
+                self.discover()
             if self.options.wait_for_subscribers > 0:
                 self.wait_for_subscribers(self.options.wait_for_subscribers)
             if self.options.delay > 0:
@@ -561,10 +609,15 @@ def main(argv=None) -> int:
     ap.add_argument('--allow-commands', action='store_true',
                     help='replay command topics (pressure_cmd, rotation_setpoint, rotation_trajectory, '
                          'pressure_schedule, motion) even when a driver is on the graph')
+    ap.add_argument('--discovery', type=float, default=PlayOptions.discovery, metavar='S',
+                    help='with command topics: look for drivers on the graph for at least S s before playing '
+                         f'(longer while the graph still changes, at most {DISCOVERY_CAP:g} x S; ends when a '
+                         f'driver is found), default {PlayOptions.discovery:g}')
     a = ap.parse_args(argv)
     opts = PlayOptions(topics=a.topics, exclude=a.exclude, regex=a.regex, remap=a.remap, rate=a.rate, loop=a.loop,
                        start_offset=a.start_offset, clock_hz=a.clock, paused=a.paused, qos_depth=a.qos_depth,
-                       wait_for_subscribers=a.wait_subscribers, delay=a.delay, allow_commands=a.allow_commands)
+                       wait_for_subscribers=a.wait_subscribers, delay=a.delay, allow_commands=a.allow_commands,
+                       discovery=a.discovery)
     from free_common.node_main import run_node
     done = threading.Event()
 

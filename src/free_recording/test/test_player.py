@@ -253,6 +253,34 @@ def test_player_cli_between_processes(rclpy_context, tmp_path):
     assert len(t) == 60
 
 
+def test_player_discovers_the_graph_before_the_first_command(rclpy_context, tmp_path):
+    """With command topics in the bag: no driver on the graph, the discovery lasts at least its
+    minimum and blocks nothing; a driver on the graph ends it, the command topics blocked."""
+    from rclpy.node import Node
+    n = 20
+    t = 1.0 + np.arange(n) / 100.0
+    sb.write_series_bag(tmp_path / 'bag', pressure_cmd=(t, np.full(n, 1e3)), rotation=(t, np.zeros(n)))
+    pl = P.PlayerNode(tmp_path / 'bag', P.PlayOptions(discovery=0.5), context=rclpy_context)
+    try:
+        pl.discover()
+        assert time.monotonic() - pl._created >= 0.5
+        assert not pl.blocked
+    finally:
+        pl.close()
+    reg = Node('regulator', context=rclpy_context)
+    pl = P.PlayerNode(tmp_path / 'bag', P.PlayOptions(discovery=60.0), context=rclpy_context)
+    try:
+        t0 = time.monotonic()
+        pl.discover()
+        assert pl.blocked == {'/free0/pressure_cmd'}
+        assert time.monotonic() - t0 < 30.0          # ended at the driver, not at the 60 s minimum
+        st = pl.play()
+        assert st.published == n and st.per_topic == {'/free0/rotation': n} and pl.held == 0
+    finally:
+        pl.close()
+        reg.destroy_node()
+
+
 def test_player_cli_bad_bag(tmp_path):
     code = f'import sys; from free_recording.player import main; sys.exit(main([{str(tmp_path / "x")!r}]))'
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60,
