@@ -67,7 +67,7 @@ def test_disk_full_mid_run_recorder_says_one_line_and_the_bag_is_recoverable(ros
         runner.stop()
     err = capsys.readouterr().err
     assert rc == 1, err
-    assert 'node /recorder (free_bringup/recorder) died: exit code 4' in err, err
+    assert 'node /recorder (free_recording/recorder) died: exit code 4' in err, err
     m = re.search(r'disk full at (\S+), bag kept up to t = ([0-9.]+) s .*run `\./free recover (\S+)`', err)
     assert m, err
     assert m.group(1) == str(bag) and m.group(3) == str(bag), err

@@ -539,7 +539,7 @@ def test_launcher_reports_the_recorders_startup_error(ros_domain, tmp_path, caps
         runner.stop()
     err = capsys.readouterr().err
     assert rc == 1
-    assert 'node /recorder (free_bringup/recorder) died: exit code 3' in err
+    assert 'node /recorder (free_recording/recorder) died: exit code 3' in err
     assert 'recorder: only' in err and 'min_free_mb' in err
     assert time.monotonic() - t0 < 60.0
 
@@ -620,18 +620,24 @@ import sys, time, rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from free_common import contract
+# absent: listen for a fixed window and report what was seen (nothing, if the graph is unreachable);
+# present: listen until every expected node is discovered and commands arrive, up to a deadline
+mode, expect, seconds = sys.argv[1], set(filter(None, sys.argv[2].split(','))), float(sys.argv[3])
 rclpy.init()
 n = Node('other_host_listener')
 got = []
 n.create_subscription(FluidPressure, '/free0/pressure_cmd', lambda m: got.append(1), contract.BENCH_QOS)
-end = time.time() + float(sys.argv[1])
-while time.time() < end and not got:
+t0 = time.monotonic()
+
+
+def names():
+    return set(n.get_node_names()) - {'other_host_listener'}
+
+
+while time.monotonic() < t0 + seconds and not (mode == 'present' and got and expect <= names()):
     rclpy.spin_once(n, timeout_sec=0.1)
-end = time.time() + (2.0 if got else 0.0)   # let discovery of the whole graph finish
-while time.time() < end:
-    rclpy.spin_once(n, timeout_sec=0.1)
-names = sorted(set(n.get_node_names()) - {'other_host_listener'})
-print('nodes=' + ','.join(names) + ' msgs=%d' % len(got), flush=True)
+print('after %.1f s' % (time.monotonic() - t0), flush=True)
+print('nodes=' + ','.join(sorted(names())) + ' msgs=%d' % len(got), flush=True)
 '''
 
 
@@ -688,10 +694,14 @@ def test_default_sim_graph_is_not_discoverable_from_another_host(ros_domain, tmp
                 assert launch.poll() is None and time.monotonic() < deadline, 'sim graph did not come up'
                 time.sleep(0.2)
             lenv = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
-            r = subprocess.run(['ip', 'netns', 'exec', other, sys.executable, str(listener), '8'],
-                               env=lenv, capture_output=True, text=True, timeout=120)
+            # default: nothing within a fixed window; SUBNET: the whole graph, however long discovery
+            # takes on a loaded machine (bounded by a generous deadline)
+            how = ['absent', '', '8'] if mode == 'default' else ['present', 'controller,simulator', '90']
+            r = subprocess.run(['ip', 'netns', 'exec', other, sys.executable, str(listener), *how],
+                               env=lenv, capture_output=True, text=True, timeout=180)
             # the listener's verdict line (Fast DDS may print its own log lines to stdout too)
             results[mode] = next((ln for ln in reversed(r.stdout.splitlines()) if ln.startswith('nodes=')), r.stdout)
+            print(mode, results[mode], next((ln for ln in r.stdout.splitlines() if ln.startswith('after ')), ''))
             assert r.returncode == 0, r.stdout + r.stderr
         finally:
             os.killpg(launch.pid, signal.SIGINT)
