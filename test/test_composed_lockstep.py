@@ -112,7 +112,7 @@ _NO_NICE = ('setpriv', '--inh-caps=-sys_nice', '--bounding-set=-sys_nice')
 
 @pytest.mark.parametrize('how', ['as_is', 'without_cap_sys_nice'])
 def test_composed_process_applies_loop_priority(ros_domain, tmp_path, how):
-    """loop_priority in the composed process: SCHED_FIFO on every thread (log line as the
+    """loop_priority in the composed process: SCHED_FIFO on every thread but DDS's repair sender (log line as the
     distributed nodes'), or, where not permitted, the same warning and normal scheduling."""
     import shutil
     import signal
@@ -144,10 +144,19 @@ def test_composed_process_applies_loop_priority(ros_domain, tmp_path, how):
             assert proc.poll() is None, log.read_text(errors='replace')
             assert time.monotonic() < deadline, log.read_text(errors='replace')
             time.sleep(0.1)
-        policies = {int(t): os.sched_getscheduler(int(t)) & ~os.SCHED_RESET_ON_FORK
-                    for t in os.listdir(f'/proc/{proc.pid}/task')}
+        from free_common.hot_loop import NORMAL_THREADS
+        policies, normal = {}, {}
+        for tid in os.listdir(f'/proc/{proc.pid}/task'):
+            try:
+                name = open(f'/proc/{proc.pid}/task/{tid}/comm').read().strip()
+                policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
+            except (OSError, ProcessLookupError):
+                continue    # a thread that ended meanwhile
+            # DDS's repair sender stays normally scheduled (free_common.hot_loop.NORMAL_THREADS)
+            (normal if name.startswith(NORMAL_THREADS) else policies)[(int(tid), name)] = policy
         expected = os.SCHED_FIFO if permitted else os.SCHED_OTHER
-        assert set(policies.values()) == {expected}, policies
+        assert policies and set(policies.values()) == {expected}, policies
+        assert set(normal.values()) <= {os.SCHED_OTHER}, normal
         if not permitted:
             assert 'normal scheduling' in log.read_text(errors='replace')
     finally:

@@ -19,17 +19,20 @@ shared state is guarded by :attr:`HotLoop.lock`, which the loop holds while its 
 ``priority`` > 0 runs the node's process with SCHED_FIFO at that priority, like ``chrt -f``
 (1-99; needs root or CAP_SYS_NICE — otherwise a warning and normal scheduling): every
 thread, including the DDS threads that receive the samples (a FIFO loop thread alone still
-waits for a normally scheduled receive thread).  On a machine busy with other work this is
-what keeps a 500 Hz loop on time.  Default 0: normal scheduling.
+waits for a normally scheduled receive thread), except DDS's sender of the repairs other
+processes' readers ask for (:data:`NORMAL_THREADS`: work without a bound, which must not
+starve the machine).  On a machine busy with other work this is what keeps a 500 Hz loop
+on time.  Default 0: normal scheduling.
 
 ``nice`` < 0 keeps normal scheduling (SCHED_OTHER) but gives every thread of the process
 that nice value, like ``renice``: the kernel's fair scheduler (EEVDF since Linux 6.6)
 weighs a nice −20 thread ~86× a nice-0 one and gives it an earlier virtual deadline, so a
 loop that wakes 500 times per second preempts CPU-bound work at once instead of waiting
-for a time slice to end (docs/benchmarks.md measures it beside two busy processes against
-nice 0 and SCHED_FIFO: better than nice 0, but not the guarantee SCHED_FIFO is).  Below 0
-needs CAP_SYS_NICE or an RLIMIT_NICE grant (``limits.conf``: ``@realtime - nice -20``),
-which many labs give where SCHED_FIFO is not; otherwise a warning and nice 0.  Default 0: unchanged.
+for a time slice to end (measured in docs/benchmarks.md beside two busy processes: 95.4 %
+of the periods on time at nice 0, 97.5–99.6 % at nice −20 — better, but only SCHED_FIFO
+held 99.5 % over 5 minutes).  Below 0 needs CAP_SYS_NICE or an RLIMIT_NICE grant
+(``limits.conf``: ``@realtime - nice -20``), which many labs give where SCHED_FIFO is
+not; otherwise a warning and nice 0.  Default 0: unchanged.
 
 The loop starts when an executor first spins the node (a one-shot steady timer), so a node
 built in a unit test and driven by direct method calls never gets a second thread.  An
@@ -62,15 +65,39 @@ class PolledGroup(CallbackGroup):
         pass
 
 
+# Threads that stay under normal scheduling when the process goes SCHED_FIFO: Fast DDS's
+# flow-controller sender ("dds.asyn.<participant>.<controller>").  With synchronous publishing
+# (rmw_fastrtps' default) a sample is sent by the thread that publishes it (the loop thread);
+# this thread sends the repairs a reliable reader asks for.  Its work is set by the slowest
+# reader of another process: a normally scheduled recorder starved on a loaded 2-core machine
+# made the simulator's and the controller's sender threads spin at the real-time throttling
+# limit (95 % of each core, measured per thread), which starved that reader further (the repairs
+# never ended), the simulator's own loop thread (same priority, 0 %) and every other process.
+NORMAL_THREADS = ('dds.asyn.',)
+
+
+def _thread_name(tid: str) -> str:
+    try:
+        with open(f'/proc/self/task/{tid}/comm') as fh:
+            return fh.read().strip()
+    except OSError:
+        return ''
+
+
 def set_process_fifo(priority: int) -> int:
-    """SCHED_FIFO ``priority`` (0: back to SCHED_OTHER) for every thread of this process;
-    threads created later inherit it, child processes do not (SCHED_RESET_ON_FORK).
-    Returns the number of threads changed."""
+    """SCHED_FIFO ``priority`` (0: back to SCHED_OTHER) for every thread of this process
+    except :data:`NORMAL_THREADS`; threads created later inherit their creator's policy,
+    child processes do not (SCHED_RESET_ON_FORK).  Returns the number of threads set to
+    ``priority``."""
     policy = (os.SCHED_FIFO if priority > 0 else os.SCHED_OTHER) | os.SCHED_RESET_ON_FORK
     param = os.sched_param(int(priority))
+    normal = os.sched_param(0)
     n = 0
     for tid in os.listdir('/proc/self/task'):
         try:
+            if priority > 0 and _thread_name(tid).startswith(NORMAL_THREADS):
+                os.sched_setscheduler(int(tid), os.SCHED_OTHER | os.SCHED_RESET_ON_FORK, normal)
+                continue
             os.sched_setscheduler(int(tid), policy, param)
             n += 1
         except ProcessLookupError:   # thread ended meanwhile
