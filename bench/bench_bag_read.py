@@ -8,7 +8,7 @@ and times, in the same run and on the same (page-cached) file:
   floor    raw read of the storage file (16 MiB blocks) -- nothing can be faster
   iterate  rosbags Reader.messages() without deserialising (reference point)
   plain    rosbags Reader + typestore.deserialize_cdr per message, fields into numpy
-           arrays -- "the plain approach" of the issue
+           arrays -- the plain approach a user would write first
   bagio    free_analysis.bag.reader.read_bag(topics) -- the report path
 
 and, for MCAP, the ``mcap`` package's own reader (the file format's reference library):

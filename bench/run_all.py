@@ -8,6 +8,8 @@
     ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also regenerate that file from this run's figures
     ./free bench --render runs/bench-<time> --markdown docs/benchmarks.md   regenerate it from a kept run
+    ./free bench --render runs/bench-A runs/bench-B --markdown ...   the same; B's scripts replace A's
+                                      (e.g. a script re-run alone after it failed; the table says so)
 
 Each script runs as its own process (a private ROS domain, localhost discovery), its output
 is echoed and written to ``runs/bench-<time>/<name>.txt``, with the machine and the load
@@ -157,8 +159,9 @@ OPS = {'>=': ('≥', lambda v, b: v >= b), '<=': ('≤', lambda v, b: v <= b), '
 
 HEADER = """# Benchmarks
 
-Current figures of the bench's benchmarks (`bench/*.py`), all from one run of
-`./free bench` on the machine named under the table.  This file is generated: regenerate it with
+Current figures of the bench's benchmarks (`bench/*.py`), from one run of `./free bench` on
+the machine named under the table (a script re-run on its own is named there).  This file is
+generated: regenerate it with
 
     ./free bench --markdown docs/benchmarks.md      (about 25 minutes; rewrites this file)
 
@@ -174,7 +177,7 @@ METHOD = """## Method
   its own process in a private ROS domain with localhost discovery.  The machine is shared
   with other work, so the load average is recorded before and after each script (above).
 * **Why peers, floors, ratios and distributions.**  On 2 cores shared with other jobs an
-  absolute timing moves by up to 2× between runs at different loads.  So each figure is
+  absolute timing moves with the load, by 2× and more between runs.  So each figure is
   judged beside a peer measured in the same run (composed vs distributed lockstep, normal
   scheduling vs SCHED_FIFO, nice −20 vs nice 0 beside the same busy processes, MCAP vs
   sqlite3) or a floor that no implementation on this stack can beat (the simulator's own
@@ -311,6 +314,21 @@ def _fmt_target(f: dict | None) -> str:
     return t + (': met' if test(f['value'], bound) else ': **missed**')
 
 
+def merge_runs(metas: list[dict]) -> dict:
+    """The first run, with each script that a later run has replaced by that run's (marked
+    ``separate``: the table says it was run on its own)."""
+    meta = dict(metas[0], runs=[dict(r) for r in metas[0]['runs']])
+    for later in metas[1:]:
+        for r in later['runs']:
+            r = dict(r, separate=True)
+            names = [x['name'] for x in meta['runs']]
+            if r['name'] in names:
+                meta['runs'][names.index(r['name'])] = r
+            else:
+                meta['runs'].append(r)
+    return meta
+
+
 def render_markdown(meta: dict) -> str:
     figs = {}
     for r in meta['runs']:
@@ -329,15 +347,19 @@ def render_markdown(meta: dict) -> str:
         rows.append(f'| {label} | {_fmt_value(f)} | {peer} | {_fmt_target(f)} | {cmd} |')
     la = meta['load_before'], meta['load_after']
     per = ', '.join(f'{r["name"]} {r["load_before"][0]:.1f} → {r["load_after"][0]:.1f}' for r in meta['runs'])
+    separate = [r['name'] for r in meta['runs'] if r.get('separate')]
     out = [HEADER, '## Current figures', '', *rows, '',
            f'Machine: {meta["machine"]}.  Load average (1/5/15 min) before the run '
            f'{la[0][0]:.2f} {la[0][1]:.2f} {la[0][2]:.2f}, after {la[1][0]:.2f} {la[1][1]:.2f} {la[1][2]:.2f}; '
            f'the run took {meta["seconds"] / 60:.0f} min.  Load (1 min) before → after each script: {per}.', '']
+    if separate:
+        out += [f'Run on its own after the full run (its figures and peers all come from that run; its load is '
+                f'the one above): {", ".join(f"`./free bench {n}`" for n in separate)}.', '']
     failed = [r['name'] for r in meta['runs'] if r['rc'] != 0]
     not_run = [n for n in BENCHES if n not in runs]
     if failed:
-        out += [f'Scripts that exited non-zero in this run: {", ".join(failed)} (their figures, where printed, '
-                'are above).', '']
+        out += [f'Exited non-zero (a target check failed, or the script stopped; the figures it printed are '
+                f'above): {", ".join(failed)}.', '']
     if not_run:
         out += [f'Not run this time: {", ".join(not_run)}.', '']
     if missing:
@@ -353,17 +375,19 @@ def main(argv=None) -> int:
     ap.add_argument('--quick', action='store_true', help='short runs (smoke check; never written to a Markdown file)')
     ap.add_argument('--out', help='directory for the outputs (default runs/bench-<time>)')
     ap.add_argument('--markdown', help="regenerate this Markdown file (docs/benchmarks.md) from the run's figures")
-    ap.add_argument('--render', metavar='RUN_DIR',
-                    help='run nothing: regenerate --markdown from RUN_DIR/figures.json of an earlier run')
+    ap.add_argument('--render', metavar='RUN_DIR', nargs='+',
+                    help='run nothing: regenerate --markdown from RUN_DIR/figures.json of earlier runs (a script '
+                         'in a later RUN_DIR replaces the same script of an earlier one)')
     a = ap.parse_args(argv)
     if a.render:
         if not a.markdown:
             ap.error('--render needs --markdown FILE')
-        meta = json.loads((Path(a.render) / 'figures.json').read_text())
-        if meta.get('quick'):
-            ap.error(f'{a.render} is a --quick run: its figures are not for the docs')
-        Path(a.markdown).write_text(render_markdown(meta))
-        print(f'wrote {a.markdown} from {a.render}')
+        metas = [json.loads((Path(d) / 'figures.json').read_text()) for d in a.render]
+        for d, m in zip(a.render, metas):
+            if m.get('quick'):
+                ap.error(f'{d} is a --quick run: its figures are not for the docs')
+        Path(a.markdown).write_text(render_markdown(merge_runs(metas)))
+        print(f'wrote {a.markdown} from {" ".join(a.render)}')
         return 0
     if a.quick and a.markdown:
         ap.error('--quick figures are meaningless: not written to a Markdown file')
