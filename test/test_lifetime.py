@@ -12,6 +12,7 @@ directories, and the rig graph saying on the console when a driver did not come 
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -48,6 +49,51 @@ def graph_pids(marker: str) -> list[int]:
         if marker in cmd and 'free_bringup.cli' not in cmd:
             found.append(int(d))
     return found
+
+
+def _node_name(pid: int) -> str:
+    try:
+        return open(f'/proc/{pid}/cmdline').read().split('__node:=')[1].split('\0')[0]
+    except (OSError, IndexError):
+        return str(pid)
+
+
+class _ExitWatch:
+    """When each of ``pids`` exits, as the kernel reports it (a pidfd per process, one
+    ``poll``): the time is taken when the process ends, not when a scan of /proc — slow on a
+    loaded machine — next gets round to it."""
+
+    def __init__(self, pids):
+        self.pids = list(pids)
+        self.fds = {}
+
+    def __enter__(self):
+        for q in self.pids:
+            try:
+                self.fds[os.pidfd_open(q)] = q
+            except ProcessLookupError:
+                pass
+        return self
+
+    def wait(self, t0: float, limit: float) -> dict:
+        """{pid: s after ``t0`` it exited} for the pids that exited within ``limit`` s of ``t0``."""
+        gone = {q: 0.0 for q in self.pids if q not in self.fds.values()}
+        poller = select.poll()
+        for fd in self.fds:
+            poller.register(fd, select.POLLIN)
+        pending = dict(self.fds)
+        while pending:
+            left = t0 + limit - time.monotonic()
+            if left <= 0:
+                break
+            for fd, _ev in poller.poll(left * 1e3):
+                gone[pending.pop(fd)] = time.monotonic() - t0
+                poller.unregister(fd)
+        return gone
+
+    def __exit__(self, *exc):
+        for fd in self.fds:
+            os.close(fd)
 
 
 def volts_rows(path: Path):
@@ -106,10 +152,28 @@ def _deliver(p: subprocess.Popen, how: str):
         p.send_signal(getattr(signal, how))
 
 
-CASES = [('launch', 'rig', h) for h in ('SIGTERM', 'SIGHUP', 'SIGKILL', 'INT2_0.1', 'INT2_1.0')] + \
-        [('experiment', 'sim', h) for h in ('SIGTERM', 'SIGHUP', 'SIGKILL', 'INT2_0.1', 'INT2_1.0')] + \
-        [('launch', 'sim', 'SIGHUP'), ('launch', 'sim', 'SIGKILL'),
-         ('experiment', 'rig', 'SIGTERM'), ('experiment', 'rig', 'SIGKILL')]
+# Each case exercises a distinct path; the combinations left out take the same code as one here:
+# * SIGTERM, SIGHUP (and a single SIGINT) of a front end run the same handler
+#   (launcher.FrontEndSignals, one tuple of signals), then the same ordered stop
+#   (GraphRunner.stop): one of them per front end;
+# * a second Ctrl-C 1 s after the first lands in GraphRunner.stop's shield, the same code for
+#   both front ends: once, with the launcher; 0.1 s after it, it arrives before the stop began
+#   (folded into the first handler call, or handled while the front end unwinds), which differs
+#   per front end (the launcher polls the signal, the experiment raises Interrupted): both;
+# * SIGKILL of the front end: no front-end code runs, the nodes stop on the parent-death signal
+#   (free_common.node_main.ParentWatch): once per front end (the experiment's front end has the
+#   more threads, and so sends the nodes the more parent-death signals);
+# * the rig graph (regulator driver, IMU driver and emulator) vents to 0 V on the ordered stop
+#   and on the parent-death signal: each once; the sim graph's nodes share run_node with the rig's.
+CASES = [
+    ('launch', 'rig', 'SIGHUP'),          # launcher: signal polled, ordered stop; rig vents to 0 V
+    ('launch', 'rig', 'INT2_1.0'),        # second Ctrl-C during the ordered stop: shielded, said ignored
+    ('launch', 'sim', 'INT2_0.1'),        # second Ctrl-C before the launcher began the stop
+    ('launch', 'sim', 'SIGKILL'),         # nodes stop on the parent-death signal, bag closed
+    ('experiment', 'sim', 'SIGTERM'),     # experiment: Interrupted out of its wait loop, ordered stop
+    ('experiment', 'sim', 'INT2_0.1'),    # second signal while the experiment unwinds to its stop
+    ('experiment', 'rig', 'SIGKILL'),     # parent-death signal with the experiment's threads; rig to 0 V
+]
 
 
 @pytest.mark.parametrize('front,graph,how', CASES, ids=[f'{f}-{g}-{h}' for f, g, h in CASES])
@@ -142,24 +206,16 @@ def test_graph_stops_when_its_front_end_dies(ros_domain, tmp_path, front, graph,
         if probe_ctx is not None:   # an operator still publishing would keep the recorder draining
             probe_ctx()
             probe_ctx = None
-        t_sig = time.monotonic()
-        _deliver(fe.p, how)
-        exit_times = {}
-        names = {}
-        for q in pids:
-            try:
-                names[q] = open(f'/proc/{q}/cmdline').read().split('__node:=')[1].split('\0')[0]
-            except (OSError, IndexError):
-                names[q] = str(q)
-        while time.monotonic() - t_sig < 30.0:
-            now = graph_pids(str(out))
-            for q in pids:
-                if q not in now and names[q] not in exit_times:
-                    exit_times[names[q]] = round(time.monotonic() - t_sig, 2)
-            if not now:
-                break
-            time.sleep(0.05)
-        gone_after = time.monotonic() - t_sig
+        names = {q: _node_name(q) for q in pids}
+        with _ExitWatch(pids) as watch:   # armed before the signal: the pids are still the nodes'
+            t_sig = time.monotonic()
+            _deliver(fe.p, how)
+            exited = watch.wait(t_sig, 30.0)
+        exit_times = {names[q]: round(t, 2) for q, t in sorted(exited.items(), key=lambda kv: kv[1])}
+        gone_after = max(exited.values(), default=0.0) if len(exited) == len(pids) else float('inf')
+        # the measured margins (shown with -s, or with a later failure): what GONE_WITHIN is judged on
+        print(f'{front}-{graph}-{how}: graph gone {gone_after:.2f} s after the signal {exit_times}, '
+              f'load {os.getloadavg()[0]:.1f}')
         left = graph_pids(str(out))
         assert not left, f'{len(left)} node(s) of the graph still running 30 s after {how}\n' + fe.text()
         assert gone_after <= GONE_WITHIN, f'graph gone only {gone_after:.2f} s after {how}: {exit_times}'
@@ -258,7 +314,8 @@ def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_
         assert all((d / 'run.yaml').read_text() == 'other run\n' and not (d / 'logs').exists() for d in taken)
         fe.wait_for(lambda: _logs_up(logs.parent, 2), 60.0, 'nodes up')
         for extra in (['launch', 'sim', '--no-record', '--out', str(tmp_path / 'second')],
-                      ['experiment', 'fig6.16', '--no-report', '--out', str(tmp_path / 'third')]):
+                      # composed lockstep: one process hosting /free0/simulator, /free0/controller, /recorder
+                      ['experiment', 'fig6.16', '--composed', '--no-report', '--out', str(tmp_path / 'third')]):
             r = subprocess.run(CLI + extra, capture_output=True, text=True, timeout=120, cwd=str(tmp_path))
             assert r.returncode in (1, 2), r.stdout + r.stderr
             assert 'another bench is running on ROS_DOMAIN_ID' in r.stderr, r.stderr

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gc
 import os
+import queue
 import signal
 import sys
 import threading
@@ -33,7 +34,48 @@ from free_common.params import check_overrides
 FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
 PARENT_POLL = 0.2                # s between parent-pid checks
+READY_ENV = 'FREE_READY_FD'      # set by the launcher: the write end of its start-up pipe
 _PR_SET_PDEATHSIG = 1
+
+
+class ReadyPipe:
+    """The node's side of the launcher's start-up handshake.
+
+    The launcher passes each process the write end of a pipe (its number in
+    ``FREE_READY_FD``) and declares the graph running only when every process has written
+    ``up`` on it: after the node was constructed and its parameter overrides were checked,
+    so a node that refuses its configuration (exit 2) never counts as started.  A process
+    that exits without writing closes the pipe, which the launcher sees at once.  The
+    descriptor is taken out of the environment and made non-inheritable, so a process the
+    node starts neither gets it nor keeps the pipe open.  Without ``FREE_READY_FD`` (a node
+    started by hand or by ``ros2 launch``) :meth:`up` does nothing."""
+
+    def __init__(self, environ=None):
+        env = os.environ if environ is None else environ
+        self.fd = -1
+        try:
+            fd = int(env.pop(READY_ENV, '') or -1)
+        except ValueError:
+            return
+        if fd < 0:
+            return
+        try:
+            os.set_inheritable(fd, False)
+        except OSError:   # not open: started by something that only copied the environment
+            return
+        self.fd = fd
+
+    def up(self) -> None:
+        """Tell the launcher this process is configured and about to run (once)."""
+        if self.fd < 0:
+            return
+        fd, self.fd = self.fd, -1
+        try:
+            os.write(fd, b'up\n')
+        except OSError:   # the launcher is gone: ParentWatch stops the node
+            pass
+        finally:
+            os.close(fd)
 
 
 def set_parent_death_signal(sig: int = signal.SIGTERM) -> bool:
@@ -135,7 +177,17 @@ class ShutdownSignals:
 
     The first signal sets :attr:`event` and calls ``on_first`` callbacks (e.g. a player's
     ``stop``); a second Ctrl-C while the node vents, flushes or closes its bag is noted
-    and ignored, so shutdown always completes (SIGKILL still ends it at once)."""
+    and ignored, so shutdown always completes (SIGKILL still ends it at once).
+
+    The Python-level handler runs in the main thread between any two bytecodes — also
+    while the main thread holds a lock, e.g. inside the ``Event.set`` of the handler that
+    a first signal started.  Signals do come in bursts: when the launcher dies, the kernel
+    may send the parent-death SIGTERM more than once (the node is re-parented to the
+    launcher's other threads as they exit, and each hand-over signals it again).  A
+    handler that takes the Event's lock there deadlocks the node (it never exited: "still
+    running 30 s after SIGKILL"), one that prints raises "reentrant call" if it interrupted
+    a write to stderr.  So the handler only puts the signal on a :class:`queue.SimpleQueue`
+    (its ``put`` is safe in a signal handler), and a thread of its own does the rest."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -144,25 +196,37 @@ class ShutdownSignals:
         self.event = threading.Event()
         self.received: list[int] = []
         self.on_first: list = []
+        self._once = threading.Lock()    # taken by the first stop request, never released
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=self._serve, name='shutdown_signals', daemon=True).start()
         for sig in self.SIGNALS:
             signal.signal(sig, self._handler)
 
     def _handler(self, signum, frame):
-        self.received.append(signum)
-        if self.event.is_set():
-            if len(self.received) == 2:
-                print(f'{self.name}: shutting down, signal {signal.Signals(signum).name} ignored',
-                      file=sys.stderr, flush=True)
-            return
-        self.trigger()
+        self._queue.put(signum)
+
+    def _serve(self):
+        while True:
+            signum = self._queue.get()
+            self.received.append(signum)
+            if self._once.locked():
+                if len(self.received) == 2:
+                    print(f'{self.name}: shutting down, signal {signal.Signals(signum).name} ignored',
+                          file=sys.stderr, flush=True)
+                continue
+            self.trigger()
 
     def trigger(self):
-        """First stop request (a signal, or the launcher gone): set the event, run ``on_first``."""
-        if self.event.is_set():
+        """First stop request (a signal, or the launcher gone): set the event, run ``on_first``
+        (once, whichever thread asks first)."""
+        if not self._once.acquire(blocking=False):
             return
         self.event.set()
         for cb in list(self.on_first):
-            cb()
+            try:
+                cb()
+            except Exception as exc:  # noqa: BLE001 - the stop goes on: the node still shuts down
+                print(f'{self.name}: stop request failed: {exc}', file=sys.stderr, flush=True)
 
 
 def run_node(factory, name: str, args=None,
@@ -174,6 +238,8 @@ def run_node(factory, name: str, args=None,
       outside their declared ranges, unknown parameter set, ...) print
       ``<name>: configuration error: <reason>`` and return 2 (:data:`CONFIG_ERROR`);
     * :class:`NodeExit` (any time) prints ``<name>: <reason>`` and returns its code;
+    * once constructed and checked, the process says ``up`` to the launcher
+      (:class:`ReadyPipe`);
     * the node runs its own ``node.run(executor, stop_event)`` if it has one (the
       player), else the executor is spun in 0.1 s slices until a signal;
     * after the loop: ``node.drain(executor)`` if present (the recorder takes what is
@@ -185,6 +251,7 @@ def run_node(factory, name: str, args=None,
     ``factory()`` may return a list of nodes (a composed process: several nodes, one
     executor); each hook is then called on each node in list order.
     """
+    ready = ReadyPipe()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals(name)
     ParentWatch(name, signals.trigger)
@@ -209,6 +276,7 @@ def run_node(factory, name: str, args=None,
             executor.add_node(node)
         gc.collect()
         gc.freeze()   # start-up objects out of the collector's way: no 10-20 ms full-GC stalls
+        ready.up()    # configured (overrides checked): the launcher may count this process as started
         run = next((r for r in (getattr(n, 'run', None) for n in nodes) if r is not None), None)
         if run is not None:
             rc = int(run(executor, signals.event) or 0)

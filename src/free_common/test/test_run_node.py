@@ -70,3 +70,80 @@ def test_node_exit_sets_the_code(ros_domain, tmp_path):
     p = _start(tmp_path, 'exit')
     out, err = p.communicate(timeout=30)
     assert p.returncode == 3 and err.strip() == 'slow: bag path exists'
+
+
+def _start_with_ready_pipe(tmp_path, mode, *ros_args):
+    """:data:`NODE` with the launcher's start-up pipe (``FREE_READY_FD``); (process, read end)."""
+    import os
+
+    from free_common.node_main import READY_ENV
+    script = tmp_path / 'node.py'
+    script.write_text(NODE)
+    r, w = os.pipe()
+    try:
+        p = subprocess.Popen([sys.executable, str(script), mode, str(tmp_path / 'mark')]
+                             + (['--ros-args', *ros_args] if ros_args else []),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, pass_fds=(w,),
+                             env=dict(os.environ, **{READY_ENV: str(w)}))
+    finally:
+        os.close(w)
+    return p, r
+
+
+def _read_all(fd) -> bytes:
+    import os
+    got = b''
+    try:
+        while chunk := os.read(fd, 64):
+            got += chunk
+    finally:
+        os.close(fd)
+    return got
+
+
+def test_a_configured_node_says_up_on_the_launchers_pipe(ros_domain, tmp_path):
+    import os
+    p, r = _start_with_ready_pipe(tmp_path, 'run')
+    try:
+        assert os.read(r, 64) == b'up\n'           # while it runs: the launcher may say "running"
+        assert p.poll() is None
+        assert os.read(r, 64) == b''               # written once, and the node's copy closed
+    finally:
+        os.close(r)
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=30)
+    assert p.returncode == 0
+
+
+def test_a_node_that_refuses_an_override_never_says_up(ros_domain, tmp_path):
+    """It joined the graph (constructed: 'ready' printed) before its overrides were checked;
+    the launcher must not count it as started: the pipe closes without "up"."""
+    p, r = _start_with_ready_pipe(tmp_path, 'run', '-p', 'bogus_param:=1')
+    assert _read_all(r) == b''
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 2, err
+    assert 'ready' in out and "has no parameter 'bogus_param'" in err, out + err
+
+
+
+SIGNAL_INSIDE_A_LOCK = textwrap.dedent('''
+    import os, signal, sys, time
+    from free_common.node_main import ShutdownSignals
+    s = ShutdownSignals('t')
+    # the main thread inside a lock a handler would need: the Event's (as in the Event.set of
+    # the handler a first SIGTERM started, when the next parent-death SIGTERM comes)
+    with s.event._cond:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.3)                        # the handler runs here, between bytecodes
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.3)
+    print('stop requested' if s.event.wait(10) else 'no stop', flush=True)
+    time.sleep(0.3)
+''')
+
+
+def test_signals_arriving_while_the_main_thread_holds_a_lock_do_not_deadlock():
+    p = subprocess.run([sys.executable, '-c', SIGNAL_INSIDE_A_LOCK], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == 'stop requested', p.stdout + p.stderr
+    assert 't: shutting down, signal SIGTERM ignored' in p.stderr and 'Traceback' not in p.stderr, p.stderr

@@ -141,12 +141,29 @@ class Orchestrator:
             self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
 
     def wait_wired(self, expected: list[tuple[str, str]], runner: GraphRunner, timeout: float):
-        """Wait until each (topic, node name) subscription exists."""
-        deadline = time.monotonic() + timeout
+        """Wait until every process said it is configured (the launcher's start-up handshake,
+        ``GraphRunner.wait_ready``, within ``runner.START_TIMEOUT`` s of the call) and each
+        (topic, node name) subscription exists (within ``timeout`` s of the last "up")."""
+        start_end = time.monotonic() + runner.START_TIMEOUT
+        deadline = None    # set when every process is up
         missing = expected
-        names = {p.spec.fq_name for p in runner.procs}
-        while time.monotonic() < deadline:
+        names = {n.fq_name for p in runner.procs for n in (p.spec.nodes or [p.spec])}
+        starting = runner.procs
+        while deadline is None or time.monotonic() < deadline:
+            # a node subscribes while it is constructed, before its overrides are checked: a
+            # wired graph may still lose a node to its configuration — only "up" counts
+            starting = runner.wait_ready(0.0)
+            if starting and time.monotonic() >= start_end:
+                raise ExperimentError(f'graph not up after {runner.START_TIMEOUT:.0f} s: '
+                                      f'{", ".join(p.spec.fq_name for p in starting)} still starting '
+                                      f'(imports, configuration; see logs in {runner.log_dir})')
+            if not starting and deadline is None:
+                deadline = time.monotonic() + timeout
             self.check(runner)
+            for p in runner.procs:
+                if p.ready is False:   # exited during start-up (a process that is not required)
+                    head, _, tail = describe_death(p).partition('\n')
+                    raise ExperimentError(f'{head}, before the graph was wired' + (f'\n{tail}' if tail else ''))
             # a second bench on this domain that the start-up check missed (slow discovery):
             # every node name of our graph twice
             live = [f'{ns.rstrip("/")}/{n}' for n, ns in self.node.get_node_names_and_namespaces()]
@@ -157,7 +174,7 @@ class Orchestrator:
                                       'exist twice; stop it, or use another ROS_DOMAIN_ID (or channel)')
             missing = [(t, n) for t, n in expected
                        if n not in {i.node_name for i in self.node.get_subscriptions_info_by_topic(t)}]
-            if not missing:
+            if not missing and not starting:
                 return
             # a node (required or not) that died before its subscriptions were seen: say so
             # now, not as a wiring timeout naming its topic

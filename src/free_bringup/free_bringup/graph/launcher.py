@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -52,6 +53,9 @@ STOP_FIRST = {('free_control', 'controller'), ('free_control', 'pressure_schedul
               ('free_drivers', 'module_commander'), ('free_recording', 'player')}
 STOP_LAST = {('free_recording', 'recorder')}
 FRONT_END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+# the start-up handshake's environment variable, free_common.node_main.READY_ENV (spelled out:
+# importing node_main would import rclpy into every front end, also the signal-only ones)
+READY_ENV = 'FREE_READY_FD'
 
 
 class Interrupted(KeyboardInterrupt):
@@ -63,8 +67,15 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _say(msg: str) -> None:
+    """One line on stderr, also from a signal handler: written to the descriptor directly —
+    ``print`` there raises "reentrant call" when the handler interrupted another write to
+    ``sys.stderr`` (a second Ctrl-C while the front end prints)."""
     try:   # after SIGHUP the terminal may be gone: never fail on the message
-        print(msg, file=sys.stderr, flush=True)
+        sys.stderr.flush()
+    except (OSError, ValueError, RuntimeError):
+        pass
+    try:
+        os.write(2, (msg + '\n').encode(errors='replace'))
     except (OSError, ValueError):
         pass
 
@@ -238,10 +249,42 @@ def command_for(spec: NodeSpec, params_dir: Path) -> list[str]:
 
 
 class NodeProcess:
-    def __init__(self, spec: NodeSpec, popen: subprocess.Popen, log_path: Path):
+    """One started process of the graph: its spec, ``Popen``, log, and its side of the
+    start-up handshake (:class:`free_common.node_main.ReadyPipe`): :attr:`ready` is None
+    until the process wrote ``up`` (True) or closed the pipe without it (False: it exited
+    during start-up)."""
+
+    def __init__(self, spec: NodeSpec, popen: subprocess.Popen, log_path: Path, ready_fd: int = -1):
         self.spec = spec
         self.popen = popen
         self.log_path = log_path
+        self.ready_fd = ready_fd
+        self.ready: bool | None = None if ready_fd >= 0 else True
+
+    def read_ready(self) -> None:
+        """Take what the process wrote on its start-up pipe (call when it is readable)."""
+        if self.ready_fd < 0:
+            return
+        try:
+            got = os.read(self.ready_fd, 64)
+        except BlockingIOError:
+            return
+        except OSError:
+            got = b''
+        self.ready = got.startswith(b'up')
+        self.close_ready()
+        if not self.ready:
+            # the pipe closes as the process exits: reap it, so that dead_required() and the
+            # caller's report see the death the moment the handshake failed
+            try:
+                self.popen.wait(2.0)
+            except subprocess.TimeoutExpired:
+                pass
+
+    def close_ready(self) -> None:
+        if self.ready_fd >= 0:
+            os.close(self.ready_fd)
+            self.ready_fd = -1
 
     def tail(self, n: int = 15) -> str:
         try:
@@ -279,14 +322,52 @@ class GraphRunner:
             # the node stops when this process dies (free_common.node_main.ParentWatch:
             # PR_SET_PDEATHSIG on the forking thread + a parent-pid watch)
             env['FREE_PARENT_PID'] = str(os.getpid())
+            # start-up handshake: the node writes "up" here once configured (wait_ready)
+            ready_r, ready_w = os.pipe()
+            os.set_blocking(ready_r, False)
+            env[READY_ENV] = str(ready_w)
             # own session: a terminal's Ctrl-C / hang-up reaches only the launcher, which stops
             # the graph in order; PDEATHSIG from the fork on (also while the node imports)
-            popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                     preexec_fn=_child_setup)
-            if out:
-                out.close()
-            self.procs.append(NodeProcess(spec, popen, log_path))
+            try:
+                popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                         stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+                                         preexec_fn=_child_setup, pass_fds=(ready_w,))
+            except BaseException:
+                os.close(ready_r)
+                raise
+            finally:
+                os.close(ready_w)   # the child's copy only: its exit closes the pipe
+                if out:
+                    out.close()
+            self.procs.append(NodeProcess(spec, popen, log_path, ready_r))
+
+    # s from the start for every process to say "up" (imported, constructed, configured): the
+    # device checks' own timeout (--startup-timeout) counts from then — on a loaded machine
+    # the imports alone have taken 40 s, which says nothing about a driver's device
+    START_TIMEOUT = 60.0
+
+    def wait_ready(self, timeout: float, should_stop=None, idle=None) -> list[NodeProcess]:
+        """Wait until every process said ``up`` (configured: constructed, overrides checked)
+        or exited, at most ``timeout`` s; ``should_stop()`` true ends the wait early (it is
+        checked after each event, e.g. a required node exited).  ``idle(seconds)``, if given,
+        is called between checks instead of sleeping (a front end spins its own node).
+        Returns the processes still starting (neither up nor exited)."""
+        end = time.monotonic() + timeout
+        while True:
+            pending = [p for p in self.procs if p.ready is None]
+            if pending and idle is None:
+                readable, _, _ = select.select([p.ready_fd for p in pending], [], [],
+                                               max(0.0, min(0.1, end - time.monotonic())))
+            else:
+                readable = [p.ready_fd for p in pending]   # non-blocking reads: cheap to try
+            for p in pending:
+                if p.ready_fd in readable:
+                    p.read_ready()
+            pending = [p for p in self.procs if p.ready is None]
+            if not pending or (should_stop is not None and should_stop()) or time.monotonic() >= end:
+                return pending
+            if idle is not None:
+                idle(min(0.05, max(0.0, end - time.monotonic())))
 
     def process(self, name: str) -> NodeProcess:
         for p in self.procs:
@@ -327,6 +408,8 @@ class GraphRunner:
         middle = [p for p in self.procs if key(p) not in STOP_FIRST | STOP_LAST]
         last = [p for p in self.procs if key(p) in STOP_LAST]
         end = time.monotonic() + (self.STOP_DEADLINE if deadline is None else deadline)
+        for p in self.procs:   # the handshake is over either way
+            p.close_ready()
         with _Shielded():
             signalled = []
             for group, gap in zip((first, middle, last), self.STAGE_GAPS + (0.0,)):
@@ -439,8 +522,9 @@ def main(argv=None) -> int:
                          'stopping them (default 3: watchdogs act, and a lagging recorder catches up '
                          'before the publishers exit and take their unacknowledged samples with them)')
     ap.add_argument('--startup-timeout', type=float, default=15.0, metavar='S',
-                    help='drivers must be up this long after start: managed nodes active, IMU '
-                         'drivers streaming (default 15)')
+                    help='drivers must be up this long after their processes started (imported and '
+                         'configured, within %g s): managed nodes active, IMU drivers streaming '
+                         '(default 15)' % GraphRunner.START_TIMEOUT)
     ap.add_argument('--allow-degraded', action='store_true',
                     help='keep the graph running (and say so) when a driver did not come up')
     ap.add_argument('--console', action='store_true',
@@ -477,6 +561,9 @@ def _launch(a, sigs: FrontEndSignals) -> int:
             return 2
         problems = check_came_up(probe, runner, a.startup_timeout)
         dead = runner.dead_required()
+        # from here on a signal is the ordinary stop (exit 0), also one that comes the moment
+        # "graph running" is out, while the probe is still being closed
+        sigs.raising = False
         if dead is None and problems:
             for msg in problems:
                 _say(f'launch: {msg}')

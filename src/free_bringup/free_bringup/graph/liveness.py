@@ -4,10 +4,12 @@
   ROS domain with the same node names or publishes on the same command topic.  Two
   experiments on one domain deadlock the lockstep and mix their bags, so the second one
   refuses with a clear message (use another ``ROS_DOMAIN_ID`` or channel).
-* :func:`check_came_up` — after the graph started: every managed (lifecycle, ``autostart``)
-  node reached *active* (``get_state``), every IMU driver streams ``imu/data``.  A rig
-  graph whose regulator driver stayed unconfigured (no NI-DAQmx, no device) or whose IMU
-  never streams must say so on the console, not only in its log.
+* :func:`check_came_up` — after the graph started: every process said it is configured
+  (the launcher's start-up handshake), every node joined the graph, every managed
+  (lifecycle, ``autostart``) node reached *active* (``get_state``), every IMU driver
+  streams ``imu/data``.  A rig graph whose regulator driver stayed unconfigured (no
+  NI-DAQmx, no device) or whose IMU never streams must say so on the console, not only in
+  its log.
 
 A :class:`GraphProbe` is one in-process rclpy node in a private context.
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 import os
 import time
 
-from free_bringup.graph.spec import NodeSpec
+from free_bringup.graph.spec import NodeSpec, hosted
 from free_common import contract
 
 IMU_EXECUTABLES = {'razor_imu', 'bno055_imu', 'vmu931_imu', 'arduino_bridge'}
@@ -79,8 +81,9 @@ def find_other_bench(node, specs: list[NodeSpec], settle: float = 3.0, spin=None
 
     Waits up to ``settle`` s for discovery (returns at once on a hit).  ``node``: an rclpy
     node of the front end (it is ignored itself); ``spin(seconds)`` spins it meanwhile."""
-    names = {s.fq_name for s in specs}
-    cmd_topics = sorted(command_topics(specs))
+    nodes = hosted(specs)    # a composed process: the nodes it hosts, each with its own name
+    names = {s.fq_name for s in nodes}
+    cmd_topics = sorted(command_topics(nodes))
     own = node.get_fully_qualified_name()
     end = time.monotonic() + settle
     while True:
@@ -131,15 +134,19 @@ def _lifecycle_state(probe: GraphProbe, fq_name: str, timeout: float) -> str | N
         probe.node.destroy_client(cli)
 
 
-def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=None) -> list[str]:
+def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=None,
+                  start_timeout: float | None = None) -> list[str]:
     """Problems (one sentence each) of the drivers of ``runner``'s graph; [] when all are up.
 
-    A managed node (``autostart``) must report *active* on ``get_state`` (its start-up
-    configure/activate runs before its services answer); an IMU driver must publish
-    ``imu/data`` within ``timeout`` s of the call.  A required node dying meanwhile ends
-    the wait (the caller reports the death); ``should_stop()`` true ends it too."""
+    Every process must say it is configured (``GraphRunner.wait_ready``, within
+    ``start_timeout`` s, default ``runner.START_TIMEOUT``); then, within ``timeout`` s of
+    that, every node must join the graph, a managed node (``autostart``) must report
+    *active* on ``get_state`` (its start-up configure/activate runs before its services
+    answer), an IMU driver must publish ``imu/data``.  A required node dying meanwhile
+    ends the wait (the caller reports the death); ``should_stop()`` true ends it too."""
     from sensor_msgs.msg import Imu
-    end = time.monotonic() + timeout
+    if start_timeout is None:
+        start_timeout = getattr(runner, 'START_TIMEOUT', timeout)
     problems = []
     seen = {}
     subs = []
@@ -153,8 +160,25 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
     def stop_waiting():
         return runner.dead_required() is not None or (should_stop is not None and should_stop())
     try:
-        # every node on the graph first: a node that refuses its configuration (exit 2) dies
-        # before it ever joins, so the launcher reports that instead of "graph running"
+        # every process configured first (the start-up handshake: constructed, overrides
+        # checked): a node that refuses its configuration (exit 2) may already have joined
+        # the graph, so joining alone would let the launcher say "graph running" before it dies
+        starting = runner.wait_ready(start_timeout, stop_waiting, idle=probe.spin)
+        if stop_waiting():
+            return problems
+        end = time.monotonic() + timeout
+        for p in starting:
+            why = last_error(p)
+            problems.append(f'{p.spec.fq_name} ({p.spec.executable}) did not finish its start-up (imports, '
+                            f'configuration) within {start_timeout:g} s' + (f': {why}' if why else '')
+                            + f' — see {p.log_path}')
+        for p in runner.procs:   # a process that is not required exited during start-up
+            if p.ready is False:
+                from free_bringup.graph.launcher import describe_death
+                head, _, _ = describe_death(p).partition('\n')
+                why = last_error(p) or next((ln.strip() for ln in reversed(p.tail(5).splitlines()) if ln.strip()), '')
+                problems.append(f'{head} during start-up' + (f': {why}' if why else '') + f' — see {p.log_path}')
+        # then every node on the graph (the probe must see them for the checks below)
         missing = _wait_joined(probe, runner, end, stop_waiting)
         if stop_waiting():
             return problems
@@ -195,7 +219,7 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
 def _wait_joined(probe: GraphProbe, runner, end: float, stop_waiting) -> list[str]:
     """Wait until every node of ``runner``'s graph (the nodes a composed process hosts, each)
     is discovered, until ``end`` or ``stop_waiting()``; the names still missing."""
-    want = {n.fq_name for p in runner.procs for n in (p.spec.nodes or [p.spec])}
+    want = {n.fq_name for p in runner.procs if p.ready for n in (p.spec.nodes or [p.spec])}
     while True:
         live = {_fq(ns, n) for n, ns in probe.node.get_node_names_and_namespaces()}
         missing = sorted(want - live)

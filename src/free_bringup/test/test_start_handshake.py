@@ -1,0 +1,78 @@
+"""The launcher's start-up handshake (``GraphRunner.wait_ready``), over real processes.
+
+A node joins the ROS graph while it is constructed, before ``run_node`` checks its
+parameter overrides; the launcher counts a process as started only once it wrote ``up`` on
+its start-up pipe (``free_common.node_main.ReadyPipe``), so "graph running" is never said
+for a graph one of whose nodes is about to refuse its configuration.  The processes here
+are stand-ins that speak the node side of the pipe (no rclpy: the pipe is the contract).
+"""
+from __future__ import annotations
+
+import sys
+import textwrap
+import time
+
+from free_bringup.graph import launcher
+from free_bringup.graph.spec import NodeSpec
+
+STAND_IN = textwrap.dedent('''
+    import os, sys, time
+    fd = int(os.environ['FREE_READY_FD'])
+    mode = sys.argv[1]
+    if mode == 'up':
+        time.sleep(0.3)
+        os.write(fd, b'up\\n')
+        os.close(fd)
+        time.sleep(60)
+    elif mode == 'refuse':       # joined, then a configuration error: exit 2 without "up"
+        time.sleep(0.3)
+        print('configuration error: no parameter bogus_param', flush=True)
+        sys.exit(2)
+    else:                        # still importing / constructing
+        time.sleep(60)
+''')
+
+
+def _runner(tmp_path, monkeypatch, modes):
+    script = tmp_path / 'stand_in.py'
+    script.write_text(STAND_IN)
+    specs = [NodeSpec('pkg', 'exe', f'n{i}_{m}', '/free0', {'mode': m}) for i, m in enumerate(modes)]
+    monkeypatch.setattr(launcher, 'command_for', lambda s, _d: [sys.executable, str(script), s.parameters['mode']])
+    return launcher.GraphRunner(specs, tmp_path / 'logs')
+
+
+def test_processes_that_say_up_are_started(tmp_path, monkeypatch):
+    with _runner(tmp_path, monkeypatch, ['up', 'up', 'up']) as runner:
+        t0 = time.monotonic()
+        assert runner.wait_ready(60.0) == []
+        assert all(p.ready is True for p in runner.procs)
+        assert time.monotonic() - t0 < 30.0          # returns on the last "up", not at the timeout
+        assert runner.dead_required() is None
+
+
+def test_a_process_that_exits_before_up_is_dead_when_the_wait_ends(tmp_path, monkeypatch):
+    """The pipe closes with the process: the wait ends at once, and the death is already
+    visible to ``dead_required`` (reaped), so the launcher reports it instead of "running"."""
+    with _runner(tmp_path, monkeypatch, ['up', 'refuse', 'up']) as runner:
+        pending = runner.wait_ready(60.0, should_stop=lambda: runner.dead_required() is not None)
+        dead = runner.dead_required()
+        assert dead is not None and dead.spec.name == 'n1_refuse', [(p.spec.name, p.ready) for p in runner.procs]
+        assert dead.ready is False and dead.popen.returncode == 2
+        assert all(p.ready is None for p in pending)
+        assert 'died: exit code 2' in launcher.describe_death(dead)
+
+
+def test_a_process_still_starting_at_the_timeout_is_named(tmp_path, monkeypatch):
+    with _runner(tmp_path, monkeypatch, ['up', 'hang']) as runner:
+        t0 = time.monotonic()
+        pending = runner.wait_ready(1.5)
+        assert [p.spec.name for p in pending] == ['n1_hang']
+        assert 1.4 < time.monotonic() - t0 < 20.0
+        calls = []
+        assert [p.spec.name for p in runner.wait_ready(0.3, idle=calls.append)] == ['n1_hang']
+        assert calls, 'idle() is called between checks (the front end spins its node)'
+
+
+def test_the_launcher_and_the_node_name_the_same_pipe():
+    from free_common.node_main import READY_ENV
+    assert launcher.READY_ENV == READY_ENV
