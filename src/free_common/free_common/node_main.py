@@ -34,6 +34,9 @@ from free_common.params import check_overrides
 FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
 PARENT_POLL = 0.2                # s between parent-pid checks
+# s an orphaned node may take to shut down before it kills itself: nobody is left to do it
+# (the launcher kills what is still running 4.6 s after its stop, GraphRunner.STOP_DEADLINE)
+ORPHAN_DEADLINE = 4.6
 READY_ENV = 'FREE_READY_FD'      # set by the launcher: the write end of its start-up pipe
 _PR_SET_PDEATHSIG = 1
 
@@ -103,6 +106,10 @@ class ParentWatch:
       not the one that died first, or the launcher died between fork and prctl) it calls
       ``on_orphan`` once.
 
+    Once orphaned, the node has :data:`ORPHAN_DEADLINE` s to shut down; then it kills itself
+    (SIGKILL), as the launcher would have: a shutdown that hangs (a driver's port, a peer's
+    acknowledgements) must not keep a node of a dead launcher alive.
+
     Without ``FREE_PARENT_PID`` (a node started by hand or by ``ros2 launch``) nothing is armed."""
 
     def __init__(self, name: str, on_orphan, environ=None):
@@ -137,7 +144,14 @@ class ParentWatch:
         self.fired.set()
         print(f'{self.name}: launcher (pid {self.parent}) is gone: shutting down',
               file=sys.stderr, flush=True)
+        threading.Thread(target=self._deadline, name='orphan_deadline', daemon=True).start()
         self.on_orphan()
+
+    def _deadline(self):
+        time.sleep(ORPHAN_DEADLINE)
+        print(f'{self.name}: still shutting down {ORPHAN_DEADLINE:g} s after the launcher died: killed',
+              file=sys.stderr, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 class ExecutorChoiceError(ValueError):

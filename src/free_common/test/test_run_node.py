@@ -25,7 +25,7 @@ NODE = textwrap.dedent('''
             print('ready', flush=True)
 
         def on_exit(self):                     # e.g. venting, closing a bag: takes a while
-            time.sleep(1.0)
+            time.sleep(60.0 if MODE == 'stuck' else 1.0)   # stuck: a shutdown that hangs
             open(MARK, 'w').write('clean')
 
     sys.exit(run_node(Slow, 'slow', None))
@@ -147,3 +147,46 @@ def test_signals_arriving_while_the_main_thread_holds_a_lock_do_not_deadlock():
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == 'stop requested', p.stdout + p.stderr
     assert 't: shutting down, signal SIGTERM ignored' in p.stderr and 'Traceback' not in p.stderr, p.stderr
+
+
+LAUNCHER = textwrap.dedent('''
+    import os, subprocess, sys, time
+    # a launcher: the node's parent, named in FREE_PARENT_PID; the test SIGKILLs it
+    p = subprocess.Popen([sys.executable] + sys.argv[1:], env=dict(os.environ, FREE_PARENT_PID=str(os.getpid())))
+    print(p.pid, flush=True)
+    time.sleep(600)
+''')
+
+
+def test_an_orphaned_node_whose_shutdown_hangs_is_gone_after_the_deadline(tmp_path):
+    """The launcher SIGKILLed, nobody left to kill the node: it stops on the parent-death
+    signal, and when its shutdown hangs (on_exit sleeps 60 s) it kills itself
+    ORPHAN_DEADLINE s after it found the launcher gone."""
+    import os
+    import select
+
+    from free_common.node_main import ORPHAN_DEADLINE
+    script = tmp_path / 'node.py'
+    script.write_text(NODE)
+    launcher = subprocess.Popen([sys.executable, '-c', LAUNCHER, str(script), 'stuck', str(tmp_path / 'mark')],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node_pid = int(launcher.stdout.readline())
+    pidfd = os.pidfd_open(node_pid)
+    try:
+        assert launcher.stdout.readline().strip() == 'ready'   # the node runs
+        launcher.kill()
+        t0 = time.monotonic()
+        launcher.wait(30)
+        assert select.select([pidfd], [], [], 60.0)[0], 'the orphaned node still runs 60 s after its launcher died'
+        gone = time.monotonic() - t0
+    finally:
+        os.close(pidfd)
+        try:
+            os.kill(node_pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    err = launcher.stderr.read()
+    assert ORPHAN_DEADLINE - 0.1 < gone < ORPHAN_DEADLINE + 10.0, (gone, err)
+    assert 'is gone: shutting down' in err, err
+    assert f'still shutting down {ORPHAN_DEADLINE:g} s after the launcher died: killed' in err, err
+    assert not (tmp_path / 'mark').exists()    # on_exit never finished: it was the deadline
