@@ -25,7 +25,7 @@ import pytest
 pytestmark = pytest.mark.system
 CLI = [sys.executable, '-m', 'free_bringup.cli']
 # s: "no process of the graph survives 5 s".  What the code guarantees: the front end SIGKILLs
-# what is left 4.6 s after its ordered stop began (GraphRunner.STOP_DEADLINE), an orphaned node
+# what is left 4.6 s after it got the signal (GraphRunner.STOP_DEADLINE), an orphaned node
 # (front end SIGKILLed) kills itself 4.6 s after it found the launcher gone (ORPHAN_DEADLINE).
 # Measured with pidfd exit times on the shared 2-core machine (load 15-30): ordered stops
 # 2.0-3.6 s (the recorder last: its drain), SIGKILL of the front end 0.8-3.6 s.

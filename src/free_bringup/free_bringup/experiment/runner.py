@@ -97,6 +97,7 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
     for rec in (s for s in nodes if s.executable == 'recorder'):
         orch.watch_recorder(rec.fq_name)
     runner = GraphRunner(specs, out / 'logs', echo=echo)
+    asked = None   # when the operator's signal came: the stop's deadline counts from it
     try:
         # another bench on this domain (same node names / command topic): refuse, do not deadlock
         from free_bringup.graph.liveness import find_other_bench
@@ -154,8 +155,11 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
             orch.wait_recorder_quiet(quiet=0.6, timeout=30.0)
         else:
             orch.spin(1.0)
+    except Interrupted as exc:
+        asked = exc.at
+        raise
     finally:
-        codes = runner.stop()
+        codes = runner.stop(since=asked)
         orch.close()
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
     from free_recording.recorder import WriteFailed

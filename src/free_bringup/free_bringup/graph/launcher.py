@@ -61,9 +61,10 @@ READY_ENV = 'FREE_READY_FD'
 class Interrupted(KeyboardInterrupt):
     """A front end (launcher, experiment runner) got SIGINT, SIGTERM or SIGHUP."""
 
-    def __init__(self, signum: int):
+    def __init__(self, signum: int, at: float | None = None):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
+        self.at = time.monotonic() if at is None else at   # when it arrived (time.monotonic)
 
 
 def _say(msg: str) -> None:
@@ -94,6 +95,7 @@ class FrontEndSignals:
     def __init__(self, raising: bool = False):
         self.raising = raising
         self.signum: int | None = None
+        self.at: float | None = None   # time.monotonic() of the first signal: the stop counts from it
         self._old = {}
         self._pipe = None
         self._old_fd = -1
@@ -137,11 +139,12 @@ class FrontEndSignals:
         first = self.signum is None
         if first:
             self.signum = signum
+            self.at = time.monotonic()
             n -= 1
         for _ in range(n):
             _say(f'stopping the graph, {signal.Signals(signum).name} ignored (wait for it to finish)')
         if first and self.raising:
-            raise Interrupted(signum)
+            raise Interrupted(signum, self.at)
 
 
 class _Shielded:
@@ -385,29 +388,37 @@ class GraphRunner:
     # exited or after this long — by then the commanders' loops have stopped (no new
     # commands), and the recorder's drain still takes everything the others flush
     STAGE_GAPS = (0.5, 0.5)
-    # s from the first SIGINT: whatever is still running then gets SIGKILL, so no node outlives
-    # the stop by more than this (the guarantee: no process of the graph survives 5 s).  Within it:
+    # s from the stop's request (the front end's signal, else the first SIGINT): whatever is still
+    # running then gets SIGKILL, so no node outlives the request by more than this (the guarantee: no process of the graph survives 5 s).  Within it:
     # the stages (1 s), a node's flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the
     # recorder's drain (drain_max, 2.5 s) from its own SIGINT, then the bag's close.
     STOP_DEADLINE = 4.6
+    # s: the least an ordered stop gets, however late the front end got to it (the stages and a
+    # recorder's drain of what the commanders flushed)
+    STOP_FLOOR = 2.0
 
-    def stop(self, deadline: float | None = None) -> dict:
+    def stop(self, deadline: float | None = None, since: float | None = None) -> dict:
         """Stop the graph; returns {fq_name: returncode}.
 
         In order: the commanders (:data:`STOP_FIRST`), then every other node (drivers vent),
         then the recorders (:data:`STOP_LAST`), which record until the others are gone
         (their drain waits for quiet).  Each stage gets SIGINT once the previous one has
         exited, or after its head start (:attr:`STAGE_GAPS`); whatever is left
-        ``deadline`` s (:attr:`STOP_DEADLINE`) after the first SIGINT gets SIGKILL (a node
-        ignores a second SIGINT/SIGTERM while it shuts down).  Front-end signals arriving
-        meanwhile are ignored, so the stop always completes.
+        ``deadline`` s (:attr:`STOP_DEADLINE`) after the first SIGINT (or ``since``) gets SIGKILL (a node
+        ignores a second SIGINT/SIGTERM while it shuts down).  ``since``: when the stop was
+        asked for (``time.monotonic()``, e.g. the front end's signal), if before now — the
+        deadline counts from then, so the guarantee holds from the operator's signal, not from
+        whenever the front end got to its first SIGINT.  Front-end signals arriving meanwhile
+        are ignored, so the stop always completes.
         """
         def key(p):
             return (p.spec.package, p.spec.executable)
         first = [p for p in self.procs if key(p) in STOP_FIRST]
         middle = [p for p in self.procs if key(p) not in STOP_FIRST | STOP_LAST]
         last = [p for p in self.procs if key(p) in STOP_LAST]
-        end = time.monotonic() + (self.STOP_DEADLINE if deadline is None else deadline)
+        now = time.monotonic()
+        end = min(now, now if since is None else since) + (self.STOP_DEADLINE if deadline is None else deadline)
+        end = max(end, now + self.STOP_FLOOR)   # a front end that got to it late: still an ordered stop
         for p in self.procs:   # the handshake is over either way
             p.close_ready()
         with _Shielded():
@@ -495,11 +506,11 @@ def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0,
                     print(f'stopping the graph in {failure_grace:g} s', file=sys.stderr, flush=True)
                 while sigs.signum is None and time.monotonic() < end:
                     time.sleep(0.05)
-                runner.stop()
+                runner.stop(since=sigs.at)
                 return 1
             time.sleep(0.1)
         _say(f'{signal.Signals(sigs.signum).name}: stopping the graph')
-        runner.stop()
+        runner.stop(since=sigs.at)
         return 0
     finally:
         if own:
@@ -581,7 +592,7 @@ def _launch(a, sigs: FrontEndSignals) -> int:
         return run_until_stopped(runner, a.failure_grace, sigs)
     finally:
         if runner is not None:
-            runner.stop()   # no-op when already stopped; after an Interrupted: the ordered stop
+            runner.stop(since=sigs.at)   # no-op when already stopped; after an Interrupted: the ordered stop
         if probe is not None:
             probe.close()
 
