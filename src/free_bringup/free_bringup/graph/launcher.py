@@ -388,10 +388,11 @@ class GraphRunner:
     # exited or after this long — by then the commanders' loops have stopped (no new
     # commands), and the recorder's drain still takes everything the others flush
     STAGE_GAPS = (0.5, 0.5)
-    # s from the stop's request (the front end's signal, else the first SIGINT): whatever is still
-    # running then gets SIGKILL, so no node outlives the request by more than this (the guarantee: no process of the graph survives 5 s).  Within it:
-    # the stages (1 s), a node's flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the
-    # recorder's drain (drain_max, 2.5 s) from its own SIGINT, then the bag's close.
+    # s from the stop's request (the front end's signal, else the first SIGINT): whatever is
+    # still running then gets SIGKILL, so no node outlives the request by more than this (the
+    # guarantee: no process of the graph survives 5 s).  Within it: the stages (1 s), a node's
+    # flush (free_common.node_main.FLUSH_TIMEOUT, 2.5 s) and the recorder's drain (drain_max,
+    # 2.5 s) from its own SIGINT, then the bag's close.
     STOP_DEADLINE = 4.6
     # s: the least an ordered stop gets, however late the front end got to it (the stages and a
     # recorder's drain of what the commanders flushed)
