@@ -45,12 +45,15 @@ def _rotation(msg):
 
 
 def test_main_job_fig6_16_lockstep(ros_domain, tmp_path):
-    """The README's main job, through the CLI: every set-point within 1°, p ≤ p_max, bag readable."""
+    """The README's main job, through the CLI: every set-point within 1°, p ≤ p_max, bag readable;
+    by default composed (README): one process hosts simulator, controller and recorder."""
     out = tmp_path / 'run'
     proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'experiment', 'fig6.16', '--out', str(out)],
                           capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert str(out) in proc.stdout
+    logs = sorted(p.name for p in (out / 'logs').glob('*.log'))
+    assert logs == ['free0__lockstep_composed.log'], logs
     bag = out / 'bag'
     info = metadata(bag)
     assert info['storage_identifier'] == 'mcap'

@@ -6,6 +6,8 @@ only dispatches (modules are imported lazily so ``./free info`` does not pay for
 import importlib
 import sys
 
+from free_common import dds
+
 COMMANDS = {
     # name: (module:function, one-line help)
     'experiment': ('free_bringup.experiment.runner:main', 'run a named experiment (sim or rig), record a bag, report'),
@@ -43,6 +45,7 @@ def main(argv=None) -> int:
         print(f'unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
         return 2
     target, _ = COMMANDS[name]
+    dds.apply()   # before any front end initialises rclpy: the bench's DDS profile (free_common.dds)
     mod_name, func_name = target.split(':')
     func = getattr(importlib.import_module(mod_name), func_name)
     try:

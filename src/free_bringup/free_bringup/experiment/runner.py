@@ -159,8 +159,10 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         asked = exc.at
         raise
     finally:
-        codes = runner.stop(since=asked)
-        orch.close()
+        try:   # the front end's readers go first: no stopping node's flush waits for their acks
+            orch.close()
+        finally:
+            codes = runner.stop(since=asked)
     bad = {n: c for n, c in codes.items() if c not in (0, None)}
     from free_recording.recorder import WriteFailed
     lost = [p for p in runner.procs if p.popen.returncode == WriteFailed.code]
@@ -201,6 +203,8 @@ def main(argv=None) -> int:
     ap.add_argument('--distributed', action='store_true',
                     help='lockstep: simulator, controller and recorder as separate processes over DDS '
                          '(same as --set composed=false)')
+    # one dest for both flags: argparse would take the first one's default (store_false: True)
+    ap.set_defaults(distributed=False)
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
     a = ap.parse_args(argv)

@@ -81,10 +81,17 @@ def generate_for(graph: str):
     from free_bringup.graph.preflight import preflight
 
     def _setup(context):
+        from launch.actions import SetEnvironmentVariable
+
+        from free_common import dds
+        # the nodes' environment: the bench's DDS profile, unless the user named one
+        env = [SetEnvironmentVariable(k, v) for k, v in dds.apply(dict(context.environment)).items()
+               if k in dds.ENV_VARS and k not in context.environment]
         args = {k: LaunchConfiguration(k).perform(context) for k in ('config', 'out', 'paused', 'record')}
         cfg, run_dir, specs = specs_for(graph, **args)
         preflight(run_dir, cfg)
-        return [LogInfo(msg=f'{graph} graph: {len(specs)} nodes, run directory {run_dir}')] + specs_to_nodes(specs)
+        return env + [LogInfo(msg=f'{graph} graph: {len(specs)} nodes, run directory {run_dir}')] + \
+            specs_to_nodes(specs)
 
     return LaunchDescription([
         DeclareLaunchArgument('config', default_value='', description=f'{graph} graph YAML or shipped config name'),

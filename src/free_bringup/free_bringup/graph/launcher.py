@@ -45,6 +45,7 @@ from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launche
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec, console_spec
+from free_common import dds
 
 # Shutdown order (design: controller first, regulator vents, recorder closes the bag last):
 # the commanders stop first (no new pressure commands), then every other node (the drivers
@@ -305,6 +306,7 @@ class GraphRunner:
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        dds.apply(self.env)   # 100 ms heartbeats: acknowledgements in ms, not up to 3 s
         self.echo = echo
         self.procs: list[NodeProcess] = []
 

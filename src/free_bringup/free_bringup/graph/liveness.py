@@ -76,10 +76,12 @@ def _fq(ns: str, name: str) -> str:
     return f'{ns}/{name}'
 
 
-def find_other_bench(node, specs: list[NodeSpec], settle: float = 3.0, spin=None) -> str | None:
+def find_other_bench(node, specs: list[NodeSpec], settle: float = 1.5, spin=None) -> str | None:
     """A sentence naming what of another bench is on this domain, or None.
 
-    Waits up to ``settle`` s for discovery (returns at once on a hit).  ``node``: an rclpy
+    Waits up to ``settle`` s for discovery (returns at once on a hit): three of the bench's
+    participant announcement periods (0.5 s, free_common.dds), so a peer whose first
+    announcements this process missed is still heard twice.  ``node``: an rclpy
     node of the front end (it is ignored itself); ``spin(seconds)`` spins it meanwhile."""
     nodes = hosted(specs)    # a composed process: the nodes it hosts, each with its own name
     names = {s.fq_name for s in nodes}
