@@ -12,9 +12,12 @@ import time
 
 import pytest
 
-from free_common import dds
-
-dds.apply()   # probes in the test process and every node a test starts: the bench's DDS profile
+try:
+    from free_common import dds
+except ImportError:   # pytest run without the workspace sourced: its node tests fail on their own
+    dds = None
+else:
+    dds.apply()   # probes in the test process and every node a test starts: the bench's DDS profile
 
 _DOMAIN_DIR = os.path.join(tempfile.gettempdir(), 'free-bench-domains')
 DOMAIN_COOLDOWN = 30.0   # s

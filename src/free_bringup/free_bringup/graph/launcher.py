@@ -42,6 +42,7 @@ from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launche
     load_config,
     resolve_config,
 )
+from free_bringup.graph.liveness import describe_death  # noqa: F401 - re-exported: the front ends use it
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec, console_spec
@@ -454,14 +455,6 @@ class GraphRunner:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs):
             time.sleep(0.02)
-
-
-def describe_death(p: NodeProcess) -> str:
-    rc = p.popen.returncode
-    how = f'killed by signal {signal.Signals(-rc).name}' if rc is not None and rc < 0 else f'exit code {rc}'
-    tail = p.tail()
-    return f'node {p.spec.fq_name} ({p.spec.package}/{p.spec.executable}) died: {how}' + (
-        f'\n--- last lines of {p.log_path} ---\n{tail}' if tail else '')
 
 
 # ---------------------------------------------------------------------- config

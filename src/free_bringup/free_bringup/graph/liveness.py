@@ -16,6 +16,7 @@ A :class:`GraphProbe` is one in-process rclpy node in a private context.
 from __future__ import annotations
 
 import os
+import signal
 import time
 
 from free_bringup.graph.spec import NodeSpec, hosted
@@ -116,6 +117,15 @@ def find_other_bench(node, specs: list[NodeSpec], settle: float = 1.5, spin=None
             time.sleep(0.1)
 
 
+def describe_death(p) -> str:
+    """One line on how the node process ``p`` (launcher.NodeProcess) died, then its log's last lines."""
+    rc = p.popen.returncode
+    how = f'killed by signal {signal.Signals(-rc).name}' if rc is not None and rc < 0 else f'exit code {rc}'
+    tail = p.tail()
+    return f'node {p.spec.fq_name} ({p.spec.package}/{p.spec.executable}) died: {how}' + (
+        f'\n--- last lines of {p.log_path} ---\n{tail}' if tail else '')
+
+
 def _lifecycle_state(probe: GraphProbe, fq_name: str, timeout: float) -> str | None:
     """The lifecycle state label of ``fq_name`` (None: no answer within ``timeout``)."""
     from lifecycle_msgs.srv import GetState
@@ -176,7 +186,6 @@ def check_came_up(probe: GraphProbe, runner, timeout: float = 15.0, should_stop=
                             + f' — see {p.log_path}')
         for p in runner.procs:   # a process that is not required exited during start-up
             if p.ready is False:
-                from free_bringup.graph.launcher import describe_death
                 head, _, _ = describe_death(p).partition('\n')
                 why = last_error(p) or next((ln.strip() for ln in reversed(p.tail(5).splitlines()) if ln.strip()), '')
                 problems.append(f'{head} during start-up' + (f': {why}' if why else '') + f' — see {p.log_path}')
