@@ -26,10 +26,18 @@ start at that time (as joint_trajectory_controller does); a new goal starts from
 current reference, position and rate, so the reference never jumps.  A point with
 ``time_from_start`` 0 is a step.
 
-Safety: sensor silent longer than ``sensor_timeout`` → command 0 Pa, state FAULT, logged;
+Reachable range: set-points and trajectory waypoints outside the rotations the FREE can
+hold with [0, ``p_max``] (``free_sim.linear.reachable_rotation`` of the parameter set,
+recomputed when ``p_max`` changes) are clamped to it, counted (``clamped_targets``) and
+logged at a bounded rate.
+
+Safety: sensor silent longer than ``sensor_timeout``, or a plant fault (the rotation far
+outside the reachable range, or the command at its limit without the rotation following:
+see :mod:`free_control.loop`) → command 0 Pa, state FAULT, logged, in ``/diagnostics``;
 control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 """
 import functools
+import math
 import sys
 
 from rcl_interfaces.msg import SetParametersResult
@@ -51,7 +59,7 @@ from free_common.units import PSI
 from free_control.loop import MODE_ACTIVE, MODE_FAULT, MODE_WAITING, STATE_NAMES, ControlLoop, ControlOutput
 from free_control.pid import AntiWindup, DerivativeMode, PidGains
 from free_control.rotation import plant_sign
-from free_sim.model import load_parameter_set, pressure_for_rotation
+from free_sim.model import load_parameter_set, pressure_for_rotation, reachable_rotation
 
 __all__ = ['ControllerNode', 'MODE_ACTIVE', 'MODE_FAULT', 'MODE_WAITING', 'STATE_NAMES', 'main']
 
@@ -109,6 +117,13 @@ class ControllerNode(HotLoopNode):
         sat_time = ro('saturation_time', 0.25, '... for this long (s) holds the integrator at the '
                       'driver limit (anti-windup on the measured pressure)', lo=0.01, hi=60.0)
 
+        range_margin = ro('range_fault_margin', 1.0, 'a rotation this far outside the reachable range '
+                          '(rad) is a plant fault: 0 Pa, FAULT until ~/enable', lo=0.0, hi=1000.0)
+        resp_timeout = ro('response_timeout', 2.0, 'command at its upper limit this long (s; 0: off) '
+                          'without the rotation following is a plant fault', lo=0.0, hi=600.0)
+        resp_motion = ro('response_min_motion', 0.05, '... following: at least this much rotation '
+                         'towards the reference meanwhile, rad', lo=0.0, hi=100.0)
+
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.
         self.sigma = float(plant_sign(None if handedness == 'auto' else handedness,
@@ -120,7 +135,9 @@ class ControllerNode(HotLoopNode):
             sensor_timeout=self.sensor_timeout, axis=tuple(axis), lockstep=self.trigger == 'sample',
             stamp_is_clock=self.trigger == 'sample' and use_sim_time, log=self._log,
             nominal_period=1.0 / self.rate if self.trigger == 'timer' else None,
-            long_period_factor=long_factor, saturation_tolerance=sat_tol, saturation_time=sat_time)
+            long_period_factor=long_factor, saturation_tolerance=sat_tol, saturation_time=sat_time,
+            rotation_limits=self._reachable(self.pid_p_max()), range_fault_margin=range_margin,
+            response_timeout=resp_timeout, response_min_motion=resp_motion)
 
         q = contract.BENCH_QOS
         self.pub_cmd = self.create_publisher(FluidPressure, contract.PRESSURE_CMD, q)
@@ -177,6 +194,20 @@ class ControllerNode(HotLoopNode):
             return clock.handle.get_now().nanoseconds
 
     # ------------------------------------------------------------ parameters
+    def pid_p_max(self) -> float:
+        return float(self.get_parameter('p_max').value)
+
+    def _reachable(self, p_max: float):
+        """Reachable rotation range (rad, vs rest) with [0, p_max] for this FREE, or None."""
+        try:
+            lo, hi = reachable_rotation(self.free_params, p_max)
+        except (ValueError, RuntimeError) as exc:
+            self.get_logger().warning(f'no reachable rotation range ({exc}): set-points are not clamped')
+            return None
+        self.get_logger().info(f'reachable rotation with p_max {p_max:.0f} Pa: [{lo:.3f}, {hi:.3f}] rad '
+                               f'([{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg); set-points are clamped to it')
+        return lo, hi
+
     def _param_values(self, overrides=None):
         vals = {n: self.get_parameter(n).value for n in _GAIN_PARAMS}
         vals.update(overrides or {})
@@ -212,6 +243,8 @@ class ControllerNode(HotLoopNode):
                 return SetParametersResult(successful=False, reason=str(exc))
         if gains is not None:
             self.control_loop.set_gains(gains)
+            if 'p_max' in changed:
+                self.control_loop.set_rotation_limits(self._reachable(float(changed['p_max'])))
         if timeout:
             self.sensor_timeout = self.control_loop.sensor_timeout = float(timeout['sensor_timeout'])
         changed.update(timeout)
@@ -286,18 +319,24 @@ class ControllerNode(HotLoopNode):
         if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
             if self._p_sub is not None:
                 HotLoop.take_all(self._p_sub, self._on_pressure)
-            self._publish(self.control_loop.control(t_ns))
+            cl = self.control_loop
+            # FAULT: the safe output stamped with the sample, so a lockstep simulator steps on (vented)
+            self._publish(cl.safe_output(t_ns) if cl.mode == MODE_FAULT else cl.control(t_ns))
 
     def _publish_diagnostics(self):
         cl = self.control_loop
         vals = {'mode': {MODE_WAITING: 'waiting', MODE_ACTIVE: 'active', MODE_FAULT: 'fault'}.get(cl.mode, cl.mode),
                 'faults': cl.faults, 'bad_imu_samples': cl.bad_samples, 'refused_goals': cl.refused_goals,
-                'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples}
+                'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples,
+                'clamped_targets': cl.clamped_targets, 'plant_faults': cl.plant_faults,
+                'last_fault': cl.last_fault[:200]}
+        if cl.rotation_limits is not None:
+            vals['reachable_min_rad'], vals['reachable_max_rad'] = cl.rotation_limits
         vals.update(self.drops.as_dict())
-        bad = vals['dropped_inputs'] + cl.refused_goals
+        bad = vals['dropped_inputs'] + cl.refused_goals + cl.clamped_targets
         level = WARN if cl.mode == MODE_FAULT or bad else OK
-        msg = 'FAULT: commanding 0 Pa until ~/enable' if cl.mode == MODE_FAULT else (
-            f'{bad} bad inputs dropped' if bad else 'ok')
+        msg = f'FAULT ({cl.last_fault[:120]}): commanding 0 Pa until ~/enable' if cl.mode == MODE_FAULT else (
+            f'{bad} bad inputs dropped or clamped' if bad else 'ok')
         self.status_pub.publish(level, msg, vals)
 
     def _sensor_check_period(self) -> float:

@@ -61,6 +61,29 @@ tolerance, so its anti-windup stops the integrator there (instead of winding up 
 own limit and stepping to it when the driver's limit is raised again).  It ends when the
 PID asks for no more than that; after a raised limit the command follows the regulator up.
 
+Reachable range
+---------------
+With ``rotation_limits`` (lo, hi) — the rotations the FREE can hold with a pressure in
+[0, p_max], relative to its rest (:func:`free_sim.linear.reachable_rotation`; the node
+passes them) — a set-point or trajectory waypoint outside is clamped to the range,
+counted (:attr:`clamped_targets`) and logged (rate-limited by the caller's ``log``).  Clamped,
+not refused: the FREE goes as far as it safely can, as the driver clamps pressure and a
+ros2_control joint limiter saturates position commands; a refused set-point would leave
+the FREE at a target nobody asked for, and a refused trajectory would lose its in-range
+part.  Non-finite targets are refused (counted) as before.
+
+Plant faults
+------------
+The plant no longer responds as the model says — mode FAULT (the same latch as a silent
+sensor: 0 Pa until :meth:`enable`), counted in :attr:`plant_faults`:
+
+* the measured rotation is more than ``range_fault_margin`` outside ``rotation_limits``:
+  no static equilibrium exists there, the rotation is running away (past the fold of
+  Eq. 2.2, a simulated FREE leaving its model's domain) or the FREE / its sensor failed;
+* the command sits at the PID's upper limit (more than 0 Pa, not held by the driver's own
+  limit) for ``response_timeout`` s while the rotation moves less than
+  ``response_min_motion`` towards the reference (burst, disconnected or blocked FREE).
+
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
 resumes only after :meth:`ControlLoop.enable`.  The sensor, not the scheduler: a check that
@@ -119,7 +142,9 @@ class ControlLoop:
                  lockstep: bool = False, stamp_is_clock: bool = False, log: Optional[Log] = None,
                  nominal_period: Optional[float] = None, long_period_factor: float = 25.0,
                  saturation_tolerance: float = 0.0, saturation_time: float = 0.25,
-                 feedback_timeout: float = 0.5):
+                 feedback_timeout: float = 0.5,
+                 rotation_limits: Optional[Tuple[float, float]] = None, range_fault_margin: float = 1.0,
+                 response_timeout: float = 2.0, response_min_motion: float = 0.05):
         if sigma not in (1, -1, 1.0, -1.0):
             raise ValueError(f'sigma must be +1 or -1, got {sigma!r}')
         self.sigma = float(sigma)
@@ -162,11 +187,43 @@ class ControlLoop:
         self.sensor_gaps = 0         # ... the stamps have the gap too: the sensor was silent
         self.late_deliveries = 0     # ... the stamps have none: samples late (scheduling/transport)
         self._silence_fault_ns: Optional[int] = None   # stamp of the last sample before a silence fault
+        # reachable range and plant faults (module docstring)
+        self.rotation_limits: Optional[Tuple[float, float]] = None
+        self.set_rotation_limits(rotation_limits)
+        self.range_fault_margin = float(range_fault_margin)    # rad; inf: off
+        self.response_timeout = float(response_timeout)        # s; 0: off
+        self.response_min_motion = float(response_min_motion)  # rad
+        self.clamped_targets = 0
+        self.last_fault = ''
+        self.plant_faults = 0
+        self._stuck_since: Optional[int] = None   # command at its upper limit since (ns) ...
+        self._stuck_u0 = 0.0                      # ... with the actuated rotation u = σφ then
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
         """Live gain change (bumpless: the integral is stored as a term). ValueError if invalid."""
         self.pid.set_gains(gains)
+
+    def set_rotation_limits(self, limits: Optional[Tuple[float, float]]) -> None:
+        """The reachable range (lo, hi) in rad relative to the captured zero (None: no limits)."""
+        if limits is None:
+            self.rotation_limits = None
+            return
+        lo, hi = (float(x) for x in limits)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f'rotation limits must be finite with lo <= hi, got {limits!r}')
+        self.rotation_limits = (lo, hi)
+
+    def clamp_target(self, phi: float, what: str) -> float:
+        """``phi`` clamped to :attr:`rotation_limits` (counted and logged when it was outside)."""
+        lim = self.rotation_limits
+        if lim is None or lim[0] <= phi <= lim[1]:
+            return phi
+        self.clamped_targets += 1
+        c = min(max(phi, lim[0]), lim[1])
+        self.log('warn', f'{what} {phi:.6g} rad outside the reachable range [{lim[0]:.3f}, {lim[1]:.3f}] rad: '
+                         f'clamped to {c:.3f} rad ({self.clamped_targets} clamped so far)')
+        return c
 
     def now_ns(self, clock_ns: int) -> int:
         """The loop's time: the latest sample stamp in lockstep, else ``clock_ns``."""
@@ -180,7 +237,8 @@ class ControlLoop:
         if not math.isfinite(phi_d):
             self.log('warn', 'non-finite rotation_setpoint ignored')
             return False
-        self.reference.set_setpoint(self.now_ns(clock_ns) * 1e-9, float(phi_d))
+        phi_d = self.clamp_target(float(phi_d), 'rotation_setpoint')
+        self.reference.set_setpoint(self.now_ns(clock_ns) * 1e-9, phi_d)
         return True
 
     MAX_PENDING = 1000   # queued future goals; beyond, a new one is refused (bounded memory)
@@ -200,6 +258,8 @@ class ControlLoop:
             self.refused_goals += 1
             reject(bad)
             return
+        waypoints = [(a, self.clamp_target(b, f'rotation_trajectory waypoint {k}'))
+                     for k, (a, b) in enumerate(waypoints)]
         self.pending.append((int(start_ns), waypoints))
         self.pending.sort(key=lambda x: x[0])
         self.activate_due(self.now_ns(clock_ns), reject)
@@ -239,12 +299,14 @@ class ControlLoop:
         """Enter FAULT (0 Pa until :meth:`enable`); logged once per fault."""
         if self.mode != MODE_FAULT:
             self.faults += 1
+            self.last_fault = why
             self.log('error', f'{why}: commanding 0 Pa until ~/enable')
         self.mode = MODE_FAULT
         self.pid.reset()
         self.last_command = None
         self.driver_saturated = False
         self._gap_since = None
+        self._stuck_since = None
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
@@ -442,6 +504,41 @@ class ControlLoop:
             return None
         return self.control(clock_ns)
 
+    def _plant_fault(self, why: str) -> None:
+        self.plant_faults += 1
+        self.fault(f'plant fault: {why}')
+
+    def _out_of_range(self) -> bool:
+        """The measured rotation is far outside the reachable range (module docstring)."""
+        lim, m = self.rotation_limits, self.range_fault_margin
+        if lim is None or lim[0] - m <= self.phi <= lim[1] + m:
+            return False
+        self._plant_fault(f'rotation {self.phi:.3f} rad is more than {m:g} rad outside the FREE\'s reachable '
+                          f'range [{lim[0]:.3f}, {lim[1]:.3f}] rad (no equilibrium there: running away, '
+                          f'out of the model\'s domain, or the FREE / its sensor failed)')
+        return True
+
+    def _not_responding(self, t_ns: int, r: float, u: float, out: float, driver_limit) -> bool:
+        """The command has sat at its upper limit for ``response_timeout`` with the actuated
+        rotation ``u`` not moving towards the reference ``r`` (module docstring)."""
+        if self.response_timeout <= 0.0:
+            return False
+        top = self.pid.active_gains.output_max   # (conditional anti-windup stops *at* the limit)
+        pushing = out > 0.0 and out >= top - 1e-9 * abs(top) and r > u and driver_limit is None
+        if not pushing:
+            self._stuck_since = None
+            return False
+        if self._stuck_since is None or u - self._stuck_u0 >= self.response_min_motion:
+            self._stuck_since, self._stuck_u0 = t_ns, u   # (re)start the window from here
+            return False
+        if (t_ns - self._stuck_since) * 1e-9 < self.response_timeout:
+            return False
+        self._plant_fault(f'{out:.0f} Pa (the upper limit) commanded for {self.response_timeout:g} s and the '
+                          f'rotation moved {self.sigma * (u - self._stuck_u0):+.3f} rad, less than '
+                          f'{self.response_min_motion:g} rad towards the reference {self.sigma * r:.3f} rad '
+                          '(burst, disconnected or blocked FREE?)')
+        return True
+
     def safe_output(self, t_ns: int) -> ControlOutput:
         """0 Pa and a state with the mode, so a fault is visible every cycle."""
         return ControlOutput(int(t_ns), 0.0, self.phi, self.phi_dot, math.nan, math.nan,
@@ -452,6 +549,8 @@ class ControlLoop:
         if self.mode != MODE_ACTIVE:
             return None
         t_ns = int(t_ns)
+        if self._out_of_range():
+            return self.safe_output(t_ns)
         self.activate_due(t_ns)
         phi_d, phi_d_dot, _ = self.reference.sample(t_ns * 1e-9)
         dt = (t_ns - self.last_update_ns) * 1e-9 if self.last_update_ns is not None else 0.0
@@ -478,6 +577,8 @@ class ControlLoop:
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
         self.last_command = out
         st = self.pid.last_state
+        if dt > 0.0 and self._not_responding(t_ns, s * phi_d, s * self.phi, out, limit):
+            return self.safe_output(t_ns)
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
             st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
             st.output_unclamped, st.output, float(st.saturated), self.mode))

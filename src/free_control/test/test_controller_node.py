@@ -105,3 +105,26 @@ def test_sensor_check_takes_samples_queued_for_a_late_loop_thread(node, rclpy_co
         assert node.control_loop.last_sample_ns == 5_000_000_000 and node.mode == MODE_ACTIVE
     finally:
         src.destroy_node()
+
+
+def test_setpoints_are_clamped_to_what_the_free_can_reach_with_p_max(node):
+    """thesis_sec6_2_40deg (the default set): its fold lies below 10 psi, so the range ends
+    below 200 deg (the rotation at the fold); with p_max 2 psi it ends where 2 psi holds it
+    (the nonlinear model, integrated until it settles at 2 psi)."""
+    from std_msgs.msg import Float64
+
+    from free_sim.model import PSI, FreeModel, load_parameter_set
+    lo, hi = node.control_loop.rotation_limits
+    assert lo == 0.0 and math.radians(90.0) < hi < math.radians(200.0)
+    node._on_imu(_imu(1_000_000_000, 0.0))
+    node._on_setpoint(Float64(data=1e6))
+    assert node.control_loop.reference.target == hi and node.control_loop.clamped_targets == 1
+    node._on_setpoint(Float64(data=float('nan')))           # dropped and counted, target kept
+    assert node.drops.total == 1 and node.control_loop.reference.target == hi
+    assert all(r.successful for r in node.set_parameters([Parameter('p_max', value=2.0 * PSI)]))
+    lo2, hi2 = node.control_loop.rotation_limits
+    p = load_parameter_set('thesis_sec6_2_40deg')
+    m = FreeModel(p)
+    for _ in range(2000):
+        m.step(2.0 * PSI, 0.002)
+    assert lo2 == 0.0 and hi2 == pytest.approx(m.state[1], rel=1e-3)

@@ -196,7 +196,8 @@ def test_driver_side_saturation_holds_the_integrator_at_the_measured_pressure():
 def test_without_feedback_or_tolerance_the_own_limit_applies():
     limit = 2.0 * 6894.757293168
     for kw, feed in (({'saturation_tolerance': 0.0}, True), ({'saturation_tolerance': 3447.0}, False)):
-        c = _timer_loop(**kw)
+        # (the rotation is held at 0 for 3 s at full pressure: the plant-response check is off here)
+        c = _timer_loop(response_timeout=0.0, **kw)
         _run(c, 0, 3)
         c.set_setpoint(3 * MS2, 1.0)
         t, out = 4 * MS2, None
@@ -307,3 +308,70 @@ def test_a_dead_sensor_is_found_however_the_checks_jitter():
             tripped = t
             break
     assert tripped is not None and (tripped - last) * 1e-9 < 0.5 + 2 * 0.26
+
+
+# ------------------------------------------------------------------ reachable range, plant faults
+LIMITS = (0.0, 2.5)   # rad: what the node passes from free_sim.linear.reachable_rotation
+
+
+def _stuck_run(c, t0, seconds, phi_of_t):
+    out = None
+    for k in range(int(seconds / 0.002)):
+        t = t0 + k * MS2
+        c.imu_sample(t, _q(phi_of_t(k * 0.002)), (0.0, 0.0, 0.0), rx_ns=t)
+        out = c.control(t) if c.mode == MODE_ACTIVE else out
+    return out
+
+
+def test_setpoints_and_waypoints_outside_the_reachable_range_are_clamped_and_counted():
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True, log=log,
+                    rotation_limits=LIMITS)
+    _run(c, 0, 2)
+    assert c.set_setpoint(0, 1e6)
+    assert c.reference.target == LIMITS[1] and c.clamped_targets == 1
+    assert any(lvl == 'warn' and 'clamped' in m for lvl, m in log)
+    assert c.set_setpoint(0, -3.0) and c.reference.target == LIMITS[0] and c.clamped_targets == 2
+    assert c.set_setpoint(0, 1.0) and c.reference.target == 1.0 and c.clamped_targets == 2   # inside: as sent
+    assert not c.set_setpoint(0, math.inf) and not c.set_setpoint(0, math.nan)   # dropped
+    assert c.reference.target == 1.0
+    c.add_trajectory(0, [(1.0, 2.0), (2.0, 40.0)], 2 * MS2)
+    assert c.reference.target == LIMITS[1] and c.clamped_targets == 3
+    assert c.reference.sample(c.reference.command_time + 1.0).phi == pytest.approx(2.0)   # in range: kept
+
+
+def test_rotation_far_outside_the_reachable_range_is_a_plant_fault():
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True, log=log,
+                    rotation_limits=LIMITS, range_fault_margin=1.0)
+    _run(c, 0, 2)
+    c.set_setpoint(0, 2.5)
+    # overshoot within the margin (ramped: the estimator unwraps): still controlling
+    out = _stuck_run(c, 2 * MS2, 1.0, lambda t: 3.4 * t)
+    assert c.mode == MODE_ACTIVE and not out.safe
+    out = _run(c, 600 * MS2, 1, phi=3.6)       # beyond it: running away / out of the model's domain
+    assert c.mode == MODE_FAULT and out.safe and out.pressure == 0.0 and c.plant_faults == 1
+    assert any(lvl == 'error' and 'reachable range' in m for lvl, m in log)
+    _stuck_run(c, 602 * MS2, 1.0, lambda t: 3.6 * (1.0 - t))   # latched: 0 Pa whatever the rotation does
+    assert c.mode == MODE_FAULT and c.control(1200 * MS2) is None
+    c.enable()
+    out = _run(c, 1300 * MS2, 3, phi=0.0)
+    assert c.mode == MODE_ACTIVE and out.pressure > 0.0
+
+
+def test_full_pressure_without_the_rotation_following_is_a_plant_fault():
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True,
+                    response_timeout=2.0, response_min_motion=0.05)
+    _run(c, 0, 2)
+    c.set_setpoint(0, 1.0)
+    _stuck_run(c, 2 * MS2, 5.0, lambda t: 0.0)            # burst / blocked FREE: nothing moves
+    assert c.mode == MODE_FAULT and c.plant_faults == 1 and 'commanded' in c.last_fault
+
+
+def test_a_slow_but_moving_free_at_full_pressure_is_not_a_fault():
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True,
+                    response_timeout=2.0, response_min_motion=0.05)
+    _run(c, 0, 2)
+    c.set_setpoint(0, 1.0)
+    out = _stuck_run(c, 2 * MS2, 8.0, lambda t: 0.1 * t)    # 0.1 rad/s: saturated all along, but moving
+    assert c.mode == MODE_ACTIVE and c.plant_faults == 0 and out.pressure == pytest.approx(P_MAX)

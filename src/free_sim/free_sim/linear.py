@@ -152,6 +152,57 @@ def critical_pressure(p: FreeParams, p_max: float = 1e6, rtol: float = 1e-6) -> 
     return lo
 
 
+FOLD_MARGIN = 0.95   # reachable_rotation: stay this fraction of the critical pressure below the fold
+
+
+def reachable_rotation(p: FreeParams, p_max: float, fold_margin: float = FOLD_MARGIN) -> Tuple[float, float]:
+    """Rotations (rad, relative to the rest rotation at 0 Pa) the FREE can hold statically
+    with a pressure in [0, p_max]: ``(lo, hi)``, lo ≤ 0 ≤ hi (one of them 0, by the winding
+    handedness: Γ < 0 turns positive).
+
+    The end is the nonlinear static equilibrium (Eqs. 2.17/2.18, :func:`static_equilibrium`)
+    at P_top = p_max, or — when ``critical_pressure`` lies below p_max — at ``fold_margin`` x
+    the critical pressure: at the fold itself the equilibrium is only neutrally stable, so
+    any overshoot there makes the rotation run away out of the model's domain
+    (thesis_sec6_2_40deg: P_crit ≈ 48 kPa, φ(P_crit) ≈ 3.50 rad, φ(0.95 P_crit) ≈ 2.7 rad).
+    ValueError without an equilibrium at all (k_e or k_t = 0) or for a bad p_max.
+    """
+    p_max = float(p_max)
+    if not (p_max >= 0.0 and math.isfinite(p_max)):
+        raise ValueError(f'p_max must be a finite pressure >= 0 (Pa), got {p_max!r}')
+    if not 0.0 < fold_margin <= 1.0:
+        raise ValueError(f'fold_margin must be in (0, 1], got {fold_margin!r}')
+    _need_stiffness(p, 'et')
+    x0 = np.array(static_equilibrium(p, 0.0))
+    # continuation in P from 0 (warm starts: fast, and it stays on the stable branch); at the
+    # first pressure without a stable equilibrium, bisect for the fold
+    steps = 64
+    x, p_ok, p_bad = x0, 0.0, None
+    for k in range(1, steps + 1):
+        P = p_max * k / steps
+        xn = _solve_static(p, P, x)
+        if xn is None or not _is_stable(p, xn[0], xn[1], P):
+            p_bad = P
+            break
+        x, p_ok = xn, P
+    if p_bad is not None:
+        while p_bad - p_ok > 1e-5 * p_bad:
+            mid = 0.5 * (p_ok + p_bad)
+            xn = _solve_static(p, mid, x)
+            if xn is None or not _is_stable(p, xn[0], xn[1], mid):
+                p_bad = mid
+            else:
+                x, p_ok = xn, mid
+        p_top = fold_margin * p_ok
+        x = x0
+        for k in range(1, steps + 1):   # back along the branch to the margin below the fold
+            x = _solve_static(p, p_top * k / steps, x)
+            if x is None:
+                raise RuntimeError(f'no static equilibrium at {p_top * k / steps:.6g} Pa below the fold')
+    d = float(x[1] - x0[1])
+    return (min(d, 0.0), max(d, 0.0))
+
+
 def linear_state_space(p: FreeParams, operating_pressure: Optional[float] = None):
     """Open-loop linear plant (A, B, C, D): states [s, φ, ṡ, φ̇], input P (Pa), outputs s, φ.
 

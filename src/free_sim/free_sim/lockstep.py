@@ -11,8 +11,12 @@
 * realtime: the node keeps the wall-clock pacing and watchdog, and calls
   :meth:`Stepper.accept`, :meth:`Stepper.advance` and :meth:`Stepper.measure`.
 
-Leaving the model's domain (fibres unwinding, thesis Eq. 2.2 singularity) behaves like a
-burst FREE: vent, keep stepping and recording.  A non-finite command is rejected and
+Leaving the model's domain (fibres unwinding past the fold of Eq. 2.2, or the fibre length)
+behaves like a FREE that burst and was replaced: the regulator vents (its output and the
+held command to 0 Pa), the FREE starts again from rest (the state the stepper started
+from) and stepping and recording go on.  Said once (an error with the pressure and the
+state); every further exit is counted in :attr:`Stepper.model_faults` (diagnostics) and
+not logged again, so a controller that keeps pushing cannot flood the log.  A non-finite command is rejected and
 counted (the previous command stays).
 """
 from __future__ import annotations
@@ -71,6 +75,7 @@ class Stepper:
         self.rejected_commands = 0
         self.stale_commands = 0
         self.model_faults = 0
+        self.rest_state = model.state   # where a FREE that left the model's domain starts again
 
     @property
     def t_ns(self) -> int:
@@ -103,10 +108,13 @@ class Stepper:
             self.model.step(p, self.dt)
         except ModelDomainError as exc:
             self.model_faults += 1
-            self.log('error', f'FREE model left its domain at {p:.0f} Pa: {exc}; venting')
+            if self.model_faults == 1:
+                self.log('error', f'FREE model left its domain at {p:.0f} Pa, t = {self.t_ns * 1e-9:.3f} s: {exc}; '
+                                  'venting to 0 Pa and restarting the FREE from rest (as a burst FREE replaced); '
+                                  'further exits are counted in diagnostics (model_faults), not logged')
             self.regulator.reset(0.0)
             self.command_pa = 0.0
-            self.model.reset(state=[self.model.state[0], self.model.state[1], 0.0, 0.0], time=self.model.time)
+            self.model.reset(state=self.rest_state, time=self.model.time)
         self.k += 1
 
     def done(self) -> bool:

@@ -28,6 +28,7 @@ from free_sim.linear import (
                         linear_state_space,
                         linear_static,
                         pressure_for_rotation,
+                        reachable_rotation,
                         static_equilibrium,
 )
 from free_sim.params import FreeParams, available_parameter_sets, default_params_path, load_parameter_set
@@ -37,5 +38,5 @@ __all__ = [
     'ModelDomainError', 'fiber_angle', 'radius', 'twist_denominator', 'pressure_loads',
     'accelerations', 'mechanical_energy', 'FreeModel', 'simulate', 'static_equilibrium',
     'linear_constants', 'linear_static', 'pressure_for_rotation', 'linear_state_space',
-    'critical_pressure', 'PSI',
+    'critical_pressure', 'reachable_rotation', 'PSI',
 ]

@@ -256,7 +256,9 @@ class SimulatorNode(HotLoopNode):
                 'stale_commands': st.stale_commands, 'model_faults': st.model_faults,
                 'watchdog_trips': self.watchdog_trips, 'malformed_commands': self.drops.total}
         bad = st.rejected_commands + st.model_faults
-        self.status_pub.publish(WARN if bad else OK, f'{bad} bad commands dropped' if bad else 'ok', vals)
+        msg = (f'FREE model left its domain {st.model_faults} times (vented, restarted from rest)'
+               if st.model_faults else f'{bad} bad commands dropped' if bad else 'ok')
+        self.status_pub.publish(WARN if bad else OK, msg, vals)
 
     def _lockstep_watch(self):
         with self.loop.lock:

@@ -64,3 +64,21 @@ def test_leaving_the_model_domain_vents_and_keeps_stepping():
 def test_bad_construction_is_refused():
     with pytest.raises(ValueError):
         Stepper(FreeModel(P), RegulatorModel.from_profile('ideal'), ImuModel('ideal'), 0, 1.0)
+
+
+def test_a_free_that_left_the_model_domain_restarts_from_rest_vented_and_says_so_once():
+    log = []
+    st = Stepper(FreeModel(P), RegulatorModel.from_profile('ideal'), ImuModel('ideal'), DT, 20 * 6894.76,
+                 log=lambda lvl, msg: log.append((lvl, msg)))
+    x = st.sample()
+    after_exit = []
+    for _ in range(2000):
+        faults = st.model_faults
+        x = st.command(x.t_ns, 20 * 6894.76)      # far above the fold: it keeps running away
+        if st.model_faults > faults:
+            after_exit.append(x)
+    assert st.model_faults >= 2 and len(after_exit) == st.model_faults
+    for y in after_exit:   # each time: vented, and the (new) FREE at rest where the run started
+        assert y.pressure == 0.0 and (y.s, y.phi, y.s_dot, y.phi_dot) == (0.0, 0.0, 0.0, 0.0)
+    errors = [m for lvl, m in log if lvl == 'error']
+    assert len(errors) == 1 and 'left its domain' in errors[0]
