@@ -165,3 +165,19 @@ def test_controller_sensor_timeout_is_derived_from_the_imu_rate(imu, expected):
     assert ctl.parameters['sensor_timeout'] == pytest.approx(expected)
     given = rig_graph({'imu': {'parameters': {'port': '/dev/x'}}, 'controller': {'sensor_timeout': 0.7}})
     assert [s for s in given if s.executable == 'controller'][0].parameters['sensor_timeout'] == 0.7
+
+
+@pytest.mark.parametrize('channel', [0, 2])
+def test_the_regulator_follows_the_graphs_commander(channel):
+    """command_source names the node of the same graph that commands pressure (its fully
+    qualified name, as the graph starts it); a config can name another."""
+    from free_bringup.graph.rig import module_graph, rig_graph
+    c = cfg('rig_simulated.yaml')
+    c['channel'] = channel
+    s = by_exe(rig_graph(c))
+    assert s['regulator_driver'].parameters['command_source'] == s['controller'].fq_name == \
+        f'/free{channel}/controller'
+    m = by_exe(module_graph(cfg('rig_bucknell.yaml')))
+    assert m['regulator_driver'].parameters['command_source'] == m['module_commander'].fq_name
+    c['regulator'] = dict(c.get('regulator') or {}, command_source='/lab/valve_master')
+    assert by_exe(rig_graph(c))['regulator_driver'].parameters['command_source'] == '/lab/valve_master'

@@ -254,3 +254,53 @@ def test_out_of_range_parameter_refused_at_start(rclpy_context):
         _node(rclpy_context, command_timeout=0.0)
     with pytest.raises(InvalidParameterValueException):
         _node(rclpy_context, backend='labview')
+
+
+NAMED_COMMANDER = textwrap.dedent('''
+    import sys, rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import FluidPressure
+    from free_common import contract
+    rclpy.init()
+    n = Node(sys.argv[1], namespace='/free0')
+    pub = n.create_publisher(FluidPressure, '/free0/pressure_cmd', contract.BENCH_QOS)
+    value = float(sys.argv[2])
+    def tick():
+        m = FluidPressure(); m.fluid_pressure = value; pub.publish(m)
+    n.create_timer(0.02, tick)
+    rclpy.spin(n)
+''')
+
+
+def test_only_the_command_source_drives_the_regulator(spawn, probe, diag, tmp_path):
+    """A node that appears after launch and publishes p_max on pressure_cmd must not drive the
+    AO: the driver refuses the channel's commands while it publishes (vents on its watchdog),
+    says so in /diagnostics, and follows its command source again once it has gone."""
+    pressure = probe.collect(FluidPressure, '/free0/pressure')
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    spawn('regulator_driver', base_params(tmp_path, command_source='/free0/controller', command_timeout=0.25))
+    procs = [subprocess.Popen([sys.executable, '-c', NAMED_COMMANDER, 'controller', str(2 * PSI)])]
+    try:
+        probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 2 * PSI) < AO_LSB_PA, WAIT,
+                         'pressure from the command source')
+        procs.append(subprocess.Popen([sys.executable, '-c', NAMED_COMMANDER, 'intruder', str(10 * PSI)]))
+        t_intruder = time.time()
+        probe.spin_until(lambda: 'intruder' in diag(diags, 'channel 0').get('foreign_publishers', '')
+                         and int(diag(diags, 'channel 0').get('refused_commands', '0')) > 10, WAIT,
+                         'the intruder refused, in /diagnostics')
+        probe.spin_until(lambda: pressure_now(pressure) < 50.0, WAIT, 'the channel vented')
+        assert diag(diags, 'channel 0')['command_source'] == '/free0/controller'
+        assert diag(diags, 'channel 0')['_level'] == DiagnosticStatus.WARN
+        # never above what the command source asked for (the AO, from the simulated backend's log)
+        assert max(m.fluid_pressure for _, m in pressure if stamp(m) > t_intruder) < 2 * PSI + AO_LSB_PA
+        procs[1].send_signal(signal.SIGINT)
+        procs[1].wait(WAIT)
+        probe.spin_until(lambda: abs(pressure_now(pressure) - 2 * PSI) < AO_LSB_PA, WAIT,
+                         'the command source followed again')
+        probe.spin_until(lambda: diag(diags, 'channel 0').get('foreign_publishers', 'x') == '', WAIT,
+                         'the intruder gone from /diagnostics')
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(WAIT)

@@ -16,7 +16,9 @@ Config keys:
 ``rig_run``      true on real hardware: the regulator refuses the simulated DAQ backend
                  and an emulated IMU is refused here (stand-ins never fake a rig run)
 ``channel``      bench channel of the ``rig`` graph (0–3)
-``regulator``    ROS parameters of ``regulator_driver`` (``channels`` is set by the graph)
+``regulator``    ROS parameters of ``regulator_driver`` (``channels`` is set by the graph;
+                 ``command_source`` defaults to the graph's commander: ``/free<ch>/controller``,
+                 ``/module/module_commander`` — the driver follows no other publisher)
 ``imu``          ``driver`` (razor | bno055 | vmu931 | arduino), ``parameters`` (ROS
                  parameters of that driver), optional ``emulator`` (ROS parameters of
                  ``imu_emulator``, a pty stand-in of the device; ``port: auto`` picks a
@@ -52,8 +54,11 @@ def _common(cfg: dict) -> dict:
     return {'use_sim_time': bool(cfg.get('use_sim_time', False))}
 
 
-def _regulator(cfg: dict, channels) -> NodeSpec:
-    params = merged({'rig_run': bool(cfg.get('rig_run', False))}, cfg.get('regulator'))
+def _regulator(cfg: dict, channels, command_source: str) -> NodeSpec:
+    """The regulator driver for ``channels``, following the commands of ``command_source``
+    (the graph's commander, fully qualified) only, unless the config names another."""
+    params = merged({'rig_run': bool(cfg.get('rig_run', False)), 'command_source': command_source},
+                    cfg.get('regulator'))
     params['channels'] = [int(c) for c in channels]
     params['autostart'] = True          # no lifecycle manager in the launcher
     params['rig_run'] = bool(cfg.get('rig_run', False))
@@ -131,7 +136,7 @@ def rig_graph(cfg: dict) -> list[NodeSpec]:
     if not 0 <= ch <= 3:
         raise ValueError(f'channel must be 0..3, got {ch}')
     ns = channel_namespace(ch)
-    specs = [_regulator(cfg, [ch])]
+    specs = [_regulator(cfg, [ch], f'{ns}/controller')]
     specs += _imu(cfg, ns)
     # the rig runs on wall time: the controller computes on its own timer at ``rate``
     # sensor_timeout (unless the config sets it): 25 periods of the IMU (sensor_timeout_for)
@@ -154,7 +159,7 @@ def module_graph(cfg: dict) -> list[NodeSpec]:
     chans = [int(c) for c in mod.get('free_channels', [0, 1, 2, 3])]
     if len(chans) != 4 or len(set(chans)) != 4 or not all(0 <= c <= 3 for c in chans):
         raise ValueError(f'module.free_channels must be 4 distinct channels 0..3, got {chans}')
-    specs = [_regulator(cfg, sorted(chans))]
+    specs = [_regulator(cfg, sorted(chans), f'{MODULE_NAMESPACE}/module_commander')]
     specs += _imu(cfg, MODULE_NAMESPACE)
     mod.setdefault('use_sim_time', _common(cfg)['use_sim_time'])
     mod['free_channels'] = chans

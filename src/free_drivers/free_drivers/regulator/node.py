@@ -18,6 +18,15 @@ Topics (absolute, per channel i in ``channels``): subscribes ``/free<i>/pressure
 feedback, gauge Pa) and ``/diagnostics`` (rate, clamps, NaN rejects, watchdog trips, DAQ
 errors, volts).  Parameters: see ``_declare`` (descriptors with ranges; out-of-range sets
 are refused; hardware parameters are read at configure).
+
+Command ownership: with ``command_source`` (a fully qualified node name; the graph builders
+set the graph's commander: ``/free<i>/controller``, ``/module/module_commander``) the driver
+follows the ``pressure_cmd`` messages of that node only
+(:class:`free_drivers.regulator.logic.CommandOwner`): per message by the publisher GID where
+rclpy's MessageInfo carries it, else by the graph — while any other node publishes the
+channel's ``pressure_cmd`` every command there is refused (counted, logged once per
+appearance, in ``/diagnostics``), so the channel vents on its watchdog instead of following
+a command it cannot attribute.  Empty: any publisher (a driver run on its own).
 """
 from __future__ import annotations
 
@@ -47,7 +56,7 @@ from free_common.node_main import run_node
 from free_common.params import ParamHelper
 from free_common.units import PSI
 from free_drivers.regulator.daq import BACKEND_NAMES, DaqError, NidaqmxBackend, backend_class
-from free_drivers.regulator.logic import RegulatorBank
+from free_drivers.regulator.logic import CommandOwner, RegulatorBank, fq_name
 from free_drivers.regulator.scaling import (
     AO_MAX_VOLTS,
     DEFAULT_FULL_SCALE_PA,
@@ -82,6 +91,9 @@ class RegulatorNode(LifecycleNode):
         self.inactive_commands = 0
         self.last_error = ''
         self.last_volts = {}
+        self.owners = {}                 # channel -> CommandOwner (configure)
+        self._sub_of = {}                # channel -> its pressure_cmd subscription
+        self._owner_matched = {}         # channel -> matched publisher count at the last graph look-up
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAG_QOS)
         self._cmd_log = RateLimitedLog(self.get_logger(), period=2.0, key_chars=40)
         self.create_timer(self.get_parameter('diagnostics_period').value, self._publish_diagnostics)
@@ -123,6 +135,9 @@ class RegulatorNode(LifecycleNode):
         d('max_daq_errors', 10, 'consecutive DAQ errors before venting and deactivating', lo=1, hi=10000)
         d('frame_id', 'regulator', 'frame_id of the pressure messages')
         d('autostart', False, 'configure and activate at start-up', frozen=True)
+        d('command_source', '', 'fully qualified node whose pressure_cmd this driver follows (others are '
+          "refused and counted; while one publishes, the channel's commands are refused); '' = any",
+          frozen=True)
         d('diagnostics_period', 1.0, 'diagnostics period, s', lo=0.1, hi=60.0, frozen=True)
         d('sim_profile', 'enfield_tr', "simulated regulator profile ('enfield_tr', 'ideal')",
           choices=['enfield_tr', 'ideal'], frozen=True)
@@ -202,9 +217,16 @@ class RegulatorNode(LifecycleNode):
         self.pubs = {c: self.create_lifecycle_publisher(
             FluidPressure, f'{contract.channel_namespace(c)}/{contract.PRESSURE}', contract.BENCH_QOS)
             for c in channels}
+        source = str(self._p('command_source') or '')
+        self.owners = {c: CommandOwner(source) for c in channels}
+        self._owner_matched = {c: -1 for c in channels}
+        # (msg, info): the message info, for the publisher GID where rclpy provides it
         self.subs = [self.create_subscription(
             FluidPressure, f'{contract.channel_namespace(c)}/{contract.PRESSURE_CMD}',
-            lambda msg, c=c: self._on_command(c, msg), contract.BENCH_QOS) for c in channels]
+            lambda msg, info, c=c: self._on_command(c, msg, info), contract.BENCH_QOS) for c in channels]
+        self._sub_of = dict(zip(channels, self.subs))
+        if not source:
+            log.warning('command_source is empty: following pressure_cmd from any publisher')
         self.last_volts = {c: 0.0 for c in channels}
         self.last_error = ''
         self.consecutive_errors = 0
@@ -284,6 +306,8 @@ class RegulatorNode(LifecycleNode):
         for s in self.subs:
             self.destroy_subscription(s)
         self.subs = []
+        self._sub_of = {}
+        self.owners = {}
         for p in self.pubs.values():
             self.destroy_lifecycle_publisher(p)
         self.pubs = {}
@@ -299,9 +323,46 @@ class RegulatorNode(LifecycleNode):
             self.backend = None
 
     # ------------------------------------------------------------------ data path
-    def _on_command(self, ch: int, msg: FluidPressure):
+    def _refresh_owner(self, ch: int) -> None:
+        """Look the channel's pressure_cmd publishers up on the graph (node names, GIDs)."""
+        sub = self._sub_of.get(ch)
+        owner = self.owners.get(ch)
+        if sub is None or owner is None:
+            return
+        matched = sub.get_publisher_count()
+        infos = self.get_publishers_info_by_topic(sub.topic_name)
+        pubs = [(fq_name(i.node_name, i.node_namespace), bytes(i.endpoint_gid)[:16]) for i in infos]
+        new = owner.update(pubs, matched)
+        self._owner_matched[ch] = matched
+        for name in new:
+            self.get_logger().warning(
+                f'/free{ch}: {name} publishes pressure_cmd but the command source is {owner.source}: '
+                'refusing every pressure_cmd on this channel while it does (the watchdog vents)')
+
+    def _command_allowed(self, ch: int, pressure, info) -> bool:
+        owner = self.owners.get(ch)
+        if owner is None:
+            return True
+        sub = self._sub_of[ch]
+        if sub.get_publisher_count() != self._owner_matched.get(ch):   # a writer came or went
+            self._refresh_owner(ch)
+        gid = info.get('publisher_gid') if isinstance(info, dict) else None
+        if isinstance(gid, dict):
+            gid = gid.get('data')
+        if gid is not None:   # rmw_gid_t: the first 16 bytes are the DDS GUID (= endpoint_gid)
+            gid = bytes(gid)[:16]
+        ok = owner.accept(pressure, gid)
+        if not ok:
+            why = ('from a foreign publisher' if owner.foreign or gid is not None else 'from an unidentified publisher')
+            self._cmd_log('warn', f'/free{ch}: pressure_cmd refused ({why}; the command source is {owner.source}; '
+                                  f'{owner.refused_total} refused so far)')
+        return ok
+
+    def _on_command(self, ch: int, msg: FluidPressure, info=None):
         if self.state_label != 'active' or self.bank is None:
             self.inactive_commands += 1
+            return
+        if not self._command_allowed(ch, msg.fluid_pressure, info):
             return
         lim = self.bank.command(ch, msg.fluid_pressure, time.monotonic())
         # counted in the bank (diagnostics); logged ≤ once per 2 s per kind, checked before
@@ -376,9 +437,19 @@ class RegulatorNode(LifecycleNode):
                         'watchdog_venting': c.tripped, 'p_max': c.limiter.p_max, 'v_max': c.limiter.v_max,
                         'effective_p_max': c.limiter.effective_p_max}
                 vals.update(c.limiter.counters.as_dict())
-                lvl = WARN if c.tripped else OK
-                statuses.append(diag_status(f'{name}: channel {ch}', lvl,
-                                            'watchdog venting' if c.tripped else self.state_label,
+                owner = self.owners.get(ch)
+                if owner is not None:
+                    self._refresh_owner(ch)   # also catches a publisher that left without a message since
+                    vals.update({'command_source': owner.source or '(any)',
+                                 'foreign_publishers': ', '.join(owner.foreign),
+                                 'accepted_commands': owner.accepted,
+                                 'refused_commands': owner.refused_total})
+                    vals.update({f'refused_{k}': v for k, v in owner.refused.items()})
+                foreign = owner is not None and owner.foreign
+                lvl = WARN if c.tripped or foreign else OK
+                text = (f'refusing pressure_cmd: foreign publisher {", ".join(owner.foreign)}' if foreign
+                        else 'watchdog venting' if c.tripped else self.state_label)
+                statuses.append(diag_status(f'{name}: channel {ch}', lvl, text,
                                             vals, ao_map[ch] if ch < len(ao_map) else ''))
         self.diag_pub.publish(diag_array(self, statuses))
 
