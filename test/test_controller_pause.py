@@ -2,7 +2,7 @@
 
 * A 1 s SIGSTOP/SIGCONT of the controller in the middle of a step, in a running realtime
   sim graph: the integrator must not integrate over the gap (integrating over it gives 0.985 rad for
-  a 0.873 rad target).
+  a 0.873 rad target), and the first command after it continues from the last before (bumpless).
 * The regulator's ``p_max`` lowered live through its parameter service (the driver clamps
   below what the controller wants) and restored: the controller must not have wound up to its
   own clamp (10 psi) meanwhile; it holds near the measured pressure + ``saturation_tolerance``.
@@ -100,16 +100,27 @@ def _pause_run(ctx, tmp_path, protect: bool):
         probe.setpoint(TARGET)
         # mid-step: stop the controller while the FREE is still on its way to the target
         probe.wait(lambda: probe.rot[-1][1] > 0.3 * TARGET, 10.0, 'the step under way')
+        t_stop = time.monotonic()
         os.kill(ctl, signal.SIGSTOP)
         try:
             time.sleep(1.0)
         finally:
             os.kill(ctl, signal.SIGCONT)
         t_cont = time.monotonic()
-        probe.wait(lambda: probe.rot[-1][0] > t_cont + 4.0, 30.0, '4 s after the pause')
+        # (pressure_cmd, not rotation: the wound-up run may drive the FREE past its fold, and
+        # the controller's plant fault then publishes only pressure_cmd and controller/state)
+        probe.wait(lambda: probe.cmd[-1][0] > t_cont + 4.0, 30.0, '4 s after the pause')
         i_after = [v for t, v in probe.iterm if t > t_cont]
         i_final = sorted(v for t, v in probe.iterm if t > t_cont + 3.0)
-        return max(i_after), i_final[len(i_final) // 2]
+        # the last command published before the stop, the first one after it (sent after
+        # SIGCONT: received after the stop plus the 1 s pause)
+        # the largest step between consecutive commands in the first 0.3 s after the pause
+        # (the samples queued during the stop reach the controller over its first cycles)
+        last = [v for t, v in probe.cmd if t < t_stop][-1]
+        after = [v for t, v in probe.cmd if t_stop + 0.9 < t < t_cont + 0.3]
+        jump = max(abs(b - a) for a, b in zip([last] + after, after))
+        return max(i_after), i_final[len(i_final) // 2], last, jump
+
     finally:
         probe.close()
         fe.kill()
@@ -121,12 +132,18 @@ def test_controller_pause_does_not_wind_up_the_integrator(rclpy_context, tmp_pat
     ~8 psi), and the controller does not take its own stall for a silent IMU (it faulted).
     The rotation itself is not asserted on: on a loaded machine the realtime simulator's
     own stalls ring the FREE by a few degrees, which is not what this test is about."""
-    peak, final = _pause_run(rclpy_context, tmp_path, protect=True)
+    peak, final, last, jump = _pause_run(rclpy_context, tmp_path, protect=True)
+    print(f'pause: last command {last:.0f} Pa, largest step after {jump:.0f} Pa; i_term peak {peak:.0f}, '
+          f'settles {final:.0f} Pa')
     assert final > 1.0 * PSI, f'the controller did not hold the target after the pause (i_term {final:.0f} Pa)'
     assert peak < final + 1.0 * PSI, f'integral overshoot after a 1 s pause: {peak / PSI:.2f} psi, settles at ' \
                                      f'{final / PSI:.2f} psi'
     # the same pause with the gap integrated (protection off) winds up: the test sees the defect
-    peak_off, final_off = _pause_run(rclpy_context, tmp_path, protect=False)
+    # bumpless: the commands after the freeze continue from the last one before (they jumped
+    # 23.7 -> 33 kPa: the new error's P term on the held integral); a period of I (Ki e T =
+    # 166 Pa at 0.873 rad) plus Kp times the FREE's motion in a period stay far below 0.15 psi
+    assert jump < 0.15 * PSI, f'a {jump:.0f} Pa step in the commands after the freeze (last before {last:.0f} Pa)'
+    peak_off, final_off, _, _ = _pause_run(rclpy_context, tmp_path, protect=False)
     assert peak_off > final + 3.0 * PSI, (peak_off, final_off, final)
 
 

@@ -47,8 +47,15 @@ shorter and integrated with their real length:
 the process was stopped — SIGSTOP, a debugger, a swapped-out machine — or starved) is
 not integrated over: the integrator would add ``Ki e dt`` for the whole gap at once and
 overshoot (a 1 s SIGSTOP of the controller mid-step: 0.985 rad for a 0.873 rad target).  That cycle uses the
-nominal period instead (the integral is *held* across the gap, bumpless — resetting it
-would drop the pressure the FREE is holding), and the gap is counted and logged.
+nominal period instead, and it is a bumpless transfer: the PID is re-initialised so that
+it continues from the last command (the integral absorbs the change of the P and D terms
+over the gap, :meth:`PidController.initialize_output`) — without it the proportional term
+of the error the gap left behind (the rig's watchdog vented meanwhile) made the first
+command jump (23.7 → 33 kPa after a 1 s SIGSTOP).  The transfer waits for a fresh
+rotation: the samples queued during the freeze arrive over the first cycles, oldest first,
+and until the newest is fresh the last command is held (:meth:`ControlLoop._resume`).
+Resetting the integral instead would drop the pressure the FREE is holding.  The gap is
+counted and logged.
 
 Driver-side saturation
 ----------------------
@@ -82,7 +89,8 @@ sensor: 0 Pa until :meth:`enable`), counted in :attr:`plant_faults`:
   Eq. 2.2, a simulated FREE leaving its model's domain) or the FREE / its sensor failed;
 * the command sits at the PID's upper limit (more than 0 Pa, not held by the driver's own
   limit) for ``response_timeout`` s while the rotation moves less than
-  ``response_min_motion`` towards the reference (burst, disconnected or blocked FREE).
+  ``response_min_motion`` towards the reference from its lowest point (burst, disconnected
+  or blocked FREE); the window restarts at a new lowest point and after a freeze.
 
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
@@ -198,6 +206,7 @@ class ControlLoop:
         self.plant_faults = 0
         self._stuck_since: Optional[int] = None   # command at its upper limit since (ns) ...
         self._stuck_u0 = 0.0                      # ... with the actuated rotation u = σφ then
+        self._resume_since: Optional[int] = None   # a freeze ended then: resume pending (_resume)
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -307,6 +316,7 @@ class ControlLoop:
         self.driver_saturated = False
         self._gap_since = None
         self._stuck_since = None
+        self._resume_since = None
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
@@ -528,8 +538,10 @@ class ControlLoop:
         if not pushing:
             self._stuck_since = None
             return False
-        if self._stuck_since is None or u - self._stuck_u0 >= self.response_min_motion:
-            self._stuck_since, self._stuck_u0 = t_ns, u   # (re)start the window from here
+        # (re)start the window from here when it moved enough towards the reference, or fell
+        # back (the driver vented meanwhile): the window counts from its lowest point
+        if self._stuck_since is None or u - self._stuck_u0 >= self.response_min_motion or u < self._stuck_u0:
+            self._stuck_since, self._stuck_u0 = t_ns, u
             return False
         if (t_ns - self._stuck_since) * 1e-9 < self.response_timeout:
             return False
@@ -564,8 +576,16 @@ class ControlLoop:
         if nominal and dt > max(self.long_period_factor * nominal, LONG_PERIOD_MIN):
             self.long_periods += 1
             self.log('warn', f'control period {dt:.3f} s (nominal {nominal:g} s): not integrated over '
-                             f'the gap ({self.long_periods} so far)')
+                             f'the gap, resumed bumpless from the last command ({self.long_periods} so far)')
             dt = nominal
+            self._stuck_since = None            # the plant-response window does not span a freeze
+            if self.last_command is not None:   # bumpless transfer, once the samples are fresh
+                self._resume_since = t_ns
+        if self._resume_since is not None:
+            held = self._resume(t_ns, s * phi_d, s * self.phi, ff)
+            if held is not None:
+                return ControlOutput(t_ns, held, self.phi, self.phi_dot, phi_d, phi_d_dot,
+                                     self._state_tuple(self.pid.last_state, held))
         limit = self._driver_limit(t_ns)
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
@@ -579,9 +599,28 @@ class ControlLoop:
         st = self.pid.last_state
         if dt > 0.0 and self._not_responding(t_ns, s * phi_d, s * self.phi, out, limit):
             return self.safe_output(t_ns)
-        return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, (
-            st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
-            st.output_unclamped, st.output, float(st.saturated), self.mode))
+        return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, self._state_tuple(st, st.output))
+
+    def _state_tuple(self, st, out: float) -> Tuple[float, ...]:
+        return (st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
+                st.output_unclamped, out, float(st.saturated), self.mode)
+
+    RESUME_FRESH_NS = 50_000_000   # a sample received at most this long after its stamp is fresh
+
+    def _resume(self, t_ns: int, r: float, u: float, ff: float) -> Optional[float]:
+        """After a freeze: the samples that queued up meanwhile arrive over the first cycles,
+        oldest first (the transport's threads were stopped too), so the rotation is stale
+        until the newest sample is fresh (received within :data:`RESUME_FRESH_NS` of its
+        stamp; at most ``sensor_timeout`` is waited for that).  Until then the last command
+        is held (returned); then the PID is re-initialised to continue from it with the
+        present error (bumpless transfer) and None is returned."""
+        rx, stamp = self.last_sample_rx, self.last_sample_ns
+        fresh = rx is not None and stamp is not None and rx - stamp <= self.RESUME_FRESH_NS
+        if not fresh and (t_ns - self._resume_since) * 1e-9 < self.sensor_timeout:
+            return self.last_command
+        self._resume_since = None
+        self.pid.initialize_output(self.last_command, r, u, ff)
+        return None
 
 
 __all__ = ['ControlLoop', 'ControlOutput', 'STATE_NAMES', 'MODE_WAITING', 'MODE_ACTIVE', 'MODE_FAULT']

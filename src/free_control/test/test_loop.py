@@ -375,3 +375,96 @@ def test_a_slow_but_moving_free_at_full_pressure_is_not_a_fault():
     c.set_setpoint(0, 1.0)
     out = _stuck_run(c, 2 * MS2, 8.0, lambda t: 0.1 * t)    # 0.1 rad/s: saturated all along, but moving
     assert c.mode == MODE_ACTIVE and c.plant_faults == 0 and out.pressure == pytest.approx(P_MAX)
+
+
+def test_resume_after_a_freeze_is_bumpless():
+    """A 1 s SIGSTOP of the controller mid-step on the rig: meanwhile the driver's watchdog
+    vented and the FREE fell back, so the error is much larger on resume.  The first
+    command after the freeze must continue from the last one before (it jumped from
+    23.7 kPa to 33 kPa: the proportional term of the new error on top of the held
+    integral), and the PID then moves on from there at its ordinary pace."""
+    from free_sim.imu_model import ImuModel
+    from free_sim.lockstep import Stepper
+    from free_sim.model import FreeModel, load_parameter_set
+    from free_sim.regulator import RegulatorModel
+    kp, ki = 10342.0, 94803.0
+    c = ControlLoop(PidGains(kp=kp, ki=ki, output_max=P_MAX), 1.0, nominal_period=0.002)
+    sim = Stepper(FreeModel(load_parameter_set('thesis_sec6_2_40deg')), RegulatorModel.from_profile('enfield_tr'),
+                  ImuModel('ideal'), MS2, P_MAX)
+
+    def tick(k, command=True):
+        x = sim.measure()
+        c.imu_sample(sim.t_ns, x.imu.orientation, x.imu.angular_velocity, rx_ns=sim.t_ns)
+        out = c.control(sim.t_ns) if command else None
+        if out is not None:
+            sim.accept(out.pressure)
+        sim.advance()
+        return out
+
+    outs = [tick(k) for k in range(10)]
+    c.set_setpoint(sim.t_ns, 0.873)
+    while c.phi < 0.5 * 0.873:          # mid-step
+        outs.append(tick(0))
+    last = outs[-1].pressure
+    # frozen for 1 s: no control; the driver's watchdog vents after 0.25 s
+    for k in range(500):
+        if k == 125:
+            sim.accept(0.0)
+        tick(k, command=False)
+    e_before, e_after = 0.873 - outs[-1].phi, 0.873 - c.phi
+    assert kp * (e_after - e_before) > 3000.0      # the freeze left a much larger error behind
+    first = tick(0).pressure
+    assert abs(first - last) <= ki * e_after * 0.002 + 1.0, (last, first)   # one nominal period of I
+    assert c.long_periods == 1
+    # afterwards ordinary control: each step bounded by P on the motion plus I over a period
+    prev, phi_prev = first, c.phi
+    for _ in range(50):
+        out = tick(0)
+        assert abs(out.pressure - prev) <= kp * abs(c.phi - phi_prev) + ki * abs(0.873 - c.phi) * 0.002 + 1.0
+        prev, phi_prev = out.pressure, c.phi
+
+
+def test_a_free_that_fell_back_and_rises_again_at_full_pressure_is_not_a_fault():
+    """Saturated all along: it moves up, falls back (the driver vented), then rises again —
+    each part slower than the window needs, but moving from its lowest point."""
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True,
+                    response_timeout=2.0, response_min_motion=0.05)
+    _run(c, 0, 2)
+    c.set_setpoint(0, 2.0)
+
+    def phi(t):   # up 0.04 rad in 1.5 s, back to 0 by 2.0 s, then up at 0.1 rad/s
+        return 0.04 * t / 1.5 if t < 1.5 else max(0.0, 0.04 - 0.08 * (t - 1.5)) if t < 2.5 else 0.1 * (t - 2.5)
+    _stuck_run(c, 2 * MS2, 4.5, phi)
+    assert c.mode == MODE_ACTIVE and c.plant_faults == 0
+
+
+def test_resume_waits_for_fresh_samples_before_the_bumpless_transfer():
+    """After a freeze the samples that queued up meanwhile arrive over the first cycles,
+    oldest first: the rotation the loop sees is stale until the newest one is fresh.  The
+    transfer must use the fresh rotation, else the P term jumps as the backlog drains."""
+    kp, ki = 10342.0, 94803.0
+    c = ControlLoop(PidGains(kp=kp, ki=ki, output_max=P_MAX), 1.0, nominal_period=0.002, sensor_timeout=0.5)
+    t = 0
+    for _ in range(5):
+        c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+        c.control(t)
+        t += MS2
+    c.set_setpoint(t, 0.873)
+    for _ in range(100):                    # mid-step at 0.4 rad, the integrator holding
+        c.imu_sample(t, _q(0.4), (0.0, 0.0, 0.0), rx_ns=t)
+        last = c.control(t).pressure
+        t += MS2
+    # frozen 1 s; meanwhile the FREE fell back to 0 (vented after 0.25 s): the samples queue up
+    queued = [(t + k * MS2, 0.4 * min(1.0, max(0.0, (175 - k) / 50))) for k in range(500)]
+    t += 500 * MS2
+    outs = []
+    for chunk in range(5):                  # the backlog drains over 5 cycles, 100 samples each
+        for stamp, phi in queued[chunk * 100:(chunk + 1) * 100]:
+            c.imu_sample(stamp, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        outs.append(c.control(t).pressure)
+        t += MS2
+    c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)   # fresh
+    outs.append(c.control(t).pressure)
+    assert c.long_periods == 1
+    steps = [b - a for a, b in zip([last] + outs, outs)]
+    assert max(abs(d) for d in steps) <= ki * 0.873 * 0.002 + 1.0, (last, outs)   # one period of I at most
