@@ -6,6 +6,8 @@ module commander, recorder, player) a client node walks the parameters the way
 ``set_parameters``, ``set_parameters_atomically`` over DDS — and checks, per parameter:
 
 * ``read_only`` in its descriptor → a set is refused with a reason and the value stays;
+* ``use_sim_time`` (rclpy's own, fixed once the node runs: ``free_common.params.fix_use_sim_time``,
+  installed by ``run_node`` and here as there) → a change is refused with a reason;
 * otherwise it is live → the set succeeds, ``get`` returns the new value and the node's
   runtime shows the effect (a probe of the running node; a live parameter without a probe
   fails this test, so a new parameter cannot be added without deciding);
@@ -40,8 +42,6 @@ def _chan(attr):
 def _lim(attr):
     return lambda n: getattr(n.bank[n.bank.channels[0]].limiter, attr)
 
-
-SIM_TIME = {'use_sim_time': lambda n: n.get_clock().ros_time_is_active}
 
 PROBES = {
     'simulator': {'p_max': lambda n: n.stepper.p_max, 'command_timeout': lambda n: n.command_timeout,
@@ -83,6 +83,13 @@ VALUES = {
 
 # ------------------------------------------------------------------ the nodes
 def _make(name, ctx, tmp_path):
+    from free_common.params import fix_use_sim_time
+    node = _construct(name, ctx, tmp_path)
+    fix_use_sim_time(node)     # as run_node does for every bench node
+    return node
+
+
+def _construct(name, ctx, tmp_path):
     if name == 'simulator':
         from free_sim.simulator_node import SimulatorNode
         return SimulatorNode(context=ctx)
@@ -212,10 +219,18 @@ def test_every_parameter_is_applied_live_or_refused(rclpy_context, tmp_path, nam
         assert 'use_sim_time' in names and len(names) >= 2
         descs = {d.name: d for d in w.call(c.describe_parameters(names)).descriptors}
         values = dict(zip(names, (_value(v) for v in w.call(c.get_parameters(names)).values)))
-        probes = dict(PROBES[name], **SIM_TIME)
+        probes = PROBES[name]
         live, fixed, problems = [], [], []
         for pname in names:
             d, v = descs[pname], values[pname]
+            if pname == 'use_sim_time':   # the graph's clock: fixed while the node runs
+                res = w.call(c.set_parameters([Parameter(pname, value=not v)])).results[0]
+                after = _value(w.call(c.get_parameters([pname])).values[0])
+                if res.successful or 'use_sim_time' not in res.reason or after != v \
+                        or target.get_clock().ros_time_is_active != v:
+                    problems.append(f'use_sim_time: set to {not v} answered {res.successful} {res.reason!r}, '
+                                    f'get {after!r}')
+                continue
             if d.read_only:
                 fixed.append(pname)
                 res = w.call(c.set_parameters([Parameter(pname, value=_other(d, v))])).results[0]
@@ -251,7 +266,7 @@ def test_every_parameter_is_applied_live_or_refused(rclpy_context, tmp_path, nam
         assert not problems, f'{name}:\n  ' + '\n  '.join(problems)
         assert 'start_type_description_service' in fixed
         # an atomic batch with a read-only parameter is refused as a whole
-        lv = [p for p in live if p != 'use_sim_time']
+        lv = live
         if lv and fixed:
             p_live, p_fixed = lv[0], [p for p in fixed if p != 'start_type_description_service'][0] \
                 if len(fixed) > 1 else fixed[0]

@@ -29,7 +29,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from free_common.params import check_overrides
+from free_common.params import check_overrides, fix_use_sim_time
 
 FLUSH_TIMEOUT = 2.5   # s, for all of a process's nodes together; below the launcher's SIGINT grace (5 s)
 PARENT_ENV = 'FREE_PARENT_PID'   # set by the launcher: the pid a node must not outlive
@@ -252,6 +252,8 @@ def run_node(factory, name: str, args=None,
       outside their declared ranges, unknown parameter set, ...) print
       ``<name>: configuration error: <reason>`` and return 2 (:data:`CONFIG_ERROR`);
     * :class:`NodeExit` (any time) prints ``<name>: <reason>`` and returns its code;
+    * ``use_sim_time`` is then fixed on every node (:func:`free_common.params.fix_use_sim_time`:
+      a later set is refused with a reason);
     * once constructed and checked, the process says ``up`` to the launcher
       (:class:`ReadyPipe`);
     * the node runs its own ``node.run(executor, stop_event)`` if it has one (the
@@ -278,6 +280,7 @@ def run_node(factory, name: str, args=None,
             nodes = list(made) if isinstance(made, (list, tuple)) else [made]
             for node in nodes:     # a parameter the node does not have is refused, not ignored
                 check_overrides(node)
+                fix_use_sim_time(node)   # the graph's clock cannot change while it runs
         except NodeExit:
             raise
         except user_errors as exc:

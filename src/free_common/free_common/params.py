@@ -15,6 +15,13 @@ overrides (``-p kp:=100``, ``--set controller.kp=20000``, params files with ``kp
 and on later sets (``ros2 param set … kp 100``): :func:`coerce_integers` installs a
 pre-set-parameters callback that turns an INTEGER (array) value into a DOUBLE (array)
 for parameters declared as DOUBLE (array).
+
+``use_sim_time`` (declared by rclpy itself, not read-only) is fixed once a node runs:
+:func:`fix_use_sim_time` (installed by :func:`free_common.node_main.run_node` on every
+bench node) refuses a later change with a reason.  A graph's clock is chosen when it is
+built (lockstep: the simulator's ``/clock``; realtime and the rig: wall time); switching
+one node to sim time on a wall-clock graph froze its clock at 0 (nobody publishes
+``/clock``) — the controller then commanded 0 Pa while reporting RUN.
 """
 import difflib
 
@@ -153,3 +160,27 @@ class ParamHelper:
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} must be one of {ch}, got {p.value!r}')
         return SetParametersResult(successful=True)
+
+
+SIM_TIME = 'use_sim_time'
+
+
+def fix_use_sim_time(node) -> None:
+    """Refuse (with a reason, logged) any later change of ``use_sim_time`` on ``node``.
+
+    Install it after the node is constructed: rclpy calls the set-parameters callbacks
+    last-added first, so this one refuses a batch before a node's own callback applies
+    any other parameter of it.  Setting the value the node already runs with is accepted."""
+    start = node.get_parameter(SIM_TIME).value
+    clock = "the simulator's /clock" if start else 'wall time'
+
+    def _guard(params):
+        for p in params:
+            if p.name == SIM_TIME and p.value != start:
+                reason = (f'{SIM_TIME} is fixed while the graph runs: this node runs on {clock} '
+                          f'({SIM_TIME}={str(start).lower()}); restart the graph to change the clock')
+                node.get_logger().warning(f'refused {SIM_TIME}={p.value!r}: {reason}')
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(_guard)
