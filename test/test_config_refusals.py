@@ -44,8 +44,21 @@ def test_node_refuses_a_parameter_it_does_not_have(ros_domain):
     assert 'configuration error' not in out, out
 
 
+def _config_with(tmp_path, section, param, value) -> str:
+    """The shipped sim config with ``section.param: value`` added (a config file's node
+    sections reach the nodes unchecked: the node itself refuses what it does not have;
+    ``--set`` is checked before start, test/test_set_checked.py)."""
+    import yaml
+    cfg = yaml.safe_load((ROOT / 'src/free_bringup/config/sim.yaml').read_text()) or {}
+    cfg.setdefault(section, {})[param] = value
+    path = tmp_path / 'with_typo.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    return str(path)
+
+
 def test_launch_says_which_parameter_instead_of_graph_running(ros_domain, tmp_path):
-    r = subprocess.run(CLI + ['launch', 'sim', '--out', str(tmp_path / 'run'), '--set', 'controller.bogus_param=1'],
+    r = subprocess.run(CLI + ['launch', 'sim', '--out', str(tmp_path / 'run'),
+                              '--config', _config_with(tmp_path, 'controller', 'bogus_param', 1)],
                        capture_output=True, text=True, timeout=120)
     text = r.stdout + r.stderr
     assert r.returncode == 1, text
@@ -57,7 +70,8 @@ def test_launch_says_which_parameter_instead_of_graph_running(ros_domain, tmp_pa
 def test_composed_experiment_names_the_node_and_parameter(ros_domain, tmp_path):
     """The composed lockstep process hosts three nodes; the one with the unknown parameter is named."""
     r = subprocess.run(CLI + ['experiment', 'fig6.16', '--no-report', '--out', str(tmp_path / 'run'),
-                              '--set', 'simulator.step_ratee=1000'], capture_output=True, text=True, timeout=180)
+                              '--config', _config_with(tmp_path, 'simulator', 'step_ratee', 1000)],
+                       capture_output=True, text=True, timeout=180)
     text = r.stdout + r.stderr
     assert r.returncode != 0, text
     assert "/free0/simulator has no parameter 'step_ratee' (did you mean 'step_rate'?)" in text, text

@@ -23,7 +23,8 @@ from rclpy.node import Node
 
 from free_common.diagnostics import InputDrops, RateLimitedLog
 from free_common.hot_loop import HotLoop
-from free_common.params import declare
+from free_common.param_table import HOT_LOOP_PARAMS
+from free_common.params import declare_table
 
 
 class HotLoopNode(Node):
@@ -37,12 +38,8 @@ class HotLoopNode(Node):
     def declare_hot_loop(self, name: str) -> HotLoop:
         """Declare ``loop_priority`` and ``loop_nice`` (read-only) and build the loop
         ``name`` (the loop thread's name and its log lines' prefix) as ``self.loop``."""
-        priority = declare(self, 'loop_priority', 0, 'SCHED_FIFO priority of the loop thread '
-                           '(1-99; needs root or CAP_SYS_NICE), 0: normal scheduling', lo=0, hi=99, read_only=True)
-        nice = declare(self, 'loop_nice', 0, 'nice value of the node\'s threads under normal scheduling '
-                       '(-20..19; below 0 needs CAP_SYS_NICE or RLIMIT_NICE; free_common.hot_loop), 0: unchanged',
-                       lo=-20, hi=19, read_only=True)
-        self.loop = HotLoop(self, name, priority=priority, nice=nice)
+        v = declare_table(self, HOT_LOOP_PARAMS)   # free_common.param_table (the front end checks it too)
+        self.loop = HotLoop(self, name, priority=v['loop_priority'], nice=v['loop_nice'])
         return self.loop
 
     def on_exit(self):

@@ -127,6 +127,21 @@ def declare(node, name, default, description, *, lo=None, hi=None, read_only=Fal
     return value
 
 
+def declare_param(node, p, **changes):
+    """Declare the :class:`free_common.param_table.Param` ``p`` (``changes``: fields replaced,
+    e.g. ``read_only=True``); returns its value."""
+    if changes:
+        import dataclasses
+        p = dataclasses.replace(p, **changes)
+    return declare(node, p.name, p.default, p.description, lo=p.lo, hi=p.hi, read_only=p.read_only,
+                   choices=list(p.choices) if p.choices else None)
+
+
+def declare_table(node, table) -> dict:
+    """Declare every parameter of ``table`` (a tuple of ``Param``, in order); ``{name: value}``."""
+    return {p.name: declare_param(node, p) for p in table}
+
+
 class ParamHelper:
     """Declare parameters with descriptors/ranges; refuse bad choices on later sets too.
 

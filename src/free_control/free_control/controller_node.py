@@ -29,7 +29,6 @@ current reference, position and rate, so the reference never jumps.  A point wit
 Safety: sensor silent longer than ``sensor_timeout`` → command 0 Pa, state FAULT, logged;
 control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
 """
-import functools
 import sys
 
 from rcl_interfaces.msg import SetParametersResult
@@ -40,15 +39,14 @@ from trajectory_msgs.msg import JointTrajectory
 
 from free_common import contract
 from free_common.cdr import CdrError, JointStateEncoder, decode_fluid_pressure, decode_imu, encode_fluid_pressure
-from free_common.contract import DEFAULT_SENSOR_TIMEOUT
 from free_common.diagnostics import OK, WARN, StatusPublisher
 from free_common.hot_loop import HotLoop
 from free_common.hot_loop_node import HotLoopNode
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
-from free_common.params import declare
-from free_common.units import PSI
+from free_common.params import declare_table
 from free_control.loop import MODE_ACTIVE, MODE_FAULT, MODE_WAITING, STATE_NAMES, ControlLoop, ControlOutput
+from free_control.node_params import CONTROLLER_FIXED, CONTROLLER_LIVE
 from free_control.pid import AntiWindup, DerivativeMode, PidGains
 from free_control.rotation import plant_sign
 from free_sim.model import load_parameter_set, pressure_for_rotation
@@ -70,44 +68,14 @@ class ControllerNode(HotLoopNode):
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        d = declare
-        d(self, 'kp', 10342.0, 'proportional gain K_p, Pa/rad', lo=0.0, hi=1e8)
-        d(self, 'ki', 94803.0, 'integral gain K_i, Pa/(rad s)', lo=0.0, hi=1e9)
-        d(self, 'kd', 0.0, 'derivative gain K_d, Pa s/rad', lo=0.0, hi=1e7)
-        d(self, 'p_max', 10.0 * PSI, 'output clamp (the driver clamps too), Pa', lo=0.0, hi=145.0 * PSI)
-        d(self, 'anti_windup', 'conditional', 'anti-windup mode', choices=[m.value for m in AntiWindup])
-        d(self, 'derivative_mode', 'measurement', 'derivative on measurement or error',
-          choices=[m.value for m in DerivativeMode])
-        d(self, 'derivative_filter_time_constant', 0.0, 'low-pass on the derivative, s', lo=0.0, hi=10.0)
-        d(self, 'tracking_time_constant', 0.0, 'back-calculation tracking time constant (0: auto), s',
-          lo=0.0, hi=100.0)
-        d(self, 'i_min', 0.0, 'integral-term clamp low (integral_clamp mode), Pa', lo=-1e7, hi=1e7)
-        d(self, 'i_max', 10.0 * PSI, 'integral-term clamp high (integral_clamp mode), Pa', lo=-1e7, hi=1e7)
-        d(self, 'feedforward_gain', 0.0, 'scale of the static model feed-forward (0: off, 1: full)',
-          lo=0.0, hi=2.0)
+        # free_control.node_params (the front end checks --set against the same table);
         # read_only: fixed at start-up (the parameter service refuses later sets with a reason);
         # the gains and sensor_timeout are applied live (_on_set_parameters)
-        ro = functools.partial(declare, self, read_only=True)
-        self.params_set = ro('params_set', 'thesis_sec6_2_40deg',
-                             'FREE parameter set (feed-forward, auto direction)')
-        self.params_file = ro('params_file', '', 'YAML with parameter sets (empty: package default)')
-        handedness = ro('winding_handedness', 'auto',
-                        "fiber winding handedness: 'left' (Γ<0, turns positive under pressure), 'right', "
-                        "or 'auto' (from the parameter set's signed Γ)", choices=['auto', 'left', 'right'])
-        self.trigger = ro('trigger', 'timer', 'timer (rig, realtime) or sample (lockstep)',
-                          choices=['timer', 'sample'])
-        self.rate = ro('rate', 500.0, 'control rate in timer mode, Hz', lo=1.0, hi=10000.0)
-        self.sensor_timeout = d(self, 'sensor_timeout', DEFAULT_SENSOR_TIMEOUT,
-                                'IMU silence that trips a fault, s (default 0.5; '
-                                'the graphs derive it from their IMU rate: free_common.contract.sensor_timeout_for)',
-                                lo=0.001, hi=60.0)
-        axis = ro('rotation_axis', [0.0, 0.0, 1.0], 'FREE axis in the IMU frame')
-        long_factor = ro('long_period_factor', 25.0, 'a control period longer than this many nominal '
-                         'periods and 0.1 s (a stopped process) is not integrated over', lo=1.5, hi=1000.0)
-        sat_tol = ro('saturation_tolerance', 0.5 * PSI, 'driver-side saturation: command above the '
-                     'measured pressure by more than this (Pa; 0: off) ...', lo=0.0, hi=145.0 * PSI)
-        sat_time = ro('saturation_time', 0.25, '... for this long (s) holds the integrator at the '
-                      'driver limit (anti-windup on the measured pressure)', lo=0.01, hi=60.0)
+        v = declare_table(self, CONTROLLER_LIVE + CONTROLLER_FIXED)
+        self.params_set, self.params_file = v['params_set'], v['params_file']
+        handedness, self.trigger, self.rate = v['winding_handedness'], v['trigger'], v['rate']
+        self.sensor_timeout, axis = v['sensor_timeout'], v['rotation_axis']
+        long_factor, sat_tol, sat_time = v['long_period_factor'], v['saturation_tolerance'], v['saturation_time']
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.

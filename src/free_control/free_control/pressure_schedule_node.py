@@ -30,7 +30,8 @@ from free_common import contract
 from free_common.cdr import CdrError, decode_stamp, encode_fluid_pressure
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
-from free_common.params import declare
+from free_common.params import declare_table
+from free_control.node_params import PRESSURE_SCHEDULE
 from free_control.pressure_program import PSI, PressureScheduler
 
 SCHEDULE_QOS = contract.SCHEDULE_QOS
@@ -40,11 +41,8 @@ class PressureScheduleNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('pressure_schedule', **kwargs)
-        self.trigger = declare(self, 'trigger', 'timer', 'timer (realtime, rig) or sample (lockstep)',
-                               choices=['timer', 'sample'], read_only=True)
-        self.rate = declare(self, 'rate', 100.0, 'command rate in timer mode, Hz', lo=1.0, hi=10000.0, read_only=True)
-        p_max = declare(self, 'p_max', 10.0 * PSI, 'command clamp (the driver clamps too), Pa',
-                        lo=0.0, hi=145.0 * PSI, read_only=True)
+        v = declare_table(self, PRESSURE_SCHEDULE)   # free_control.node_params (all read-only)
+        self.trigger, self.rate, p_max = v['trigger'], v['rate'], v['p_max']
         self.scheduler = PressureScheduler(p_max=p_max)
         self.rejected_programs = 0
         self.bad_samples = 0

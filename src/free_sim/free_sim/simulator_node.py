@@ -21,7 +21,6 @@ sensor outputs, /clock decimation, run/pause, duration) is :class:`free_sim.lock
 (pure Python); this node decodes commands, calls it and encodes its samples.
 """
 import dataclasses
-import functools
 import math
 import sys
 
@@ -43,11 +42,11 @@ from free_common.diagnostics import OK, WARN, StatusPublisher
 from free_common.hot_loop import HotLoop
 from free_common.hot_loop_node import HotLoopNode
 from free_common.node_main import run_node
-from free_common.params import declare
-from free_common.units import PSI
+from free_common.params import declare_table
 from free_sim.imu_model import ImuModel, ImuNoise
 from free_sim.lockstep import SensorSample, Stepper
 from free_sim.model import FreeModel, load_parameter_set
+from free_sim.node_params import IMU_OVERRIDES, REGULATOR_OVERRIDES, SIMULATOR_OWN
 from free_sim.regulator import RegulatorModel
 
 DIAGNOSTICS_PERIOD = 1.0   # s, /diagnostics: rejected / malformed / stale commands, watchdog trips
@@ -60,52 +59,17 @@ class SimulatorNode(HotLoopNode):
 
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
+        # free_sim.node_params (the front end checks --set against the same table);
         # read_only: fixed at start-up (the parameter service refuses later sets with a reason);
         # the others are applied live by _on_set_parameters
-        ro = functools.partial(declare, self, read_only=True)
-        self.params_set = ro('params_set', 'thesis_sec6_2_40deg',
-                                  'FREE parameter set name (free_sim/config/free_params.yaml)')
-        self.params_file = ro('params_file', '', 'YAML with parameter sets (empty: package default)')
-        self.clock_mode = ro('clock_mode', 'realtime', 'realtime or lockstep',
-                                  choices=['realtime', 'lockstep'])
-        self.step_rate = ro('step_rate', 500.0, 'physics/sample rate, Hz', lo=1.0, hi=20000.0)
-        self.imu_rate = ro('imu_rate', 100.0,
-                                'IMU publish rate in realtime mode, Hz (lockstep: one sample per step)',
-                                lo=1.0, hi=20000.0)
-        self.imu_profile = ro('imu_profile', 'bno055', 'IMU stand-in profile',
-                                   choices=['ideal', 'bno055', 'razor', 'vmu931'])
-        self.imu_seed = ro('imu_seed', 1, 'seed of the IMU noise generator', lo=0, hi=2**31 - 1)
-        self.imu_frame_id = ro('imu_frame_id', 'free_cap_imu', 'frame_id of imu/data')
-        self.regulator_profile = ro('regulator_profile', 'enfield_tr', 'regulator stand-in',
-                                         choices=['ideal', 'enfield_tr'])
-        self.p_max = declare(self, 'p_max', 10.0 * PSI, 'pressure clamp like the rig driver, Pa',
-                             lo=0.0, hi=145.0 * PSI)
-        self.command_timeout = declare(self, 'command_timeout', 0.25,
-                                       'realtime: vent when no command for this long, s', lo=0.0, hi=60.0)
-        self.start_paused = ro('start_paused', False, 'wait for sim/run before the first step')
-        self.duration = ro('duration', 0.0, 'stop stepping after this much sim time (0: never), s',
-                                lo=0.0, hi=1e7)
-        self.clock_period = ro('clock_period', 0.01,
-                                    'lockstep: publish /clock at most every this much sim time, s '
-                                    '(messages carry exact stamps; /clock only drives timers)', lo=0.0, hi=1.0)
-        self.lockstep_warn_after = declare(self, 'lockstep_warn_after', 2.0,
-                                           'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0)
-
-        # Overrides of the stand-ins' profiles (negative: keep the profile's value).
-        reg_over = {k: v for k, v in (
-            ('time_constant', ro('regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0)),
-            ('ramp_rate', ro('regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9)),
-            ('quantum', ro('regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5)),
-        ) if v >= 0.0}
-        imu_over = {k: v for k, v in (
-            ('gyro_noise', ro('imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0)),
-            ('orientation_noise', ro('imu_orientation_noise', -1.0, 'heading noise, rad', lo=-1.0, hi=1.0)),
-            ('accel_noise', ro('imu_accel_noise', -1.0, 'accelerometer noise, m/s²', lo=-1.0, hi=100.0)),
-            ('gyro_bias_initial', ro('imu_gyro_bias', -1.0,
-                                          'initial z-gyro bias, rad/s (the heading drifts by it)', lo=-1.0, hi=10.0)),
-            ('gyro_bias_random_walk', ro('imu_gyro_bias_random_walk', -1.0,
-                                              'gyro bias random walk, rad/s/√s', lo=-1.0, hi=10.0)),
-        ) if v >= 0.0}
+        v = declare_table(self, SIMULATOR_OWN)
+        for name in ('params_set', 'params_file', 'clock_mode', 'step_rate', 'imu_rate', 'imu_profile',
+                     'imu_seed', 'imu_frame_id', 'regulator_profile', 'p_max', 'command_timeout',
+                     'start_paused', 'duration', 'clock_period', 'lockstep_warn_after'):
+            setattr(self, name, v[name])
+        # overrides of the stand-ins' profiles (negative: keep the profile's value)
+        reg_over = {field: v[name] for name, field in REGULATOR_OVERRIDES.items() if v[name] >= 0.0}
+        imu_over = {field: v[name] for name, field in IMU_OVERRIDES.items() if v[name] >= 0.0}
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         self.model = FreeModel(self.free_params)

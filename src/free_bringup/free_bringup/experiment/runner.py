@@ -36,6 +36,7 @@ from free_bringup.experiment.config import (
 from free_bringup.experiment.orchestrator import Orchestrator
 from free_bringup.experiment.schedules import Experiment, from_config
 from free_bringup.graph import registry
+from free_bringup.graph.config import SettingError
 from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
@@ -240,6 +241,9 @@ def _main(a) -> int:
             print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '
                   f'{sw["hold"]:g} s holds, {sw["repeats"]} cycle(s) = {exp.duration:g} s', flush=True)
         run_experiment(exp, cfg, out, graph=a.graph, echo=a.echo)
+    except SettingError as exc:   # a --set the nodes would refuse: nothing was started
+        print(f'experiment: {exc}', file=sys.stderr)
+        return 2
     except (ExperimentError, LaunchError, RunDirError, ValueError, OSError, yaml.YAMLError) as exc:
         print(f'experiment failed: {exc}', file=sys.stderr)
         return 1

@@ -6,8 +6,14 @@ with its check) and *node sections* (:data:`NODE_SECTIONS`: ``controller: {kp: â
 mapping of that node's parameters).  Anything else is refused with a one-line reason â€” a
 typo (``clock_mod``, ``contoller.kp``), the experiments table passed as a graph config
 (``--config experiments``) or a section that is not a mapping (``controller: [1, 2]``)
-would otherwise run the defaults silently.  Whether a node has a parameter is the node's
-own word: it refuses an unknown one at start (``free_common.params.check_overrides``).
+would otherwise run the defaults silently.
+
+``--set node.param=value`` of a node whose parameters are declared in a plain-data table
+(:data:`PARAM_TABLES`: the controller, the simulator, the pressure schedule) is checked
+against that table here, before anything starts: an unknown name, a value of the wrong
+type or outside its range is refused in one line (:class:`SettingError`, exit code 2).
+For the other sections, whether a node has a parameter and accepts the value is the
+node's own word: it refuses an unknown one at start (``free_common.params.check_overrides``).
 """
 from __future__ import annotations
 
@@ -19,6 +25,10 @@ import yaml
 
 class LaunchError(RuntimeError):
     pass
+
+
+class SettingError(LaunchError):
+    """A ``--set`` the graph cannot take (refused before anything starts: exit code 2)."""
 
 
 # Default config per graph.  ``rig`` and ``module`` default to the real Bucknell hardware:
@@ -126,8 +136,47 @@ def apply_overrides(cfg: dict, sets: list[str]) -> dict:
             cfg[node] = {}
         if not isinstance(cfg[node], dict):
             raise LaunchError(f'--set {item!r}: {node} is not a node section')
-        cfg[node][param] = _yaml_value(item, value)
+        v = _yaml_value(item, value)
+        check_node_param(node, param, v, f'--set {item}')
+        cfg[node][param] = v
     return cfg
+
+
+# Node sections whose parameters are declared in a plain-data table (free_common.param_table):
+# ``module:TABLE``; the node declares from the same table, so the two cannot disagree.
+PARAM_TABLES = {
+    'controller': 'free_control.node_params:CONTROLLER',
+    'pressure_schedule': 'free_control.node_params:PRESSURE_SCHEDULE',
+    'simulator': 'free_sim.node_params:SIMULATOR',
+}
+
+
+def param_table(section: str) -> dict | None:
+    """``{name: Param}`` of ``section``'s node (with rclpy's own parameters), None without a table."""
+    target = PARAM_TABLES.get(section)
+    if target is None:
+        return None
+    import importlib
+
+    from free_common.param_table import RCLPY_PARAMS, table_dict
+    mod, attr = target.split(':')
+    return table_dict(RCLPY_PARAMS, getattr(importlib.import_module(mod), attr))
+
+
+def check_node_param(section: str, name: str, value, where: str) -> None:
+    """Refuse (:class:`SettingError`, one line) ``section.name=value`` the node would refuse at
+    start; nothing is checked for a section without a table (the node checks it)."""
+    table = param_table(section)
+    if table is None or name.startswith('qos_overrides.'):
+        return
+    p = table.get(name)
+    if p is None:
+        close = difflib.get_close_matches(name, list(table), n=1, cutoff=0.6)
+        hint = f" (did you mean {section}.{close[0]}?)" if close else f'; its parameters: {", ".join(sorted(table))}'
+        raise SettingError(f'{where}: {section} has no parameter {name!r}{hint}')
+    why = p.problem(value)
+    if why:
+        raise SettingError(f'{where}: {section}.{name} {why}, got {value!r}')
 
 
 def _yaml_value(item: str, value: str):
