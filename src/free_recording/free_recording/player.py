@@ -263,6 +263,8 @@ class Playback:
 # ---------------------------------------------------------------------------- rclpy side
 def message_class(type_name: str):
     """'sensor_msgs/msg/FluidPressure' -> the generated Python class (importlib)."""
+    if not type_name or type_name.count('/') != 2:
+        raise BagError(f'message type {type_name!r} is not a ROS 2 type name (package/msg/Name)')
     try:
         pkg, kind, name = type_name.split('/')
         return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
@@ -325,13 +327,13 @@ class PlayerNode:
         foreign = self.reader.not_ros()
         skipped = [t for t in names if t in foreign]
         self.notes = []
-        if skipped:   # e.g. an MCAP's json channel beside the ROS ones: play the ROS ones
+        if skipped:   # e.g. an MCAP's json channel or a channel without schema: play the ROS ones
             names = [t for t in names if t not in foreign]
-            self.notes.append(f'play: skipping {len(skipped)} non-ROS channel{"s" * (len(skipped) > 1)} '
-                              + '; '.join(f'{t} ({foreign[t]})' for t in skipped))
+            self.notes.append(f'play: skipping {len(skipped)} channel{"s" * (len(skipped) > 1)} that are not '
+                              'ROS 2 messages: ' + '; '.join(f'{t} ({foreign[t]})' for t in skipped))
             if not names:
                 self.reader.close()
-                raise BagError(f'nothing to play: {", ".join(skipped)} are not ROS 2 channels')
+                raise BagError(f'nothing to play: {", ".join(skipped)} cannot be played as ROS 2 messages')
         self.remaps = parse_remaps(o.remap)
         if o.clock_hz:
             names = [t for t in names if t != '/clock']   # we publish our own clock

@@ -44,7 +44,9 @@ def _fp(enc, k: int) -> bytes:
                 'fluid_pressure': 1000.0 + k, 'variance': 0.0})
 
 
-def write_mcap(path: Path, json_channel: bool = False, **writer_kw) -> Path:
+def write_mcap(path: Path, json_channel: bool = False, schemaless: bool = False, **writer_kw) -> Path:
+    """``schemaless``: also a CDR channel ``/free0/mystery`` with schema id 0 (no schema: allowed by
+    the MCAP spec, its type is unknown)."""
     from mcap.writer import Writer
     enc = _encoder()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -55,11 +57,15 @@ def write_mcap(path: Path, json_channel: bool = False, **writer_kw) -> Path:
         if json_channel:
             schema = json.dumps({'type': 'object', 'properties': {'text': {'type': 'string'}}}).encode()
             jid = w.register_channel('/notes', 'json', w.register_schema('Note', 'jsonschema', schema))
+        if schemaless:
+            mid = w.register_channel('/free0/mystery', 'cdr', 0)
         for k in range(N):
             t = T0_NS + k * 10_000_000
             w.add_message(cid, t, _fp(enc, k), t, sequence=k)
             if json_channel and k % 10 == 0:
                 w.add_message(jid, t, json.dumps({'text': f'note {k}'}).encode(), t)
+            if schemaless and k % 10 == 0:
+                w.add_message(mid, t, b'\x00\x01\x00\x00' + bytes(8), t)
         w.finish()
     return path
 
@@ -144,6 +150,56 @@ def test_play_skips_a_json_channel_with_one_line_and_plays_the_ros_one(mixed, rc
     assert len(notes) == 1 and 'skipping' in notes[0] and "'json'" in notes[0], proc.stderr
     assert f'published {N} messages' in proc.stderr, proc.stderr
     assert got == ref['/free0/pressure']                     # byte-identical, in order
+
+
+def test_play_skips_a_channel_without_schema_and_names_it(tmp_path, rclpy_context):
+    """A channel with schema id 0 used to make play refuse the whole bag with a leaked
+    "not enough values to unpack"; now it is skipped with one line naming it."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure
+    bag = write_mcap(tmp_path / 'noschema' / 'noschema.mcap', schemaless=True)
+    ref = mcap_reference(bag)
+    assert len(ref['/free0/mystery']) == N // 10        # the mcap reader reads both channels
+    node = Node('test_sub', context=rclpy_context)
+    got: list = []
+    node.create_subscription(FluidPressure, '/free0/pressure', got.append,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02) for _ in iter(stop.is_set, True)],
+                          daemon=True)
+    th.start()
+    try:
+        proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'play', str(bag), '--rate', '4',
+                               '--wait-subscribers', '30', '--delay', '0.2', '--no-keyboard'],
+                              env=dict(os.environ), capture_output=True, text=True, timeout=120,
+                              stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while len(got) < N and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr and 'unpack' not in proc.stderr, proc.stderr
+    notes = [ln for ln in proc.stderr.splitlines() if '/free0/mystery' in ln]
+    assert len(notes) == 1 and 'skipping' in notes[0] and 'no schema' in notes[0], proc.stderr
+    assert f'published {N} messages' in proc.stderr, proc.stderr
+    assert got == ref['/free0/pressure']
+
+
+def test_info_lists_a_channel_without_schema_as_not_playable(tmp_path, capsys):
+    bag = write_mcap(tmp_path / 'noschema' / 'noschema.mcap', schemaless=True)
+    assert bagtools.info_main([str(bag)]) == 0
+    out = capsys.readouterr().out
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith('  /')}
+    assert 'not playable' in lines['/free0/mystery'] and 'no schema' in lines['/free0/mystery'], out
+    assert 'not playable' not in lines['/free0/pressure'], out
 
 
 def _foreign_cases(base: Path) -> dict:

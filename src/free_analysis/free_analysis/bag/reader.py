@@ -52,6 +52,7 @@ from free_analysis.bag.sqlite_scan import SqliteScan
 from free_analysis.bag.types import typestore
 from free_common.contract import channel_namespace
 
+NO_SCHEMA = 'no schema (schema id 0): message type unknown'
 
 class BagReader:
     """Open a bag (dir, run dir or file) for fast reading; use as a context manager."""
@@ -191,10 +192,17 @@ class BagReader:
         return Segment(as_u8(b''.join(datas)), st, lens, seg.lt)
 
     def not_ros(self) -> dict:
-        """Channels that are not ROS 2 messages (message encoding other than CDR, e.g. an
-        MCAP's ``json`` channel): topic -> 'message encoding 'json', schema 'jsonschema''."""
-        return {t: f'message encoding {c.encoding!r}' + (f', schema {c.msgdef_encoding!r}' if c.msgdef_encoding else '')
-                for t, c in self.connections.items() if c.encoding not in ('cdr', '')}
+        """Channels that cannot be read as ROS 2 messages: a message encoding other than CDR
+        (e.g. an MCAP's ``json`` channel) -> "message encoding 'json', schema 'jsonschema'",
+        or no schema (MCAP schema id 0: the message type is unknown) -> "no schema ..."."""
+        out = {}
+        for t, c in self.connections.items():
+            if c.encoding not in ('cdr', ''):
+                out[t] = f'message encoding {c.encoding!r}' + (f', schema {c.msgdef_encoding!r}'
+                                                              if c.msgdef_encoding else '')
+            elif not c.msgtype:
+                out[t] = NO_SCHEMA
+        return out
 
     def select(self, topics=None, namespace: str | None = None) -> list[str]:
         """Resolve a topic selection: None -> all; names relative to the run namespace allowed."""
@@ -215,7 +223,7 @@ class BagReader:
         warns: list[str] = []
         foreign = self.not_ros()
         for t in [t for t in names if t in foreign]:
-            warns.append(f'{t}: not a ROS 2 channel ({foreign[t]}); skipped')
+            warns.append(f'{t}: not readable as ROS 2 messages ({foreign[t]}); skipped')
             names.remove(t)
         groups: dict[str, list] = {t: [] for t in names}
         for topic, seg in self._segments(names):

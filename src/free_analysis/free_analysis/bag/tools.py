@@ -40,6 +40,8 @@ def bag_info(path) -> dict:
             n = counts.get(name, 0)
             d = {'name': name, 'type': c.msgtype, 'count': int(n), 'encoding': c.encoding or 'cdr',
                  'playable': name not in foreign}
+            if name in foreign:
+                d['not_playable'] = foreign[name]
             if t.size >= 2 and t[-1] > t[0]:
                 d['rate_hz'] = (t.size - 1) / ((t[-1] - t[0]) * 1e-9)
             if t.size:
@@ -89,7 +91,10 @@ def format_info(info: dict) -> str:
     w = max([len(t['name']) for t in info['topics']] + [5])
     for t in info['topics']:
         rate = f'{t["rate_hz"]:8.1f} Hz' if t.get('rate_hz') else '        - '
-        note = '' if t.get('playable', True) else f'  [not ROS 2 ({t.get("encoding")}): not playable]'
+        why = t.get('not_playable', '')
+        note = '' if t.get('playable', True) else (
+            f'  [{why}: not playable]' if why.startswith('no schema') else
+            f'  [not ROS 2 ({t.get("encoding")}): not playable]')
         lines.append(f'  {t["name"]:<{w}}  {t["count"]:>8}  {rate}  {t["type"]}{note}')
     meta = info.get('run_metadata') or {}
     if meta:
