@@ -69,13 +69,24 @@ def _shift(sig, t0):
 
 
 def compare_runs(a, b, out_dir=None, plot: bool = True, dt: float | None = None) -> dict:
-    """Compare runs/bags ``a`` (reference) and ``b``; write compare.json/.png; return the result."""
+    """Compare runs/bags ``a`` (reference) and ``b``; write compare.json/.png; return the result.
+
+    Raises :class:`BagError` when a bag has no messages or no signal can be compared (the
+    command then exits 1 with that line); two runs of different experiments are compared
+    with a warning."""
     bag_a, bag_b = read_bag(find_bag(a)), read_bag(find_bag(b))
+    for label, path, bag in (('A', a, bag_a), ('B', b, bag_b)):
+        if not sum(len(td) for td in bag.values()):
+            raise BagError(f'{label} ({find_bag(path)}) has 0 messages: nothing to compare')
     za, zb = experiment_time_zero(bag_a), experiment_time_zero(bag_b)
     res = {'a': str(find_bag(a)), 'b': str(find_bag(b)),
            'a_experiment': bag_a.meta.get('experiment'), 'b_experiment': bag_b.meta.get('experiment'),
            'definition': 'thesis Eq. (6.3): sqrt(mean(((A-B)/max|A|)^2)), A = first run',
            'warnings': [f'A: {w}' for w in bag_a.warnings] + [f'B: {w}' for w in bag_b.warnings]}
+    ea, eb = res['a_experiment'], res['b_experiment']
+    if ea and eb and ea != eb:
+        res['warnings'].insert(0, f'A is a run of {ea}, B of {eb}: different experiments (different commands), '
+                                  'the RMSD compares unlike manoeuvres')
     sig = {}
     for name, getter in (('rotation', rotation_signal), ('elongation', extension_signal)):
         sa, sb = _shift(getter(bag_a), za), _shift(getter(bag_b), zb)
@@ -88,6 +99,9 @@ def compare_runs(a, b, out_dir=None, plot: bool = True, dt: float | None = None)
     pa, pb = _shift(pressure_signal(bag_a), za), _shift(pressure_signal(bag_b), zb)
     if pa is not None and pb is not None:
         res['pressure'] = compare_signals(pa[0], pa[1], pb[0], pb[1], dt)
+    if all((res.get(n) or {}).get('rmsd') is None for n in ('rotation', 'elongation', 'pressure')):
+        why = '; '.join(f'{n}: {res[n]["note"]}' for n in ('rotation', 'elongation') if res[n].get('note'))
+        raise BagError(f'nothing to compare between A and B ({why or "no common signal"})')
     out = output_dir(a, out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = f'compare-vs-{_label(b)}'

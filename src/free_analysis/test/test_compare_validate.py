@@ -47,6 +47,42 @@ def test_compare_main_errors(tmp_path, capsys):
     assert 'compare:' in capsys.readouterr().err
 
 
+def _empty_mcap(path):
+    """A bag with one channel and 0 messages, written by the mcap package's own Writer."""
+    from mcap.writer import Writer
+    path.mkdir(parents=True)
+    with open(path / 'empty.mcap', 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2')
+        w.register_channel('/free0/rotation', 'cdr',
+                           w.register_schema('sensor_msgs/msg/JointState', 'ros2msg', b'float64[] position\n'))
+        w.finish()
+    return path
+
+
+def test_compare_with_an_empty_bag_fails_in_one_line(step_run, tmp_path, capsys):
+    run_dir, _, _ = step_run
+    empty = _empty_mcap(tmp_path / 'empty')
+    for args in ([str(run_dir), str(empty)], [str(empty), str(run_dir)]):
+        assert compare.main(args + ['--out', str(tmp_path / 'o'), '--no-plot']) == 1
+        cap = capsys.readouterr()
+        lines = cap.err.strip().splitlines()
+        assert len(lines) == 1 and '0 messages' in lines[0] and 'empty' in lines[0], cap.err
+        assert 'RMSD' not in cap.out
+
+
+def test_compare_of_different_experiments_warns(step_run, tmp_path, capsys):
+    run_dir, run, meta = step_run
+    other = dict(meta, experiment='fig6_18')
+    sb.write_run_bag(tmp_path / 'b' / 'bag', run, metadata=other, commands=sb.commands_of(meta))
+    assert compare.main([str(run_dir), str(tmp_path / 'b'), '--out', str(tmp_path / 'o'), '--no-plot']) == 0
+    warn = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith('warning:')]
+    assert len(warn) == 1 and 'fig6_16' in warn[0] and 'fig6_18' in warn[0] and 'different experiments' in warn[0]
+    # the same experiment: no such warning
+    assert compare.main([str(run_dir), str(run_dir), '--out', str(tmp_path / 'o2'), '--no-plot']) == 0
+    assert 'different experiments' not in capsys.readouterr().out
+
+
 def _open_loop_bag(path, params, t_end=4.0, rate=500.0, storage='mcap', meta=None):
     """Pressure steps through the regulator; the model is held at each recorded pressure sample."""
     from free_sim.model import FreeModel, static_equilibrium
