@@ -38,6 +38,7 @@ import csv
 import datetime as _dt
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -504,6 +505,23 @@ def identify(base_params, base_name: str = 'base', loading=None, sweep=None, vib
     return result
 
 
+def _check_bag_arg(flag: str, value) -> None:
+    """A bag/run argument that names no file: say so; for ``--regulator`` a word that is not a
+    path was meant as a regulator name (``./free experiment --regulator NAME`` takes one):
+    say whether it is a known regulator model and list the known ones."""
+    if value is None or Path(value).exists():
+        return
+    if flag == '--regulator' and os.sep not in str(value) and not str(value).endswith(('.mcap', '.db3')):
+        from free_sim.regulator import PROFILES
+        known = ', '.join(PROFILES)
+        what = (f'{value!r} is a regulator model (known: {known}), not a bag' if value in PROFILES
+                else f'unknown regulator {value!r} (known regulator models: {known})')
+        raise IdentifyError(f'--regulator {value}: {what}; --regulator takes the bag or run directory of a '
+                            'regulator step response (pressure_cmd and pressure); a regulator model is chosen '
+                            'with ./free experiment --regulator NAME')
+    raise IdentifyError(f'{flag} {value}: no such bag or run directory')
+
+
 def _base_params(spec, bags) -> tuple:
     from free_analysis.validate import resolve_params
     if spec:
@@ -530,7 +548,8 @@ def main(argv=None) -> int:
     ap.add_argument('--vibration', help='bag/run with a free vibration (Fig. 6.9)')
     ap.add_argument('--window', nargs=2, type=float, metavar=('T0', 'T1'),
                     help='free-vibration window, experiment time s (default: after the last vent)')
-    ap.add_argument('--regulator', help='bag/run with pressure_cmd and pressure (regulator step response)')
+    ap.add_argument('--regulator', help='bag/run with pressure_cmd and pressure (a regulator step response; '
+                    'not a regulator model name: those are for ./free experiment --regulator)')
     ap.add_argument('--params', help='base parameter set for geometry/mass (name, FILE.yaml, FILE.yaml:SET); '
                                      'default: the bag metadata')
     ap.add_argument('--name', default='identified', help='name of the parameter set written')
@@ -538,7 +557,14 @@ def main(argv=None) -> int:
     ap.add_argument('--json', action='store_true', help='print the details as JSON')
     a = ap.parse_args(argv)
     try:
-        base, base_name = _base_params(a.params, [a.sweep, a.vibration, a.regulator])
+        for flag, value in (('--sweep', a.sweep), ('--vibration', a.vibration), ('--regulator', a.regulator)):
+            _check_bag_arg(flag, value)
+        try:
+            base, base_name = _base_params(a.params, [a.sweep, a.vibration, a.regulator])
+        except IdentifyError:
+            if a.params or a.loading or a.sweep or a.vibration:
+                raise
+            base, base_name = None, 'none'   # the regulator alone needs no FREE parameters
         res = identify(base, base_name, a.loading, a.sweep, a.vibration, a.regulator,
                        tuple(a.window) if a.window else None, a.name)
     except (IdentifyError, BagError, OSError, ValueError, KeyError) as exc:

@@ -158,6 +158,35 @@ def test_regulator_fit(tmp_path):
     assert 'regulator:' in res['yaml'] and 'time_constant:' in res['yaml']
 
 
+@pytest.mark.parametrize('word', ['BAD', 'enfield_tr'])
+def test_regulator_argument_that_is_a_name_says_so(tmp_path, monkeypatch, capsys, word):
+    """``--regulator BAD`` used to answer "no base parameter set: give --params"."""
+    monkeypatch.chdir(tmp_path)
+    assert identify.main(['--regulator', word]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert f'--regulator {word}' in err[0] and 'parameter set' not in err[0] and '--params' not in err[0], err[0]
+    assert ('unknown regulator' in err[0]) == (word == 'BAD') and 'bag' in err[0], err[0]
+    for known in ('ideal', 'enfield_tr'):      # the profiles ./free experiment --regulator takes
+        assert known in err[0], err[0]
+
+
+def test_regulator_bag_alone_needs_no_parameter_set(tmp_path, capsys):
+    """A regulator step response without run metadata: the regulator fit needs no FREE parameters."""
+    from free_sim.regulator import RegulatorModel
+    reg = RegulatorModel(time_constant=0.03, ramp_rate=80 * PSI)
+    t = np.arange(0, 3, 0.002)
+    cmd = np.array([[0, 4, 1, 6, 2, 0][min(int(x / 0.5), 5)] * PSI for x in t])
+    p = np.empty_like(t)
+    for k in range(t.size):
+        p[k] = reg.pressure
+        reg.step(cmd[k], 0.002)
+    sb.write_series_bag(tmp_path / 'bag', pressure_cmd=(t, cmd), pressure=(t, p))
+    out = tmp_path / 'reg.yaml'
+    assert identify.main(['--regulator', str(tmp_path / 'bag'), '-o', str(out)]) == 0, capsys.readouterr().err
+    assert 'time_constant' in out.read_text()
+
+
 def test_regulator_fit_flags_unidentifiable_ramp(tmp_path):
     from free_sim.regulator import RegulatorModel
     reg = RegulatorModel(time_constant=0.03, ramp_rate=1e9)     # never rate limited
