@@ -27,9 +27,18 @@ COMMANDS = {
 }
 
 
+# run by the ./free shell script itself (see its `case`), not through this module
+SHELL_COMMANDS = {
+    'test': 'run the test suite: ./free test [pytest args] (colcon build first)',
+    'lint': 'ruff check of the whole tree: ./free lint [ruff args]',
+    'bench': 'run every bench script, print its figures, keep them (bench/run_all.py)',
+}
+
+
 def _usage() -> str:
-    lines = ['usage: ./free <command> [args]   (./free test runs the test suite)', '', 'commands:']
+    lines = ['usage: ./free <command> [args]   (./free <command> --help: its options)', '', 'commands:']
     lines += [f'  {name:<11} {help_}' for name, (_, help_) in COMMANDS.items()]
+    lines += [f'  {name:<11} {help_}' for name, help_ in SHELL_COMMANDS.items()]
     return '\n'.join(lines)
 
 
@@ -39,6 +48,9 @@ def main(argv=None) -> int:
         print(_usage())
         return 0
     name, rest = argv[0], argv[1:]
+    if name in SHELL_COMMANDS:
+        print(f'{name}: run it through the ./free script (./free {name}): {SHELL_COMMANDS[name]}', file=sys.stderr)
+        return 2
     if name not in COMMANDS:
         print(f'unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
         return 2

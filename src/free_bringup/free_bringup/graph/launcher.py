@@ -202,6 +202,47 @@ def find_executable(package: str, executable: str) -> str:
     return path
 
 
+def bench_executables() -> list[tuple[str, str, str]]:
+    """(package, executable, one-line description) of every executable of the bench's
+    packages, from their installed entry points; the description is the first line of the
+    entry module's docstring, read from its source (nothing is imported)."""
+    import ast
+    import importlib.metadata as md
+    import importlib.util
+    out = []
+    for ep in md.entry_points(group='console_scripts'):
+        dist = ep.dist.name.replace('-', '_') if ep.dist else ''
+        if not dist.startswith('free_') or ep.name == 'free_bench':
+            continue
+        doc = ''
+        try:
+            spec = importlib.util.find_spec(ep.value.split(':')[0])
+            if spec and spec.origin and spec.origin.endswith('.py'):
+                with open(spec.origin, encoding='utf-8') as fh:
+                    doc = _first_sentence(ast.get_docstring(ast.parse(fh.read())) or '')
+        except (ImportError, OSError, SyntaxError, ValueError):
+            doc = ''
+        out.append((dist, ep.name, doc))
+    return sorted(set(out))
+
+
+def _first_sentence(doc: str, width: int = 88) -> str:
+    """The docstring's first sentence on one line (``code`` marks dropped), at most ``width``."""
+    para = ' '.join(doc.strip().split('\n\n')[0].split()).replace('``', '')
+    import re
+    text = re.split(r'\.\s+(?=[A-Z`])', para)[0].rstrip('.')
+    return text if len(text) <= width else text[:width - 1].rstrip() + '…'
+
+
+def _run_usage() -> str:
+    lines = ['usage: ./free run PACKAGE EXECUTABLE [--ros-args -r __ns:=/free0 -p kp:=100 ...]',
+             '(like `ros2 run`; executables are found through the ament index)', '', 'executables:']
+    rows = bench_executables()
+    w = max([len(f'{p} {e}') for p, e, _ in rows] + [10])
+    lines += [f'  {f"{p} {e}":<{w}}  {d}' for p, e, d in rows]
+    return '\n'.join(lines)
+
+
 def run_main(argv=None) -> int:
     """``./free run PKG EXECUTABLE [args ...]``: the ``ros2 run`` of wheel-only installs.
 
@@ -211,9 +252,7 @@ def run_main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) < 2 or argv[0] in ('-h', '--help'):
         helped = bool(argv) and argv[0] in ('-h', '--help')
-        print('usage: ./free run PACKAGE EXECUTABLE [--ros-args -r __ns:=/free0 -p kp:=100 ...]\n'
-              '(like `ros2 run`; executables are found through the ament index)',
-              file=sys.stdout if helped else sys.stderr)
+        print(_run_usage(), file=sys.stdout if helped else sys.stderr)
         return 0 if helped else 2
     try:
         path = find_executable(argv[0], argv[1])
