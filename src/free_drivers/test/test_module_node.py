@@ -1,6 +1,7 @@
 """module_commander as a process: named motions → four pressure_cmd streams, orientation."""
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import FluidPressure, Imu
 from std_msgs.msg import Float64MultiArray, String
@@ -33,6 +34,7 @@ def test_motions_ramps_individual_pressures_and_orientation(spawn, probe):
     ramp = [m.fluid_pressure for _, m in cmds[0] if 0 < m.fluid_pressure < 4 * PSI]
     assert len(ramp) >= 3              # ramped, not stepped (0.5 s ramp at 50 Hz: ~25 values)
     assert last(1) == 0.0 and last(3) == 0.0
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
     motion.publish(String(data='case9_99'))                              # refused, nothing changes
     motion.publish(String(data='case5_124 13789.5'))                     # three FREEs at 2 psi
     probe.spin_until(lambda: [round(last(c)) for c in range(4)] == [13790, 13790, 0, 13790], WAIT,
@@ -50,4 +52,16 @@ def test_motions_ramps_individual_pressures_and_orientation(spawn, probe):
     probe.spin_until(lambda: orient, WAIT, 'module/orientation')
     v = orient[-1][1].vector
     assert (v.x, v.y, v.z) == pytest.approx((0.1, -0.2, 0.3))
-    assert "motion 'case9_99' refused: unknown motion" in node.log()
+    log = node.log()
+    line = next(ln for ln in log.splitlines() if "motion 'case9_99' refused: unknown motion" in ln)
+    for known in ('case1_1234', 'case2_13', 'case5_123', 'vent'):     # the known motions are named
+        assert known in line, line
+
+    def unknown_count():
+        for _, arr in diags:
+            for st in arr.status:
+                vals = {kv.key: kv.value for kv in st.values}
+                if 'dropped_unknown_motion' in vals:
+                    return int(vals['dropped_unknown_motion'])
+        return 0
+    probe.spin_until(lambda: unknown_count() >= 1, WAIT, 'dropped_unknown_motion on /diagnostics')

@@ -58,6 +58,10 @@ def case_of(name: str) -> int:
     return int(name[4:name.index('_')])
 
 
+class UnknownMotion(ValueError):
+    """A motion name that is neither one of the module's motions nor ``vent``."""
+
+
 class ModuleCommander:
     def __init__(self, free_channels=(0, 1, 2, 3), order=(1, 2, 3, 4), p_max: float = 10.0 * PSI,
                  ramp_rate: float = 0.0):
@@ -91,7 +95,7 @@ class ModuleCommander:
             return self.vent()
         if key not in self.motions:
             self.rejected += 1
-            raise ValueError(f'unknown motion {name!r}; known: {", ".join(self.motions)}, vent')
+            raise UnknownMotion(f'unknown motion {name!r}; known: {", ".join(self.motions)}, vent')
         for v in (pressure, rest_pressure):
             if not math.isfinite(v):
                 self.rejected += 1

@@ -7,7 +7,10 @@ Commands (relative names; the module graph runs it in namespace ``/module``):
   ``case2_13``, ``case2_24``, ``case3_1`` … ``case3_4``, ``case4_12``, ``case4_23``,
   ``case4_34``, ``case4_14``, ``case5_234``, ``case5_134``, ``case5_124``, ``case5_123`` —
   or ``vent``; optionally followed by a pressure in Pa (``"case2_13 34473"``), else
-  ``motion_pressure``.  The same names work through the ``motion`` parameter.
+  ``motion_pressure``.  The same names work through the ``motion`` parameter.  An unknown
+  name is refused with a warning naming the known motions (at most one line per second)
+  and counted on ``/diagnostics`` (``dropped_unknown_motion``; malformed commands:
+  ``dropped_bad_motion``).
 * ``pressures`` (std_msgs/Float64MultiArray): four individual pressures, Pa, FREE 1–4.
 
 Targets are approached at ``ramp_rate`` Pa/s (0: step; ``vent`` is immediate) and sent at
@@ -36,7 +39,7 @@ from free_common.msgs import fluid_pressure
 from free_common.node_main import run_node
 from free_common.params import ParamHelper
 from free_common.units import PSI
-from free_drivers.module.motions import ModuleCommander, module_orientation
+from free_drivers.module.motions import ModuleCommander, UnknownMotion, module_orientation
 
 DIAGNOSTICS_PERIOD = 1.0   # s: dropped motion / pressures / IMU messages per reason
 MAX_MOTION_CHARS = 200     # a longer motion command is refused unparsed
@@ -104,6 +107,8 @@ class ModuleNode(Node):
     def _on_motion(self, msg: String):
         try:
             self._apply(msg.data)
+        except UnknownMotion as exc:   # the warning names the known motions; /diagnostics counts it apart
+            self.drops.drop('unknown motion', f'motion {_short(msg.data)} refused: {exc}')
         except ValueError as exc:
             self.drops.drop('bad motion', f'motion {_short(msg.data)} refused: {exc}')
 
