@@ -17,6 +17,20 @@ Definitions (all times in s from the start of the step, angles in rad):
   definition) and ±1° (``settling_time_1deg_s``, the bench's "reached"
   tolerance).  NaN (JSON null) when the response never settles within the segment.
 * steady-state error: target − mean(φ) over the last 20 % of the segment (signed).
+* oscillation (``oscillation``): φ − target over the second half of the hold (a step: the
+  segment; a move: the part after the move ends), by
+  :func:`free_control.step_metrics.oscillation` -- peak-to-peak (``peak_to_peak_rad``:
+  at the end of the hold if growing, else the window's mean per cycle), frequency (Hz),
+  envelope growth factor over the window,
+  ``oscillating`` (sustained or growing: SNR >= 5 and >= 0.25° p-p, not decaying by more
+  than 30 %) and ``growing`` (envelope up by more than 40 %).  None: hold too short.
+* ok: the step is reached (|steady-state error| <= 1°), settled (inside ±1° from
+  ``settling_time_1deg_s`` on, and that at the latest when the last 20 % of the segment
+  begin: a response that only re-enters the band in the final samples has not settled)
+  and not oscillating; in a
+  simulated (SIL) bag the same on the simulator's true rotation (``sim/state``, in
+  ``truth``) too -- the controller's measured rotation can look calm while the FREE is
+  not.  ``problems`` says in words what is wrong (``summary`` of the run collects them).
 * peak pressure: max of ``pressure_cmd`` (and of measured ``pressure``) in the segment.
 * truncated: a segment whose data end before its scheduled end (run metadata ``commands``
   / ``duration``; a killed simulator, a run stopped early) is ``truncated: true``; its
@@ -157,7 +171,7 @@ def step_metrics(t, y, t_start: float, t_end: float, target: float, y0: float | 
     out = {'kind': kind, 't_start_s': t_start, 't_end_s': t_end, 'target_rad': target,
            'rise_time_s': None, 'overshoot_pct': None, 'settling_time_s': None,
            'settling_time_1deg_s': None, 'steady_state_error_rad': None, 'peak_pressure_cmd_pa': None,
-           'peak_pressure_pa': None, 'reached': False, 'samples': int(tt.size)}
+           'peak_pressure_pa': None, 'reached': False, 'oscillation': None, 'samples': int(tt.size)}
     if t_reached is not None and kind == 'move':
         out['move_time_s'] = t_reached - t_start
     if tt.size < 3:
@@ -170,6 +184,9 @@ def step_metrics(t, y, t_start: float, t_end: float, target: float, y0: float | 
     sse = target - float(np.mean(yy[-n_tail:]))
     out['steady_state_error_rad'] = sse
     out['reached'] = bool(abs(sse) <= band_abs)
+    inner = tt < t_end          # the sample at t_end already belongs to the next segment
+    if int(inner.sum()) >= 3 and not inner.all():
+        tt, yy = tt[inner], yy[inner]
     if abs(delta) > 1e-12:
         T = tt - t_start
         yn = (yy - y0) / delta
@@ -178,6 +195,10 @@ def step_metrics(t, y, t_start: float, t_end: float, target: float, y0: float | 
         out['overshoot_pct'] = info['overshoot']
         out['settling_time_s'] = _settling(T, yn, SETTLE_FRACTION)
         out['settling_time_1deg_s'] = _settling(T, yn, band_abs / abs(delta))
+    else:   # no change (a hold at the current rotation): settled when inside the band
+        out['settling_time_1deg_s'] = step_metrics_core.settling_time(tt - t_start, np.abs(yy - target), band_abs)
+    hold_from = t_reached if (kind == 'move' and t_reached is not None) else t_start
+    out['oscillation'] = oscillation_metrics(tt, yy, target, hold_from, band_abs)
     for key, ts_, xs in (('peak_pressure_cmd_pa', t_p, p_cmd), ('peak_pressure_pa', t_pm, p_meas)):
         if ts_ is not None and xs is not None and len(ts_):
             ts_ = np.asarray(ts_, float)
@@ -185,6 +206,77 @@ def step_metrics(t, y, t_start: float, t_end: float, target: float, y0: float | 
             if m.any():
                 out[key] = float(np.max(np.asarray(xs, float)[m]))
     return out
+
+
+def oscillation_metrics(t, y, target: float, t_hold: float, band_abs: float = SETTLE_ABS) -> dict | None:
+    """Oscillation of y about ``target`` over the second half of the hold that starts at
+    ``t_hold`` (see :func:`free_control.step_metrics.oscillation`), angles in rad; None when
+    the hold is too short to tell."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    m = t >= t_hold
+    o = step_metrics_core.oscillation(t[m], y[m] - target, band_abs)
+    if o is None:
+        return None
+    return {'oscillating': o['oscillating'], 'growing': o['growing'], 'decaying': o['decaying'],
+            'peak_to_peak_rad': o['peak_to_peak'], 'peak_to_peak_last_rad': o['peak_to_peak_last'],
+            'peak_to_peak_mean_rad': o['peak_to_peak_mean'],
+            'frequency_hz': o['frequency_hz'], 'growth_factor': o['growth_factor'],
+            'growth_rate_per_s': o['growth_rate_per_s'], 'snr': o['snr'],
+            'window_s': [o['t_from'], o['t_to']]}
+
+
+def describe_oscillation(o: dict | None) -> str | None:
+    """'oscillating, 1.9 deg p-p at 4.1 Hz, growing' (None when not oscillating)."""
+    if not o or not o.get('oscillating'):
+        return None
+    return (f'oscillating, {o["peak_to_peak_rad"] / DEG:.2g} deg p-p at {o["frequency_hz"]:.2g} Hz, '
+            f'{"growing" if o.get("growing") else "sustained"}')
+
+
+def judge_step(m: dict, band_abs: float = SETTLE_ABS) -> None:
+    """Set ``ok`` and ``problems`` (words) of a step's metrics in place (module docstring).
+    A truncated step is not judged (``ok`` None)."""
+    problems, truth_problems = [], []
+    if m.get('truncated'):
+        m['ok'], m['problems'] = None, ['truncated: the data end before the step does']
+        return
+    if m.get('samples', 0) < 3:
+        problems.append('no rotation data in the step')
+    for d, into in ((m, problems), (m.get('truth'), truth_problems)):
+        if d is None:
+            continue
+        words = describe_oscillation(d.get('oscillation'))
+        if words:
+            into.append(words)
+        sse = d.get('steady_state_error_rad')
+        if sse is not None and abs(sse) > band_abs:
+            into.append(f'steady-state error {sse / DEG:.2g} deg, outside ±{band_abs / DEG:g} deg')
+        elif d.get('samples', 0) >= 3 and not _settled(d.get('settling_time_1deg_s'), m):
+            into.append(f'not settled: outside ±{band_abs / DEG:g} deg in the last '
+                        f'{100 * SSE_FRACTION:.0f} % of the step')
+    if truth_problems:
+        problems.append('true rotation (sim/state): ' + ', '.join(truth_problems))
+    m['problems'] = problems
+    m['ok'] = not problems
+
+
+def _settled(t_settle, m: dict) -> bool:
+    """Settled within the band for (at least) the last SSE_FRACTION of the segment: a
+    settling time that falls in the segment's last few samples (an oscillation that
+    happens to be near a zero crossing when the hold ends) is not settling."""
+    if t_settle is None:
+        return False
+    span = float(m.get('t_end_s', 0.0)) - float(m.get('t_start_s', 0.0))
+    return not (span > 0.0 and t_settle > (1.0 - SSE_FRACTION) * span + 1e-9)
+
+
+def truth_metrics(t, y, t_start: float, t_end: float, target: float, y0: float, kind: str,
+                  t_reached: float | None, band_abs: float = SETTLE_ABS) -> dict:
+    """The judged figures of one step on the simulator's true rotation (sim/state)."""
+    m = step_metrics(t, y, t_start, t_end, target, y0=y0, kind=kind, t_reached=t_reached, band_abs=band_abs)
+    return {k: m.get(k) for k in ('settling_time_1deg_s', 'steady_state_error_rad', 'overshoot_pct',
+                                  'oscillation', 'samples')}
 
 
 def _settling(T, yn, threshold: float):
@@ -241,10 +333,13 @@ def experiment_time_zero(bag) -> float:
 
 def run_metrics(bag) -> dict:
     """All metrics of one run (BagData from free_analysis.bag.reader.read_bag)."""
-    from free_analysis.signals import extension_signal, pressure_signal, rotation_signal
+    from free_analysis.signals import extension_signal, pressure_signal, rotation_signal, true_rotation_signal
     meta = bag.meta if isinstance(bag.meta, dict) else {}
     t_zero = experiment_time_zero(bag)
     rot = rotation_signal(bag)
+    truth = true_rotation_signal(bag)
+    if truth is not None and rot is not None and truth[2] == rot[2]:
+        truth = None                # the judged rotation is the truth already
     refd = bag.topic('reference')
     cmd = pressure_signal(bag, 'pressure_cmd')
     meas = pressure_signal(bag, 'pressure')
@@ -304,11 +399,22 @@ def run_metrics(bag) -> dict:
         m['index'] = k + 1
         m['reference_from_rad'] = sg.value_from
         mark_truncated(m, sg.t_start, min(sg.t_end, data_end), ends, tol)
+        if truth is not None:
+            tt_ = truth[0] - t_zero
+            m['truth'] = truth_metrics(tt_, truth[1], sg.t_start, sg.t_end, sg.value_to,
+                                       float(zoh(tt_, truth[1], sg.t_start)), sg.kind, sg.t_reached)
+            if m['truncated']:
+                m['truth']['settling_time_1deg_s'] = m['truth']['steady_state_error_rad'] = None
+        judge_step(m)
         if sg.kind == 'move':
             m['tracking'] = tracking_metrics(t_y, y, t_r, r, sg.t_start, sg.t_end)
         out['steps'].append(m)
     out['tracking'] = tracking_metrics(t_y, y, t_r, r, float(t_r[0]), float(t_y[-1]))
     out['truncated_steps'] = [m['index'] for m in out['steps'] if m.get('truncated')]
+    out['truth_source'] = truth[2] if truth is not None else None
+    out['summary'] = [f'step {m["index"]}: {"; ".join(m["problems"])}' for m in out['steps']
+                      if m.get('ok') is False]
+    out['all_steps_ok'] = bool(out['steps']) and all(m.get('ok') for m in out['steps'])
     return out
 
 

@@ -249,9 +249,11 @@ def format_table(metrics: dict) -> str:
                 f'{_f(s.get("settling_time_s")):>10} {_f(s.get("settling_time_1deg_s")):>10} '
                 f'{_f(s.get("steady_state_error_rad"), 1 / DEG, "{:.2f}"):>8} '
                 f'{_f(s.get("peak_pressure_cmd_pa"), 1e-3, "{:.1f}"):>12} '
-                f'{"cut" if s.get("truncated") else "yes" if s.get("reached") else "no":>3}'
+                f'{"cut" if s.get("truncated") else "yes" if s.get("ok", s.get("reached")) else "no":>3}'
                 + (f'  truncated: data end at {s["data_end_s"]:.2f} s, scheduled to {s["scheduled_end_s"]:.2f} s'
                    if s.get('truncated') else ''))
+    for words in metrics.get('summary') or []:
+        lines.append(f'NOT OK {words}')
     if metrics.get('sweep'):
         lines += format_sweep(metrics['sweep'])
     tr = metrics.get('tracking') or {}

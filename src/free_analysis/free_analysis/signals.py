@@ -33,6 +33,12 @@ def rotation_signal(bag: BagData, prefer: Sequence[str] = ('rotation', 'sim/stat
     return None
 
 
+def true_rotation_signal(bag: BagData):
+    """(t, φ, source) of the simulator's ground-truth rotation (``sim/state``): only in
+    simulated (SIL) bags, None otherwise.  The report judges every step on it too."""
+    return rotation_signal(bag, prefer=('sim/state',))
+
+
 def extension_signal(bag: BagData, prefer: Sequence[str] = ('extension', 'sim/state')):
     for src in prefer:
         td = bag.topic(src)

@@ -26,8 +26,9 @@ def test_step_run_report(step_run, tmp_path):
     assert [s['kind'] for s in steps] == ['step'] * 3
     assert [s['target_rad'] for s in steps] == pytest.approx([50 * DEG, 20 * DEG, 80 * DEG])
     assert [s['t_start_s'] for s in steps] == pytest.approx([0.0, 3.0, 6.0], abs=0.003)
-    for s in steps:   # the simulated PID reaches every set-point within 1°
+    for s in steps:   # the simulated PID reaches every set-point within 1°, settled and steady
         assert s['reached'] and abs(s['steady_state_error_rad']) < 1 * DEG
+        assert s['ok'] is True and s['problems'] == [] and not s['oscillation']['oscillating']
         assert 0 < s['rise_time_s'] < 2.0 and s['settling_time_1deg_s'] < 3.0
         assert s['peak_pressure_cmd_pa'] <= meta['p_max'] + 1e-6
     # the metrics agree with a direct computation on the simulated arrays
@@ -56,6 +57,7 @@ def test_trajectory_run_with_wall_clock_stamps(traj_run, tmp_path):
     assert m['tracking']['max_abs_error_rad'] == pytest.approx(np.max(np.abs(err)), rel=1e-6)
     assert m['tracking']['max_abs_error_rad'] < 5 * DEG
     assert all(s['tracking']['rms_error_rad'] < 2 * DEG for s in m['steps'])
+    assert m['summary'] == [] and all(s['ok'] for s in m['steps'])
 
 
 def test_report_on_a_bag_dir_writes_into_it(tmp_path):

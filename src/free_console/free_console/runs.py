@@ -22,7 +22,8 @@ class RunInfo:
     bag: Path | None
 
     def figures(self) -> str:
-        """A one-line summary of metrics.json (experiment, per-step figures)."""
+        """A one-line summary of metrics.json (experiment, per-step figures; a step the
+        report judged not ok says why: oscillating, not settled, ...)."""
         m = self.metrics
         if not m:
             return 'no metrics.json'
@@ -39,6 +40,8 @@ class RunInfo:
                     v = st.get(key)
                     if isinstance(v, (int, float)) and math.isfinite(v):
                         bits.append(f'{key.removesuffix("_s").removesuffix("_rad")}={v * scale:.3g}{unit}')
+                if st.get('ok') is False and st.get('problems'):    # the report's verdict, in words
+                    bits.append('NOT OK: ' + '; '.join(map(str, st['problems'])))
                 parts.append(f'step {k + 1}: ' + ', '.join(bits))
         if not steps:
             flat = [f'{k}={v:.4g}' for k, v in m.items() if isinstance(v, (int, float)) and not isinstance(v, bool)]

@@ -260,6 +260,23 @@ def test_list_runs(tmp_path):
     assert list_runs(tmp_path / 'missing') == []
 
 
+def test_run_view_says_why_a_step_is_not_ok(tmp_path):
+    """A step the report judged not ok shows its problems in the run list, an ok one does not."""
+    from free_analysis.bag import synth as sb
+    from free_analysis.report import report_run
+    t = np.arange(0.0, 6.0, 0.002)
+    ref = np.where(t < 3.0, 30.0, 60.0) * math.pi / 180
+    ref[0] = 0.0
+    phi = ref + np.where(t >= 3.0, math.radians(1.0) * np.sin(2 * math.pi * 7.0 * t), 0.0)   # 2° p-p, 7 Hz
+    sb.write_series_bag(tmp_path / 'r' / 'bag', metadata=sb.run_metadata(setpoints_deg=(30.0, 60.0)),
+                        rotation=(t, phi), reference=(t, ref))
+    report_run(tmp_path / 'r', plot=False)
+    fig = list_runs(tmp_path)[0].figures()
+    one, two = fig.split('step 1:')[1].split('step 2:')
+    assert 'NOT OK' not in one
+    assert 'NOT OK: oscillating, 2 deg p-p at 7 Hz, sustained' in two
+
+
 def test_live_feed_with_post_asks_one_reply_in_ack_every_frames():
     """With a fire-and-forget ``post``, one frame in ACK_EVERY is awaited (the probe); with the
     browser not answering, at most MAX_IN_FLIGHT probes are out, so the frames in the pipe

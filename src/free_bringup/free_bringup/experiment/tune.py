@@ -109,7 +109,7 @@ def lockstep_row(s: dict | None) -> dict:
             'overshoot_deg': None if over is None else math.degrees(over),
             'settle_s': s.get('settling_time_1deg_s'),
             'p_max_psi': None if s.get('peak_pressure_cmd_pa') is None else s['peak_pressure_cmd_pa'] / PSI,
-            'ok': bool(s.get('reached'))}
+            'ok': bool(s.get('ok', s.get('reached')))}
 
 
 def tail_error(nonlinear, t0: float, t1: float, target: float) -> float | None:

@@ -25,12 +25,22 @@ class StepMetrics:
     settling_time: Optional[float]  # s after t_start to stay within the band; None: never
     max_pressure: float       # Pa
     saturated_fraction: float
+    oscillation: Optional[dict] = None   # step_metrics.oscillation of the hold (None: too short)
+
+    @property
+    def oscillating(self) -> bool:
+        return bool(self.oscillation and self.oscillation['oscillating'])
 
     def row(self) -> str:
         st = f'{self.settling_time:8.3f}' if self.settling_time is not None else '   never'
+        osc = ''
+        if self.oscillating:
+            o = self.oscillation
+            osc = (f'  oscillating, {math.degrees(o["peak_to_peak"]):.2g} deg p-p at {o["frequency_hz"]:.3g} Hz, '
+                   f'{"growing" if o["growing"] else "sustained"}')
         return (f'{self.t_start:7.2f} {math.degrees(self.target):8.2f} {math.degrees(self.final_error):9.3f} '
                 f'{math.degrees(self.overshoot):9.3f} {st} {self.max_pressure / PSI:8.3f} '
-                f'{100 * self.saturated_fraction:6.1f}')
+                f'{100 * self.saturated_fraction:6.1f}{osc}')
 
 
 NL_HEADER = (f'{"t0[s]":>7} {"target":>8} {"err[deg]":>9} {"OS[deg]":>9} {"settle":>8} '
@@ -52,7 +62,7 @@ class NonlinearResult:
     def passed(self, overshoot_limit: Optional[float] = None) -> bool:
         lim = self.band if overshoot_limit is None else overshoot_limit
         return self.diverged is None and all(
-            m.settling_time is not None and m.overshoot <= lim for m in self.steps)
+            m.settling_time is not None and m.overshoot <= lim and not m.oscillating for m in self.steps)
 
 
 def _model_dt(p) -> float:
@@ -143,8 +153,9 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
             settle = None
         else:
             settle = max(0.0, float(T[idx[k_settled]] - t0))
+        osc = step_metrics.oscillation(T[idx], PHI[idx] - target, band)
         steps.append(StepMetrics(float(t0), float(start), float(target), float(PHI[idx[-1]] - target),
-                                 over, settle, float(np.max(PR[idx])), float(np.mean(sat[idx]))))
+                                 over, settle, float(np.max(PR[idx])), float(np.mean(sat[idx])), osc))
     return NonlinearResult(T, PHI, REF, S, PR, steps, float(band), gains, diverged)
 
 
