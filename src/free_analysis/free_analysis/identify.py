@@ -26,6 +26,16 @@ regulator
     First-order lag + slew-rate limit (free_sim.regulator.RegulatorModel) fitted to
     ``pressure`` given ``pressure_cmd`` (zero-order hold) by least squares.
 
+What the data cannot tell is said, not guessed: a sweep hold that did not settle (cut
+short, or drifting over its averaging window: :func:`free_analysis.sweep._unsettled`)
+is left out with a line saying which hold, how long and how far it moved; a damping
+constant whose fit is poor (R² < ``R2_MIN`` = 0.9: a damped sinusoid explains less than
+90 % of the motion, so neither decay nor frequency are resolved) or whose mode lies above
+the Nyquist frequency of the sampled signal (the mode frequency from the base set's
+stiffness and mass: the samples alias it) is *undetermined*: ``null`` in the YAML with the
+reason and the data that would determine it (an ``undetermined:`` section, and the
+comment), and printed as such.
+
 Output: a parameter YAML in the schema of free_sim/config/free_params.yaml (one set,
 loadable by ``free_sim.model.load_parameter_set(name, path)``) with the fit quality as a
 comment next to each identified value, a ``regulator:`` section with RegulatorModel
@@ -310,18 +320,57 @@ def vibration_window(bag, window=None) -> tuple:
     return t0, t_end
 
 
+R2_MIN = 0.9               # fit quality below which a damping constant is undetermined
+SAMPLES_PER_PERIOD = 4     # what "resolves" a mode: >= 4 samples per period (2x Nyquist)
+
+
+def _needed_rate(f_mode: float) -> float:
+    """A sampling rate that resolves a mode of f_mode Hz: SAMPLES_PER_PERIOD x f, rounded up to 100 Hz."""
+    return 100.0 * math.ceil(SAMPLES_PER_PERIOD * f_mode / 100.0)
+
+
+def judge_damping(r: dict, t, axis: str, k_model: float, mass: float) -> None:
+    """Mark a damping result undetermined (in place: ``undetermined`` {reason, needs}) when
+    its mode is above the Nyquist frequency of the samples or its fit R² < R2_MIN."""
+    t = np.asarray(t, float)
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 2 else 0.0
+    nyq = 0.5 * rate
+    f_model = math.sqrt(k_model / mass) / (2 * math.pi) if k_model > 0 and mass > 0 else float('nan')
+    r['sample_rate_hz'], r['nyquist_hz'], r['mode_hz_from_base'] = rate, nyq, f_model
+    fit = r.get('fit') or {}
+    r2 = fit.get('r2') if fit else r.get('log_decrement', {}).get('ln_amplitude_r2')
+    r['fit_r2'] = r2
+    topic = 'rotation' if axis == 'rotation' else 'extension'
+    if math.isfinite(f_model) and f_model > nyq:
+        r['undetermined'] = {
+            'reason': f'the {axis} mode (~{f_model:.0f} Hz from the base stiffness and mass) is above the Nyquist '
+                      f'frequency {nyq:.0f} Hz of {topic} sampled at {rate:.0f} Hz: the samples alias it',
+            'needs': f'sample {topic} at >= {_needed_rate(f_model):.0f} Hz'}
+    elif r2 is None or not math.isfinite(float(r2)) or float(r2) < R2_MIN:
+        needs = f'a free vibration of {topic} with several clean periods above the noise'
+        if math.isfinite(f_model) and rate < SAMPLES_PER_PERIOD * f_model:
+            needs += f', sampled at >= {_needed_rate(f_model):.0f} Hz'
+        r['undetermined'] = {'reason': f'fit R² {float(r2) if r2 is not None else float("nan"):.2f} < {R2_MIN:g}: '
+                                       f'the free vibration is not resolved', 'needs': needs}
+    if 'undetermined' in r:
+        r['estimate'] = r['value']
+        r['value'] = None
+
+
 def damping_from_bag(bag, params, window=None) -> dict:
     t0, t1 = vibration_window(bag, window)
     res = {'window_s': [t0, t1]}
-    for name, getter, mass in (('c_t', rotation_signal, params.inertia),
-                               ('c_e', extension_signal, params.end_cap_mass)):
+    for name, getter, mass, k in (('c_t', rotation_signal, params.inertia, params.k_t),
+                                  ('c_e', extension_signal, params.end_cap_mass, params.k_e)):
         sig = getter(bag)
         if sig is None:
             continue
         m = (sig[0] >= t0) & (sig[0] <= t1)
+        axis = 'rotation' if name == 'c_t' else 'extension'
         try:
-            res[name] = damping_from_vibration(sig[0][m], sig[1][m], mass, 'rotation' if name == 'c_t' else 'extension')
+            res[name] = damping_from_vibration(sig[0][m], sig[1][m], mass, axis)
             res[name]['source'] = sig[2]
+            judge_damping(res[name], sig[0][m], axis, k, mass)
         except IdentifyError as exc:
             res[f'{name}_error'] = str(exc)
     return res
@@ -408,12 +457,16 @@ def params_yaml(name: str, base, base_name: str, identified: dict, regulator: di
         return '\n'.join(lines) + '\n' + _regulator_yaml(regulator)
     d = base.to_dict()
     comments = {k: f'from base set {base_name}' for k in d}
+    undetermined = {}
     for key in ('k_e', 'k_t', 'c_e', 'c_t'):
         r = identified.get(key)
         if r is None:
             continue
         d[key] = r['value']
         comments[key] = r['quality']
+        if r.get('undetermined'):
+            undetermined[key] = r['undetermined']
+            comments[key] = f'UNDETERMINED: {r["undetermined"]["reason"]}; needs: {r["undetermined"]["needs"]}'
     lines = [f'# FREE parameters identified by `./free identify` on {_dt.datetime.now():%Y-%m-%d %H:%M}.',
              f'# Base set (values not identified): {base_name}.  Sources:']
     lines += [f'#   {k}: {v}' for k, v in sources.items()]
@@ -426,6 +479,11 @@ def params_yaml(name: str, base, base_name: str, identified: dict, regulator: di
         k = 'winding_angle_deg' if key == 'winding_angle' else key
         entry = f'    {k}: {val}'
         lines.append(f'{entry:<46}# {comments[key]}')
+    if undetermined:     # machine-readable: what is unknown, why, and what data would determine it
+        lines += ['', '# Parameters this data does not determine (null above): why, and what would.', 'undetermined:']
+        for key, u in undetermined.items():
+            lines += [f'  {key}:', f'    reason: {json.dumps(u["reason"], ensure_ascii=False)}',
+                      f'    needs: {json.dumps(u["needs"], ensure_ascii=False)}']
     return '\n'.join(lines) + '\n' + (_regulator_yaml(regulator) if regulator else '')
 
 
@@ -461,7 +519,7 @@ def _quality(key: str, r: dict) -> str:
 def identify(base_params, base_name: str = 'base', loading=None, sweep=None, vibration=None, regulator=None,
              window=None, name: str = 'identified') -> dict:
     """Run the chosen identifications; returns {'identified': {...}, 'yaml': text, ...}."""
-    result = {'base': base_name, 'sources': {}, 'identified': {}, 'details': {}}
+    result = {'base': base_name, 'sources': {}, 'identified': {}, 'details': {}, 'notes': []}
     ident = result['identified']
     if loading is not None:
         data = load_loading_csv(loading) if not isinstance(loading, dict) else loading
@@ -475,6 +533,8 @@ def identify(base_params, base_name: str = 'base', loading=None, sweep=None, vib
         sw = stiffness_from_sweep(bag, base_params)
         result['details']['sweep'] = sw
         result['sources']['static sweep'] = str(getattr(bag, 'path', sweep))
+        from free_analysis.sweep import rejected_lines
+        result['notes'] += [f'sweep: {x}' for x in rejected_lines(sw['sweep'])]
         for k in ('k_e', 'k_t'):
             if k in sw:   # the pressurised value represents the FREE (thesis Sec. 6.1)
                 ident[k] = dict(sw[k])
@@ -574,8 +634,14 @@ def main(argv=None) -> int:
         from free_analysis.report import clean_json
         print(json.dumps(clean_json(details), indent=1))
     else:
+        for line in res.get('notes') or []:
+            print(line)
         for k, r in res['identified'].items():
-            print(f'{k:<4} = {r["value"]:.6g}   ({r["quality"]})')
+            if r.get('undetermined'):
+                u = r['undetermined']
+                print(f'{k:<4} = undetermined   ({u["reason"]}; needs: {u["needs"]})')
+            else:
+                print(f'{k:<4} = {r["value"]:.6g}   ({r["quality"]})')
         if 'regulator' in res:
             reg = res['details']['regulator']
             print(f'regulator: time_constant = {reg["time_constant"]["value"]:.4g} s, '

@@ -289,6 +289,8 @@ def format_sweep(st: dict) -> list[str]:
                          f'{_f(r.get("pressure_mean"), 1 / PSI, "{:.2f}"):>10} '
                          f'{pm("rotation", 1 / DEG, "{:.2f}"):>17} {pm("extension", 1e3, "{:.4f}"):>19} '
                          f'{r.get("n_holds", 0):>5}')
+    from free_analysis.sweep import rejected_lines
+    lines += rejected_lines(st)
     hy = st.get('hysteresis') or {}
     for key, scale, unit in (('rotation', 1 / DEG, '°'), ('extension', 1e3, ' mm')):
         h = hy.get(key)

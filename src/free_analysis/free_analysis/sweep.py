@@ -99,6 +99,43 @@ def _stats(t, x, a, b):
     return float(np.mean(v)), float(np.std(v)), int(v.size)
 
 
+MIN_HOLD_FRACTION = 0.5     # a hold shorter than half the median hold was cut short
+DRIFT_FRACTION = 0.02       # drift over the averaging window > 2 % of the sweep's range: unsettled
+
+
+def _unsettled(h: dict, signals: dict, median_len: float, ranges: dict) -> str | None:
+    """Why hold ``h`` is not a static level (None: it is one).
+
+    * shorter than ``MIN_HOLD_FRACTION`` of the median hold (the run stopped in it, or a
+      command was replaced early): its window holds the transient, not the static value;
+    * a signal drifts over the averaging window by more than ``DRIFT_FRACTION`` of its
+      range over the whole sweep: |mean of the window's last quarter − mean of its first
+      quarter| (robust to sensor noise, unlike max − min), with a noise allowance of
+      4 standard errors of those means."""
+    length = h['t_end_s'] - h['t_start_s']
+    a, b = h['window_s']
+    why = []
+    if median_len > 0 and length < MIN_HOLD_FRACTION * median_len:
+        why.append(f'{length:.2f} s long (the median hold is {median_len:.2f} s)')
+    for key, (sig, unit, scale) in signals.items():
+        if sig is None:
+            continue
+        m = (sig[0] >= h['t_start_s']) & (sig[0] < h['t_end_s'])
+        spread = float(np.ptp(sig[1][m])) if m.any() else 0.0
+        w = sig[1][(sig[0] >= a) & (sig[0] < b)]
+        if w.size >= 8:
+            q = max(2, w.size // 4)
+            drift = abs(float(np.mean(w[-q:]) - np.mean(w[:q])))
+            noise = 4.0 * float(np.std(np.diff(w))) / math.sqrt(q)   # 4 standard errors (white noise)
+            if drift > DRIFT_FRACTION * ranges.get(key, 0.0) + noise and ranges.get(key, 0.0) > 0:
+                why.append(f'{key} drifts {drift * scale:.3g}{unit} over its averaging window '
+                           f'(spread {spread * scale:.3g}{unit} over the hold)')
+                continue
+        if why and not any(key in x for x in why):
+            why.append(f'{key} spread {spread * scale:.3g}{unit} over the hold')
+    return '; '.join(why) if why else None
+
+
 def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None = None,
                      level_tol: float = 0.01) -> dict:
     """Per-level statistics of a static sweep bag (BagData).
@@ -110,6 +147,9 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
     means, ``*_std`` their standard deviation across repetitions (the thesis's error bars)
     or, for a single hold, the within-hold standard deviation (sensor noise).
     The top level belongs to the up branch; the ``combined`` rows pool both directions.
+    A hold that is not a static level (:func:`_unsettled`: cut short, or still drifting)
+    is left out of the statistics: ``rejected: <why>`` on the hold, and listed (with
+    ``index``, level, duration and reason) in ``rejected_holds``.
     """
     from free_analysis.signals import extension_signal, pressure_signal, rotation_signal
     cmd = pressure_signal(bag, 'pressure_cmd')
@@ -133,11 +173,25 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
         if abs(h['pressure_cmd_pa'] - p_top) <= level_tol * max(p_top, 1.0):
             h['direction'] = 'up'
     tol = level_tol * max(p_top, 1.0)
+    lengths = [h['t_end_s'] - h['t_start_s'] for h in holds]
+    median_len = float(np.median(lengths)) if lengths else 0.0
+    ranges = {}
+    for key in ('rotation', 'extension'):
+        means = [h[f'{key}_mean'] for h in holds if h[f'{key}_mean'] is not None]
+        ranges[key] = float(np.ptp(means)) if len(means) > 1 else 0.0
+    signals = {'rotation': (rot, ' deg', 180.0 / math.pi), 'extension': (ext, ' mm', 1e3)}
+    rejected = []
+    for i, h in enumerate(holds):
+        why = _unsettled(h, signals, median_len, ranges)
+        if why:
+            h['rejected'] = why
+            rejected.append({'index': i + 1, 'pressure_cmd_pa': h['pressure_cmd_pa'], 'direction': h['direction'],
+                             'duration_s': h['t_end_s'] - h['t_start_s'], 'reason': why})
 
     def group(direction):
         rows = []
         for h in holds:
-            if direction is not None and h['direction'] != direction:
+            if h.get('rejected') or (direction is not None and h['direction'] != direction):
                 continue
             for r in rows:
                 if abs(r['pressure_cmd_pa'] - h['pressure_cmd_pa']) <= tol:
@@ -175,8 +229,15 @@ def sweep_statistics(bag, settle_fraction: float = 0.5, settle_s: float | None =
             hyst[key] = {'max_abs_down_minus_up': abs(diffs[k][1]), 'at_pressure_pa': diffs[k][0],
                          'per_level': [{'pressure_cmd_pa': p, 'down_minus_up': v} for p, v in diffs]}
     return {'up': up, 'down': down, 'combined': both, 'hysteresis': hyst, 'holds': holds,
+            'rejected_holds': rejected,
             'rotation_source': rot[2] if rot else None, 'extension_source': ext[2] if ext else None,
             'settle_fraction': settle_fraction, 'settle_s': settle_s}
+
+
+def rejected_lines(st: dict) -> list[str]:
+    """One line per hold left out of the statistics: which hold, its level, duration, why."""
+    return [f'hold {r["index"]} ({r["pressure_cmd_pa"] / PSI:.2f} psi, {r["direction"]}, '
+            f'{r["duration_s"]:.2f} s) rejected, not settled: {r["reason"]}' for r in st.get('rejected_holds') or []]
 
 
 def plot_sweep(stats: dict, png, title: str = '') -> None:

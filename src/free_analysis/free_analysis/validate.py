@@ -68,6 +68,12 @@ def resolve_params(spec=None, meta: dict | None = None):
                         raise ParamsError(f'{path} has several parameter sets; use {path}:NAME '
                                           f'(one of {", ".join(sets)})')
                     set_name = next(iter(sets))
+                und = doc.get('undetermined') if isinstance(doc.get('undetermined'), dict) else {}
+                missing = [k for k, v in (sets.get(set_name) or {}).items() if v is None and k in und]
+                if missing:   # `./free identify` could not determine them: say so, do not guess
+                    raise ParamsError(f'{path}:{set_name}: ' + '; '.join(
+                        f'{k} is undetermined ({und[k].get("reason")}; needs: {und[k].get("needs")})'
+                        for k in missing))
                 return load_parameter_set(set_name, path), f'{path}:{set_name}'
             if isinstance(doc, dict) and isinstance(doc.get('parameters'), dict):
                 doc = doc['parameters']
