@@ -249,9 +249,11 @@ def format_table(metrics: dict) -> str:
                 f'{_f(s.get("settling_time_s")):>10} {_f(s.get("settling_time_1deg_s")):>10} '
                 f'{_f(s.get("steady_state_error_rad"), 1 / DEG, "{:.2f}"):>8} '
                 f'{_f(s.get("peak_pressure_cmd_pa"), 1e-3, "{:.1f}"):>12} '
-                f'{"cut" if s.get("truncated") else "yes" if s.get("reached") else "no":>3}'
+                f'{"cut" if s.get("truncated") else "yes" if s.get("ok", s.get("reached")) else "no":>3}'
                 + (f'  truncated: data end at {s["data_end_s"]:.2f} s, scheduled to {s["scheduled_end_s"]:.2f} s'
                    if s.get('truncated') else ''))
+    for words in metrics.get('summary') or []:
+        lines.append(f'NOT OK {words}')
     if metrics.get('sweep'):
         lines += format_sweep(metrics['sweep'])
     tr = metrics.get('tracking') or {}
@@ -287,6 +289,8 @@ def format_sweep(st: dict) -> list[str]:
                          f'{_f(r.get("pressure_mean"), 1 / PSI, "{:.2f}"):>10} '
                          f'{pm("rotation", 1 / DEG, "{:.2f}"):>17} {pm("extension", 1e3, "{:.4f}"):>19} '
                          f'{r.get("n_holds", 0):>5}')
+    from free_analysis.sweep import rejected_lines
+    lines += rejected_lines(st)
     hy = st.get('hysteresis') or {}
     for key, scale, unit in (('rotation', 1 / DEG, '°'), ('extension', 1e3, ' mm')):
         h = hy.get(key)
