@@ -293,6 +293,7 @@ class ControllerNode(HotLoopNode):
                 'faults': cl.faults, 'bad_imu_samples': cl.bad_samples, 'refused_goals': cl.refused_goals,
                 'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples,
                 'clamped_targets': cl.clamped_targets, 'plant_faults': cl.plant_faults,
+                'zero_recaptured': cl.rezeros,
                 'last_fault': cl.last_fault[:200]}
         if cl.rotation_limits is not None:
             vals['reachable_min_rad'], vals['reachable_max_rad'] = cl.rotation_limits

@@ -172,6 +172,8 @@ class ControlLoop:
         self.phi_dot = 0.0
         self.last_update_ns: Optional[int] = None
         self.faults = 0
+        self.rezeros = 0                  # rotation zero re-captured on enable (REZERO_AFTER)
+        self._fault_sample_ns = None      # the last sample's stamp when the current FAULT began
         self.bad_samples = 0
         self.refused_goals = 0
         self._silence_seen = False   # the previous sensor check already saw a silence
@@ -289,11 +291,31 @@ class ControlLoop:
                 else:
                     self.log('error', f'rotation_trajectory rejected: {exc}')
 
+    # s at 0 Pa (FAULT, with samples arriving) after which re-enabling re-captures the rotation
+    # zero: the FREE has deflated to its rest rotation (its pneumatic and mechanical time
+    # constants are well below 1 s), while an IMU's fused heading keeps drifting (the BNO055's
+    # ~0.1-0.2 deg/s at rest), so the old zero would be off by the drift of the whole run
+    REZERO_AFTER = 2.0
+
     def enable(self) -> str:
-        """Leave FAULT (PID reset; active again if a sample was seen). Returns a status text."""
+        """Leave FAULT (PID reset; active again if a sample was seen). Returns a status text.
+
+        After at least :attr:`REZERO_AFTER` s of samples at 0 Pa, the next sample re-captures
+        the rotation zero, as at activation (an estimator that captures its zero itself)."""
         if self.mode == MODE_FAULT:
             self.pid.reset()
             self.mode = MODE_WAITING if self.last_sample_ns is None else MODE_ACTIVE
+            vented = (None if self.last_sample_ns is None or self._fault_sample_ns is None
+                      else (self.last_sample_ns - self._fault_sample_ns) * 1e-9)
+            if vented is not None and vented >= self.REZERO_AFTER and getattr(self.estimator, 'auto_zero', False):
+                self.estimator.reset()
+                self.mode = MODE_WAITING     # the next sample: zero captured, control active
+                self.rezeros += 1
+                self.log('info', f'rotation zero re-captured at the next sample: {vented:.1f} s at 0 Pa, the '
+                         'FREE is at rest (an IMU heading drifts meanwhile)')
+            elif vented is not None:
+                self.log('info', f'rotation zero kept: only {vented:.1f} s at 0 Pa (re-captured after '
+                         f'{self.REZERO_AFTER:g} s, when the FREE is surely at rest)')
             self.last_command = None
             self.driver_saturated = False
             self._gap_since = None
@@ -309,6 +331,7 @@ class ControlLoop:
         if self.mode != MODE_FAULT:
             self.faults += 1
             self.last_fault = why
+            self._fault_sample_ns = self.last_sample_ns
             self.log('error', f'{why}: commanding 0 Pa until ~/enable')
         self.mode = MODE_FAULT
         self.pid.reset()

@@ -178,6 +178,11 @@ class RotationEstimator:
         return self._axis
 
     @property
+    def auto_zero(self) -> bool:
+        """The zero is captured from the first sample after construction / :meth:`reset`."""
+        return self._auto_zero
+
+    @property
     def zero_captured(self) -> bool:
         return self._zero is not None
 

@@ -468,3 +468,32 @@ def test_resume_waits_for_fresh_samples_before_the_bumpless_transfer():
     assert c.long_periods == 1
     steps = [b - a for a, b in zip([last] + outs, outs)]
     assert max(abs(d) for d in steps) <= ki * 0.873 * 0.002 + 1.0, (last, outs)   # one period of I at most
+
+
+def test_enable_after_a_long_vent_recaptures_the_zero_a_short_one_keeps_it():
+    """An IMU's heading drifts while the vented FREE sits at rest: after >= REZERO_AFTER s at
+    0 Pa the zero is taken again from the next sample (the FREE at rest reads 0); after a
+    brief fault the FREE may not have deflated yet, so the zero stays."""
+    log = Log()
+    c = _loop(log=log)
+    _run(c, S, 10, phi=0.0)
+    c.fault('disabled by request')
+    drift = math.radians(12.0)                    # heading drift accumulated while vented
+    n = int(ControlLoop.REZERO_AFTER * 500) + 50
+    _run_faulted = [c.imu_sample(S + (10 + k) * MS2, _q(drift * k / n), (0.0, 0.0, 0.0),
+                                 rx_ns=S + (10 + k) * MS2) for k in range(1, n + 1)]
+    assert all(_run_faulted) and c.mode == MODE_FAULT
+    assert c.phi == pytest.approx(drift, abs=1e-6)          # the old zero: the drift shows as rotation
+    c.enable()
+    assert c.rezeros == 1 and any('zero re-captured' in m for _, m in log)
+    t = S + (11 + n) * MS2
+    c.imu_sample(t, _q(drift), (0.0, 0.0, 0.0), rx_ns=t)
+    assert c.mode == MODE_ACTIVE and c.phi == pytest.approx(0.0, abs=1e-9)
+
+    c2 = _loop(log=Log())
+    _run(c2, S, 10, phi=0.0)
+    c2.fault('disabled by request')
+    _run_faulted = [c2.imu_sample(S + (10 + k) * MS2, _q(0.01 * k), (0.0, 0.0, 0.0), rx_ns=S + (10 + k) * MS2)
+                    for k in range(1, 100)]                   # 0.2 s vented
+    c2.enable()
+    assert c2.rezeros == 0 and c2.mode == MODE_ACTIVE and c2.phi == pytest.approx(0.99, abs=1e-6)
