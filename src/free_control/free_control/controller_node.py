@@ -33,8 +33,15 @@ logged at a bounded rate.
 
 Safety: sensor silent longer than ``sensor_timeout``, or a plant fault (the rotation far
 outside the reachable range, or the command at its limit without the rotation following:
-see :mod:`free_control.loop`) → command 0 Pa, state FAULT, logged, in ``/diagnostics``;
-control resumes only after an explicit ``~/enable`` (std_srvs/SetBool true).
+see :mod:`free_control.loop`), or ``~/enable`` false (the console's VENT ALL) → command
+0 Pa, state FAULT, logged, in ``/diagnostics``; control resumes only after an explicit
+``~/enable`` (std_srvs/SetBool true).  The measured state keeps flowing while vented:
+every IMU sample (sample trigger) or tick with a fresh sample (timer trigger) still
+publishes ``rotation`` (the measurement, the FREE deflating to rest) and ``reference``
+(the one control resumes on ``~/enable``: the last set-point, or the running trajectory),
+with ``controller/state`` (last field: the mode) and the 0 Pa ``pressure_cmd``.  Without a
+fresh sample (a silent sensor, the fault's own out-of-band 0 Pa) only ``pressure_cmd``
+and ``controller/state`` are published.
 """
 import math
 import sys
@@ -259,7 +266,8 @@ class ControllerNode(HotLoopNode):
             response.message = self.control_loop.enable()
         else:
             self.control_loop.fault('disabled by request')
-            self._publish(self.control_loop.safe_output(self._clock_ns()))
+            # at once, not at the next cycle; no sample with it: pressure_cmd and state only
+            self._publish(self.control_loop.safe_output(self._clock_ns(), measured=False))
             response.message = 'disabled: commanding 0 Pa'
         response.success = True
         return response
@@ -283,9 +291,9 @@ class ControllerNode(HotLoopNode):
         if self.control_loop.imu_sample(t_ns, q, gyro, self._clock_ns()) and self.trigger == 'sample':
             if self._p_sub is not None:
                 HotLoop.take_all(self._p_sub, self._on_pressure)
-            cl = self.control_loop
-            # FAULT: the safe output stamped with the sample, so a lockstep simulator steps on (vented)
-            self._publish(cl.safe_output(t_ns) if cl.mode == MODE_FAULT else cl.control(t_ns))
+            # one answer per sample in every mode; FAULT: 0 Pa stamped with the sample (a lockstep
+            # simulator steps on, vented) and the measured rotation (ControlLoop.safe_output)
+            self._publish(self.control_loop.cycle(t_ns))
 
     def _publish_diagnostics(self):
         cl = self.control_loop
@@ -317,7 +325,7 @@ class ControllerNode(HotLoopNode):
             if self._imu_sub is not None:
                 HotLoop.take_all(self._imu_sub, self._on_imu)
             if self.control_loop.check_sensor(self._clock_ns()):
-                self._publish(self.control_loop.safe_output(self._clock_ns()))
+                self._publish(self.control_loop.safe_output(self._clock_ns(), measured=False))
 
     # ------------------------------------------------------------ control
     def _tick(self):
@@ -335,7 +343,7 @@ class ControllerNode(HotLoopNode):
             return
         sec, nsec = divmod(out.t_ns, 1_000_000_000)
         self.pub_cmd.publish(encode_fluid_pressure(sec, nsec, b'', out.pressure))
-        if not out.safe:
+        if out.measured:   # every sample / tick in every mode, FAULT too (the state while vented)
             self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (out.phi,), (out.phi_dot,)))
             self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (out.phi_d,), (out.phi_d_dot,)))
         self.pub_state.publish(self._enc_state.encode(sec, nsec, out.state))

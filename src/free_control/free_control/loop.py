@@ -94,7 +94,10 @@ sensor: 0 Pa until :meth:`enable`), counted in :attr:`plant_faults`:
 
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
-resumes only after :meth:`ControlLoop.enable`.  The sensor, not the scheduler: a check that
+resumes only after :meth:`ControlLoop.enable`.  In FAULT every sample (:meth:`ControlLoop.cycle`,
+one answer each) and every tick with a fresh sample still carries the measured rotation and
+the reference control resumes on enable (:meth:`ControlLoop.safe_output`), so the state is
+recorded while vented.  The sensor, not the scheduler: a check that
 itself ran late does not count the stall as silence (``late_wakeups``), and when samples
 arrive after a reception gap their stamps tell whether the IMU was silent or the samples
 were late (:meth:`ControlLoop._classify_gap`: ``sensor_gaps`` / ``late_deliveries``, logged).
@@ -132,7 +135,10 @@ class ControlOutput(NamedTuple):
     phi_d: float              # reference, rad
     phi_d_dot: float          # rad/s
     state: Tuple[float, ...]  # controller/state, in STATE_NAMES order
-    safe: bool = False        # a FAULT output: only pressure_cmd and controller/state are meaningful
+    safe: bool = False        # a FAULT output: 0 Pa (phi, phi_d: see ControlLoop.safe_output)
+    measured: bool = True     # phi, phi_dot, phi_d are this cycle's: publish rotation / reference too;
+    #                           False: no fresh sample (silence, an out-of-band fault), only
+    #                           pressure_cmd and controller/state
 
 
 class ControlLoop:
@@ -532,10 +538,24 @@ class ControlLoop:
         sample; in FAULT the safe output, before the first sample None."""
         self.check_sensor(clock_ns)
         if self.mode == MODE_FAULT:
-            return self.safe_output(clock_ns)
+            return self.safe_output(clock_ns, measured=self._fresh(clock_ns))
         if self.mode != MODE_ACTIVE:
             return None
         return self.control(clock_ns)
+
+    def cycle(self, t_ns: int) -> Optional[ControlOutput]:
+        """One cycle of the sample trigger, for the sample stamped ``t_ns`` just accepted:
+        the safe output in FAULT (stamped with the sample, so a lockstep simulator steps on,
+        vented), else :meth:`control` — exactly one answer per sample in every mode but
+        WAITING (None)."""
+        if self.mode == MODE_FAULT:
+            return self.safe_output(t_ns)
+        return self.control(t_ns)
+
+    def _fresh(self, clock_ns: int) -> bool:
+        """The newest sample was received at most ``sensor_timeout`` before ``clock_ns``."""
+        rx = self.last_sample_rx
+        return rx is not None and (int(clock_ns) - rx) * 1e-9 <= self.sensor_timeout
 
     def _plant_fault(self, why: str) -> None:
         self.plant_faults += 1
@@ -574,10 +594,22 @@ class ControlLoop:
                           '(burst, disconnected or blocked FREE?)')
         return True
 
-    def safe_output(self, t_ns: int) -> ControlOutput:
-        """0 Pa and a state with the mode, so a fault is visible every cycle."""
-        return ControlOutput(int(t_ns), 0.0, self.phi, self.phi_dot, math.nan, math.nan,
-                             (0.0,) * 9 + (self.mode,), safe=True)
+    def safe_output(self, t_ns: int, measured: bool = True) -> ControlOutput:
+        """0 Pa and a state with the mode, so a fault is visible every cycle.
+
+        The measured state keeps flowing while vented: ``phi``/``phi_dot`` are the latest
+        sample's (the FREE deflating to rest), and the reference is the one control resumes
+        on :meth:`enable` — the last set-point, or the running trajectory sampled at ``t_ns``
+        — not a hold at the measurement: the controller tracks nothing in FAULT, and a
+        reference that followed the rotation would show a vent as perfect tracking and turn
+        a step's flat reference into a ramp.  ``measured`` False: the output carries no
+        fresh sample (a fault entered out of band, a silent sensor), so only pressure_cmd
+        and controller/state are published; before the first sample phi is 0, meaningless."""
+        t_ns = int(t_ns)
+        measured = bool(measured) and self.last_sample_ns is not None
+        ref = self.reference.sample(t_ns * 1e-9)
+        return ControlOutput(t_ns, 0.0, self.phi, self.phi_dot, ref.phi, ref.phi_dot,
+                             (0.0,) * 9 + (self.mode,), safe=True, measured=measured)
 
     def control(self, t_ns: int) -> Optional[ControlOutput]:
         """One control cycle at ``t_ns`` with the latest sample (None unless active)."""

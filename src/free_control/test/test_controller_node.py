@@ -128,3 +128,42 @@ def test_setpoints_are_clamped_to_what_the_free_can_reach_with_p_max(node):
     for _ in range(2000):
         m.step(2.0 * PSI, 0.002)
     assert lo2 == 0.0 and hi2 == pytest.approx(m.state[1], rel=1e-3)
+
+
+class _Capture(list):
+    """Stands in for a publisher: keeps what is published."""
+    def publish(self, raw):
+        self.append(raw)
+
+
+def test_vented_node_keeps_publishing_rotation_and_reference_per_sample(node):
+    """~/enable false (the console's VENT ALL) latches FAULT: every later IMU sample is still
+    answered with one 0 Pa pressure_cmd and one rotation / reference / state, the rotation
+    that sample's (the FREE deflating to rest), the state's last field FAULT."""
+    from std_msgs.msg import Float64
+    from std_srvs.srv import SetBool
+
+    from free_control.controller_node import MODE_FAULT
+    for name in ('pub_cmd', 'pub_rot', 'pub_ref', 'pub_state'):
+        setattr(node, name, _Capture())
+    node._on_imu(_imu(1_000_000_000, 0.0))
+    node._on_setpoint(Float64(data=0.7))
+    node._enable(SetBool.Request(data=False), SetBool.Response())
+    assert node.mode == MODE_FAULT
+    before = {name: len(getattr(node, name)) for name in ('pub_cmd', 'pub_rot', 'pub_ref', 'pub_state')}
+    n = 200
+    phis = [0.6 * math.exp(-k / 40.0) for k in range(n)]
+    stamps = [1_000_000_000 + (k + 1) * 2_000_000 for k in range(n)]
+    for t, phi in zip(stamps, phis):
+        node._on_imu(_imu(t, phi))
+    for name in before:
+        assert len(getattr(node, name)) - before[name] == n, name
+    cmds = [cdr.decode_fluid_pressure(r) for r in node.pub_cmd[before['pub_cmd']:]]
+    assert [s * 1_000_000_000 + ns for s, ns, _ in cmds] == stamps and all(p == 0.0 for *_, p in cmds)
+    rots = [cdr.decode_joint_state(r) for r in node.pub_rot[before['pub_rot']:]]
+    refs = [cdr.decode_joint_state(r) for r in node.pub_ref[before['pub_ref']:]]
+    states = [cdr.decode_joint_state(r) for r in node.pub_state[before['pub_state']:]]
+    assert [r[0] for r in rots] == pytest.approx([t * 1e-9 for t in stamps], abs=1e-9)
+    assert [r[1][0] for r in rots] == pytest.approx(phis, abs=1e-6)
+    assert all(r[1] == (0.7,) and r[2] == (0.0,) for r in refs)      # the set-point resumed on enable
+    assert all(st[1][-1] == MODE_FAULT for st in states)

@@ -497,3 +497,78 @@ def test_enable_after_a_long_vent_recaptures_the_zero_a_short_one_keeps_it():
                     for k in range(1, 100)]                   # 0.2 s vented
     c2.enable()
     assert c2.rezeros == 0 and c2.mode == MODE_ACTIVE and c2.phi == pytest.approx(0.99, abs=1e-6)
+
+
+# ---------------------------------------------------------------- state while vented
+def _deflation(phi0, t, tau=0.15):
+    """A vented FREE relaxing to rest: first order from phi0 (an independent test signal)."""
+    return phi0 * math.exp(-t / tau)
+
+
+def test_vented_lockstep_answers_every_sample_with_the_measured_rotation():
+    """VENT ALL (~/enable false): each sample still gets exactly one answer, 0 Pa stamped
+    with the sample, whose phi is that sample's rotation (the FREE deflating), and the
+    reference stays the set-point control resumes on enable."""
+    c = _loop()
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)          # zero captured at rest
+    c.set_setpoint(S, 0.7)
+    c.fault('disabled by request')
+    t0, n, phi0 = S + MS2, 500, 0.7
+    for k in range(n):
+        t = t0 + k * MS2
+        phi = _deflation(phi0, k * MS2 * 1e-9)
+        assert c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        out = c.cycle(t)
+        assert out is not None and out.t_ns == t and out.pressure == 0.0 and out.safe
+        assert out.measured and out.state[-1] == MODE_FAULT
+        assert out.phi == pytest.approx(phi, abs=1e-9)
+        assert out.phi_d == 0.7 and out.phi_d_dot == 0.0
+    assert out.phi < math.radians(0.1)                           # deflated to rest, and it shows
+    assert c.mode == MODE_FAULT
+
+
+def test_plant_fault_trip_keeps_one_answer_per_sample_and_the_rotation_flowing():
+    """A rotation far outside the reachable range trips FAULT inside control(): that sample
+    and every later one are answered once, each with its measured rotation."""
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, lockstep=True,
+                    rotation_limits=(0.0, 1.0), range_fault_margin=0.2)
+    phis = [0.0] * 5 + [1.5] + [1.5 - 0.01 * k for k in range(1, 100)]
+    answers = []
+    for k, phi in enumerate(phis):
+        t = S + k * MS2
+        assert c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        answers.append(c.cycle(t))
+    assert c.plant_faults == 1 and c.mode == MODE_FAULT
+    assert all(a is not None for a in answers) and len(answers) == len(phis)
+    vented = answers[5:]
+    assert all(a.safe and a.pressure == 0.0 and a.measured for a in vented)
+    assert [a.phi for a in vented] == pytest.approx(phis[5:], abs=1e-9)
+
+
+def test_vented_timer_ticks_publish_fresh_rotation_and_the_resumed_trajectory():
+    """Timer trigger in FAULT: a tick with a fresh sample carries that sample's rotation
+    and the running trajectory's reference (corrected Eq. 3.29, sampled at the tick); once
+    the sensor is silent the ticks carry no measurement (only 0 Pa and the state)."""
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, sensor_timeout=0.1,
+                    nominal_period=0.002)
+    c.imu_sample(S, _q(0.0), (0.0, 0.0, 0.0), rx_ns=S)
+    tf, phif = 2.0, 0.8
+    c.add_trajectory(0, [(tf, phif)], S)                          # starts now (t = 1 s)
+    _tick_run(c, S, 50)
+    c.fault('disabled by request')
+    for k in range(50, 400):
+        t = S + k * MS2
+        phi = _deflation(0.3, (k - 50) * MS2 * 1e-9)
+        assert c.imu_sample(t, _q(phi), (0.0, 0.0, 0.0), rx_ns=t)
+        out = c.tick(t)
+        tau = k * MS2 * 1e-9
+        ref = 3 * phif * tau ** 2 / tf ** 2 - 2 * phif * tau ** 3 / tf ** 3
+        ref_rate = 6 * phif * tau / tf ** 2 - 6 * phif * tau ** 2 / tf ** 3
+        assert out.safe and out.pressure == 0.0 and out.measured
+        assert out.phi == pytest.approx(phi, abs=1e-9)
+        assert out.phi_d == pytest.approx(ref, abs=1e-9) and out.phi_d_dot == pytest.approx(ref_rate, abs=1e-9)
+    last = S + 399 * MS2
+    ages_ms = [15 * k for k in range(1, 26)]                      # no samples for 0.375 s
+    silent = [c.tick(last + a * 1_000_000) for a in ages_ms]
+    assert all(o.safe and o.pressure == 0.0 for o in silent)
+    assert [o.measured for o in silent] == [a < 100 for a in ages_ms]   # sensor_timeout 0.1 s

@@ -29,7 +29,7 @@ class Bench:
         for _ in range(int(seconds / 0.002)):
             x = self.x
             c.imu_sample(x.t_ns, x.imu.orientation, x.imu.angular_velocity, x.t_ns)
-            out = c.safe_output(x.t_ns) if c.mode == MODE_FAULT else c.control(x.t_ns)
+            out = c.cycle(x.t_ns)
             self.x = self.sim.command(x.t_ns, out.pressure if out is not None else 0.0)
 
 
