@@ -37,6 +37,7 @@ from free_common import contract
 from free_common.cdr import CdrError, decode_fluid_pressure, decode_imu, decode_joint_state, decode_stamp
 from free_common.live_feed import live_topic
 from free_console.buffers import ChannelBuffers
+from free_console.livefeed import mode_tag
 
 SAMPLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
@@ -175,6 +176,19 @@ class Channel:
         self.last_imu_stamp = (sec, nsec)
         self.buf.add('quaternion', sec + nsec * 1e-9, *q)
         self.last_rx['quaternion'] = time.monotonic()
+
+    def readout_status(self):
+        """(mode tag, {series: s since last received}) for the live readout
+        (:func:`free_console.livefeed.readout`): the controller's mode from its
+        ``controller/state``, why when FAULT (the console's vent latch, else the controller's
+        ``/diagnostics`` message), and how old each series' newest value is."""
+        node = self.node
+        prefix = f'{self.ns}/controller:'
+        fault = next((msg for name, (_lvl, msg, _rx) in list(node.diagnostics.items())
+                      if name.startswith(prefix)), '')
+        now = time.monotonic()
+        return (mode_tag(self.mode(), node.latch.latched, fault),
+                {k: now - t for k, t in list(self.last_rx.items())})
 
     def mode(self) -> str:
         last = self.buf.series['terms'].last()

@@ -8,8 +8,14 @@ browser hands it to ``freeLive.push``.  The browser keeps the points of the roll
 drops older ones and hands the series to ECharts (``setOption`` with data only: no option set
 is rebuilt or re-sent).  A channel or window change, a (re)connected socket and the first
 frame send the whole window once (``reset``), thinned to ``RESET_POINTS`` per series.
-Nothing new: nothing sent.  Paused: nothing sent; on resume the rows since the pause follow
+Nothing new: nothing sent but, when it changed, the readout alone (so a readout over data
+that stopped says so).  Paused: nothing sent; on resume the rows since the pause follow
 (the ring keeps ``capacity`` rows, 120 s at 50 Hz).
+
+The readout never passes a frozen value for a live one: φ carries the controller's mode
+(from ``controller/state``'s last field; ``FAULT: vented`` while the console's VENT ALL
+latch holds, else the fault the controller's ``/diagnostics`` gives), and any value not
+received for :data:`STALE_AFTER` s says how old it is; either shows the readout in red.
 
 The browser counts applied frames (``freeLive.frames``) and frames ECharts finished
 drawing (``freeLive.rendered``): the delivered update rate that the benchmark and the tests
@@ -41,12 +47,22 @@ MAX_IN_FLIGHT = 3     # frames sent and not yet answered by the browser, per tab
 ACK_EVERY = 5         # with a ``post`` (fire-and-forget) call: one frame in this many asks for a reply
 R_EPS = 1e-3          # end cap: quaternion components changing less than this are not re-sent
 READOUT_EVERY = 5     # the readout text is rebuilt every this many frames (5/s at 25 frames/s: read by eye)
+STALE_AFTER = 1.0     # s (receive time): a value older than this is marked stale in the readout
 
 # The browser half: keeps the window's points, one ECharts setOption per frame, counts frames.
 LIVE_JS = '''<script>
 window.freeLive = {
   frames: 0, rendered: 0, now: 0, data: null,
   push(ids, m) {
+    if (m.readout !== undefined) {
+      const r = document.getElementById('c' + ids.readout);
+      if (r) {
+        r.textContent = m.readout;
+        r.style.color = m.alarm ? '#dc2626' : '';
+        r.dataset.alarm = m.alarm ? '1' : '';
+      }
+    }
+    if (!m.series) return;                 // a readout alone: no new samples
     const el = getElement(ids.chart);
     if (!el || !el.chart) return;
     if (!el.chart.__freeCounted) {         // frames ECharts really drew (its 'finished' event)
@@ -64,10 +80,6 @@ window.freeLive = {
     this.now = m.now;
     el.chart.setOption({xAxis: Array.from({length: m.grids}, () => ({min: lo, max: m.now})),
                         series: this.data.map(d => ({data: d}))});
-    if (m.readout !== undefined) {
-      const r = document.getElementById('c' + ids.readout);
-      if (r) r.textContent = m.readout;
-    }
     if (m.R) {
       const s = getElement(ids.scene);
       if (s && s.rotate) s.rotate(ids.cap, m.R);
@@ -123,14 +135,47 @@ def quat_to_R(w, x, y, z):
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
 
 
-def readout_text(series) -> str:
-    parts = []
-    for name, label, scale, unit in (('rotation', 'φ', DEG, '°'), ('reference', 'φ_d', DEG, '°'),
-                                     ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'),
-                                     ('pressure', 'p', 1 / PSI, ' psi')):
+def mode_tag(mode: str, vented: bool = False, fault: str = '') -> str:
+    """The controller's mode as the readout shows it beside φ: ``active``, ``waiting``, ``no
+    controller``; FAULT with why — ``FAULT: vented`` while the console's VENT ALL latch holds,
+    else the controller's fault from its diagnostics message (``FAULT (<why>): ...``), short."""
+    if mode != 'FAULT':
+        return mode
+    if vented:
+        return 'FAULT: vented'
+    why = ''
+    if fault.startswith('FAULT (') and ')' in fault:
+        why = fault[len('FAULT ('):fault.rfind('): ') if '): ' in fault else fault.rfind(')')]
+        why = why.split(' (')[0].strip()
+        if len(why) > 40:
+            why = why[:39] + '…'
+    return f'FAULT: {why}' if why else 'FAULT'
+
+
+_READOUT = (('rotation', 'φ', DEG, '°'), ('reference', 'φ_d', DEG, '°'),
+            ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'), ('pressure', 'p', 1 / PSI, ' psi'))
+
+
+def readout(series, tag: str | None = None, ages: dict | None = None) -> tuple[str, bool]:
+    """(text, alarm): the newest value of each readout series; φ with the controller's mode
+    ``tag`` beside it; a value not received for :data:`STALE_AFTER` s (``ages``: series ->
+    s since its last receipt) marked ``stale``.  ``alarm``: the mode is not ``active`` or a
+    value is stale (the page shows the readout in red)."""
+    parts, alarm = [], tag is not None and tag != 'active'
+    for name, label, scale, unit in _READOUT:
         last = series[name].last()
-        parts.append(f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—')
-    return '  '.join(parts)
+        notes = [tag] if name == 'rotation' and tag else []
+        age = None if ages is None else ages.get(name)
+        if last and age is not None and age > STALE_AFTER:
+            notes.append(f'stale {age:.0f} s')
+            alarm = True
+        text = f'{label}={last[1] * scale:7.2f}{unit}' if last else f'{label}=—'
+        parts.append(text + (f' ({", ".join(notes)})' if notes else ''))
+    return '  '.join(parts), alarm
+
+
+def readout_text(series, tag: str | None = None, ages: dict | None = None) -> str:
+    return readout(series, tag, ages)[0]
 
 
 SMALL = 64   # rows: a live frame carries a few (50 Hz samples at 25 frames/s); a reset up to RESET_POINTS
@@ -172,21 +217,25 @@ class LiveFeed:
     """Per open tab: the cursors into the shown channel's buffers and the last sent state.
 
     ``buffers``: channel -> :class:`~.buffers.ChannelBuffers` (the node's, shared by all
-    tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``).  A transport
+    tabs); ``view`` is the tab's view dict (``ch``, ``window``, ``paused``); ``status``:
+    channel -> (mode tag, {series: s since received}) for the readout (:func:`readout`),
+    or None (no mode, no staleness).  A transport
     (:mod:`.live_socket`: the tab's WebSocket) :meth:`attach`-es its ``send(text, ack)``,
     awaitable, complete when the browser has applied the frame and answered ``ack``, and its
     ``post(text)``, awaitable, the frame without a reply.  Each frame is the JSON of
     :meth:`payload`."""
 
-    def __init__(self, buffers: dict, view: dict):
+    def __init__(self, buffers: dict, view: dict, status=None):
         self.buffers = buffers
         self.view = view
+        self.status = status
         self.send = self.post = None
         self.key = None               # (channel, window) the browser holds
         self.cursor: dict = {}        # series name -> RollingSeries.appended already sent
         self.readout = None
         self.q = None                 # the quaternion the end cap's last rotation was sent for
         self.frames_built = 0
+        self.ticks = 0                # payload() calls not paused: the readout's schedule
         self.sent = 0                 # frames sent
         self.timeouts = 0             # probes the browser did not answer in time
         self.held = 0                 # frame ticks skipped: MAX_IN_FLIGHT probes unanswered
@@ -215,6 +264,7 @@ class LiveFeed:
         view = self.view
         if view['paused']:
             return None
+        self.ticks += 1
         cbuf = self.buffers[view['ch']]
         bufs = cbuf.series
         key = (view['ch'], float(view['window']))
@@ -225,6 +275,9 @@ class LiveFeed:
             new_rows[name] = rows
             self.cursor[name] = n
         if not reset and not any(len(r) for r in new_rows.values()):
+            # the data stopped: the readout alone, when it changed (its values turn stale)
+            if self.ticks % READOUT_EVERY == 0 and self.readout is not None:
+                return self._readout(view['ch'], {})
             return None
         ends = [r[-1, 0] for r in new_rows.values() if len(r)]
         now = max(ends) if ends else cbuf.latest_time()
@@ -243,14 +296,22 @@ class LiveFeed:
             _series_points(new_rows[name], cols, series)
         m = {'reset': reset, 'now': round(float(now), 3), 'window': window, 'grids': len(CHARTS), 'series': series}
         self.frames_built += 1
-        if reset or self.frames_built % READOUT_EVERY == 0:
-            text = readout_text(bufs)
-            if text != self.readout:
-                m['readout'] = self.readout = text
+        if reset or self.ticks % READOUT_EVERY == 0:
+            self._readout(view['ch'], m, force=reset)
         q = bufs['quaternion'].last()
         if q is not None and (self.q is None or reset or max(abs(a - b) for a, b in zip(q[1:], self.q)) > R_EPS):
             self.q = q[1:]
             m['R'] = quat_to_R(*q[1:])
+        return m
+
+    def _readout(self, ch, m: dict, force: bool = False) -> dict | None:
+        """Add the readout (and its alarm flag) to ``m`` when it changed; ``m``, or None."""
+        tag, ages = self.status(ch) if self.status is not None else (None, None)
+        text, alarm = readout(self.buffers[ch].series, tag, ages)
+        if text == self.readout and not force:
+            return m or None
+        m['readout'] = self.readout = text
+        m['alarm'] = alarm
         return m
 
     async def frame(self) -> bool:

@@ -160,7 +160,8 @@ def register(node):
             view['paused'] = not view['paused']
             pause_btn.set_text('Resume' if view['paused'] else 'Pause')
 
-        node.live_feeds[client.id] = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view)
+        node.live_feeds[client.id] = LiveFeed({c: ch.buf for c, ch in node.channels.items()}, view,
+                                              status=lambda c: node.channels[c].readout_status())
         client.on_delete(lambda: node.live_feeds.pop(client.id, None))
         ids = {'chart': chart.id, 'readout': readout.id, 'scene': scene.id, 'cap': cap.id}
         path = live_socket.PATH.format(client_id=client.id)

@@ -319,3 +319,70 @@ def test_live_feed_with_post_asks_one_reply_in_ack_every_frames():
         k_p = [s[0] for s in SERIES].index('pressure')
         assert [p[0] for p in m['series'][k_p]] == [round(k * 0.04, 3) for k in range(bound, 30)]
     asyncio.run(run())
+
+
+@pytest.mark.parametrize('mode,vented,fault,tag', [
+    ('active', False, '', 'active'),
+    ('active', True, '', 'active'),               # latched, the controller not yet disabled: says so
+    ('waiting', False, '', 'waiting'),
+    ('no controller', False, '', 'no controller'),
+    ('FAULT', True, 'FAULT (disabled by request): commanding 0 Pa until ~/enable', 'FAULT: vented'),
+    ('FAULT', False, 'FAULT (disabled by request): commanding 0 Pa until ~/enable', 'FAULT: disabled by request'),
+    ('FAULT', False, 'FAULT (IMU silent for more than 0.5 s (sensor fault: last sample received 0.7 s ago, '
+                     'stamped 0.7 s ago)): commanding 0 Pa until ~/enable', 'FAULT: IMU silent for more than 0.5 s'),
+    ('FAULT', False, 'ok', 'FAULT'),
+    ('FAULT', False, '', 'FAULT'),
+])
+def test_mode_tag_says_why_the_controller_is_not_controlling(mode, vented, fault, tag):
+    from free_console.livefeed import mode_tag
+    assert mode_tag(mode, vented, fault) == tag
+
+
+def test_readout_shows_the_mode_beside_phi_and_marks_stopped_data_stale():
+    """While vented the readout carries the mode beside φ (in red); when the data stops, the
+    readout alone follows within READOUT_EVERY frames and says how old the values are."""
+    from free_console.livefeed import READOUT_EVERY, STALE_AFTER, LiveFeed
+    b = ChannelBuffers(0)
+    view = {'ch': 0, 'window': 10.0, 'paused': False}
+    st = {'tag': 'active', 'ages': {}}
+    feed = LiveFeed({0: b}, view, status=lambda ch: (st['tag'], dict(st['ages'])))
+    b.add('rotation', 0.0, math.radians(39.99))
+    b.add('reference', 0.0, math.radians(40.0))
+    st['ages'] = {'rotation': 0.01, 'reference': 0.01}
+    m = feed.payload()
+    assert 'φ=  39.99° (active)' in m['readout'] and not m['alarm']
+    st['tag'] = 'FAULT: vented'                       # VENT ALL: the FREE deflates, samples keep coming
+    seen = []
+    for k in range(1, 2 * READOUT_EVERY + 1):
+        b.add('rotation', 0.02 * k, math.radians(12.3))
+        m = feed.payload()
+        if 'readout' in m:
+            seen.append((m['readout'], m['alarm']))
+    assert seen and seen[-1][1] and 'φ=  12.30° (FAULT: vented)' in seen[-1][0]
+    assert 'φ_d=  40.00°' in seen[-1][0] and 'stale' not in seen[-1][0]
+    # the data stops: nothing new to draw, but the readout turns stale within READOUT_EVERY frames
+    st['ages'] = {'rotation': STALE_AFTER + 4.2, 'reference': STALE_AFTER + 4.2}
+    msgs = [feed.payload() for _ in range(READOUT_EVERY)]
+    sent = [x for x in msgs if x is not None]
+    assert len(sent) == 1 and 'series' not in sent[0] and sent[0]['alarm']
+    assert 'φ=  12.30° (FAULT: vented, stale 5 s)' in sent[0]['readout']
+    assert 'φ_d=  40.00° (stale 5 s)' in sent[0]['readout']
+    assert all(feed.payload() is None for _ in range(2 * READOUT_EVERY))   # unchanged: not re-sent
+
+
+def test_channel_readout_status_takes_the_fault_from_its_own_controller():
+    """The FAULT reason comes from this channel's controller's /diagnostics, not another's;
+    the console's own vent latch wins."""
+    import time
+    from types import SimpleNamespace
+
+    from free_console.channel import Channel
+    now = time.monotonic()
+    node = SimpleNamespace(latch=SimpleNamespace(latched=False), diagnostics={
+        '/free1/controller: controller': (1, 'FAULT (plant fault: rotation 3.100 rad): commanding 0 Pa', now),
+        '/free0/controller: controller': (1, 'FAULT (disabled by request): commanding 0 Pa until ~/enable', now)})
+    chan = SimpleNamespace(node=node, ns='/free0', last_rx={'rotation': now - 3.0}, mode=lambda: 'FAULT')
+    tag, ages = Channel.readout_status(chan)
+    assert tag == 'FAULT: disabled by request' and 3.0 <= ages['rotation'] < 60.0
+    node.latch.latched = True
+    assert Channel.readout_status(chan)[0] == 'FAULT: vented'
