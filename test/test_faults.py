@@ -7,6 +7,7 @@
   one second before the kill is there, byte for byte (MCAP and sqlite3);
 * IMU silent mid-run (simulator SIGSTOPped) → the controller commands 0 Pa, reports
   FAULT on ``controller/state`` and in its log, and resumes only after ``~/enable``;
+  disabled (``~/enable`` false) it keeps publishing the measured rotation and the reference;
 * commands above p_max, negative, NaN, ±Inf → clamped / rejected by the driver and counted
   in /diagnostics; parameters outside their declared ranges refused (at start and live);
 * unwritable run directory, read-only or full disk → a clear error before any node starts;
@@ -350,12 +351,16 @@ def test_recorder_sigkill_bag_recoverable(ros_domain, probe, tmp_path, storage):
 
 # ----------------------------------------------------------------- 3. IMU silent
 def test_imu_silent_controller_faults_and_resumes_only_on_enable(ros_domain, probe, tmp_path):
+    """... then ~/enable false (VENT ALL's request): FAULT again, and rotation / reference keep
+    flowing while vented (the rotation following the FREE back to rest)."""
     cfg = realtime_sim_cfg(record=False)
     # the graph's default when the config does not set it (25 IMU periods, >= 0.5 s)
     sensor_timeout = [s for s in sim_graph(cfg) if s.executable == 'controller'][0].parameters['sensor_timeout']
     cmds = probe.collect(FluidPressure, f'{NS}/pressure_cmd')
     states = probe.collect(JointState, f'{NS}/controller/state')
     imu = probe.collect(Imu, f'{NS}/imu/data', raw=True)
+    rots = probe.collect(JointState, f'{NS}/rotation')
+    refs = probe.collect(JointState, f'{NS}/reference')
     sp = probe.node.create_publisher(Float64, f'{NS}/rotation_setpoint', contract.BENCH_QOS)
     p_max = 10.0 * PSI
 
@@ -403,6 +408,28 @@ def test_imu_silent_controller_faults_and_resumes_only_on_enable(ros_domain, pro
         resumed = [m.fluid_pressure for m in after(cmds, t_enable) if m.fluid_pressure > 0.0]
         assert resumed[0] < 0.5 * p_max, f'first command after ~/enable jumped to {resumed[0]:.0f} Pa'
         assert max(resumed) <= p_max + 1e-6
+        # disabled (the console's VENT ALL): 0 Pa, FAULT, and the measured state keeps flowing
+        # while the FREE deflates to rest -- rotation and reference every cycle, not a hole
+        probe.spin_until(lambda: rots and joint_pos(rots[-1][1]) > 0.5, 60.0, 'the FREE turned past 0.5 rad')
+        t_disable = time.time()
+        res = probe.call(SetBool, f'{NS}/controller/enable', SetBool.Request(data=False))
+        assert res.success
+        probe.spin_until(lambda: any(state_mode(m) == 2.0 for m in after(states, t_disable)), 30.0,
+                         'mode FAULT after ~/enable false')
+        t_vented = min(stamp(m) for m in after(states, t_disable) if state_mode(m) == 2.0)
+        # back near rest, and still flowing there (the simulated FREE deflates within ~0.1 s,
+        # so the samples at rest outnumber those of the deflation)
+        probe.spin_until(lambda: len(after(rots, t_vented)) > 250 and any(
+            abs(joint_pos(m)) < 0.05 for m in after(rots, t_vented)[-50:]), 30.0,
+            'the measured rotation flowing, back near rest, while vented')
+        vented_rot = [joint_pos(m) for m in after(rots, t_vented)]
+        assert max(vented_rot[:10]) > 0.2, \
+            f'the rotation topic did not follow the deflating FREE: {vented_rot[:10]} ... {vented_rot[-5:]}'
+        vented_ref = after(refs, t_vented)
+        assert len(vented_ref) > 50 and all(joint_pos(m) == pytest.approx(1.0) for m in vented_ref), \
+            'reference while vented: not the set-point control resumes on ~/enable'
+        assert all(m.fluid_pressure == 0.0 for m in after(cmds, t_vented))
+        assert all(state_mode(m) == 2.0 for m in after(states, t_vented))
         assert runner.dead_required() is None
 
 
