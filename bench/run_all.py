@@ -57,6 +57,9 @@ BENCHES = {
     'lockstep': ('bench_lockstep.py', [], ['--quick'],
                  'lockstep with the recorder, composed vs distributed: Fig. 6.16 500 Hz (target >= 5x), '
                  'Figs. 6.17/6.18 2 kHz (>= 2x real time)'),
+    'main_job': ('bench_main_job.py', ['--repeat', '3'], ['--repeat', '1'],
+                 'the README main job as typed, ./free experiment fig6.16, Enter to the printed table '
+                 '(goal <= 4 s composed, <= 8 s distributed)'),
     'realtime': ('bench_realtime_loop.py', ['--seconds', '30'],
                  ['--seconds', '5', '--priority', '0', '--trigger', 'sample', '--no-recorder-case'],
                  'realtime 500 Hz loop: periods on time, sensor-to-command latency, controller CPU'),
@@ -95,6 +98,10 @@ RT_LOAD = 'rt.500.sample.normal.nice-20.hogs2'
 TABLE = [
     ('model', 'FREE model alone, Fig. 6.16 PI loop at 500 Hz (pure Python, best of 3 runs)', 'model.rtf',
      [('scipy `solve_ivp` RK45, one call per step', 'model.solve_ivp_rtf')]),
+    ('main_job', '`./free experiment fig6.16` (composed default), Enter to the printed table',
+     'main_job.fig6_16.composed', [('`--distributed`', 'main_job.fig6_16.distributed')]),
+    ('main_job', 'of which start-up + stop + report (total minus the experiment)', 'main_job.fig6_16.composed.rest',
+     [('`--distributed`', 'main_job.fig6_16.distributed.rest')]),
     ('lockstep', 'lockstep Fig. 6.16 (500 Hz, 9 s), composed, with the recorder', 'lockstep.fig6_16.composed.rec',
      [('distributed (a process per node)', 'lockstep.fig6_16.distributed.rec')]),
     ('lockstep', 'lockstep Fig. 6.17 (2 kHz, 9 s), composed, with the recorder', 'lockstep.fig6_17.composed.rec',

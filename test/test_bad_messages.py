@@ -242,7 +242,9 @@ def test_bad_messages_module_commander_and_regulator(ros_domain, probe, tmp_path
             return diag_values(diags, 'channel 1')
 
         # 'vent nan' is a valid vent (the pressure is ignored); 'case2_13 1 2' too many fields
-        probe.spin_until(lambda: int(mod().get('dropped_bad_motion', 0)) >= 2 * (len(bad_motions) - 1)
+        # a malformed motion (dropped_bad_motion) or an unknown name (dropped_unknown_motion: 'bogus', ...)
+        probe.spin_until(lambda: int(mod().get('dropped_bad_motion', 0)) + int(mod().get('dropped_unknown_motion', 0))
+                         >= 2 * (len(bad_motions) - 1) and int(mod().get('dropped_unknown_motion', 0)) >= 2
                          and int(mod().get('dropped_bad_pressures', 0)) >= 2 * len(bad_p)
                          and int(mod().get('dropped_bad_imu', 0)) >= 2 * 5, 30.0, 'module drops counted')
         probe.spin_until(lambda: int(ch1().get('nan_rejects', 0)) >= 2 * 7, 30.0, 'regulator NaN rejects counted')

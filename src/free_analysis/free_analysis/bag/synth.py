@@ -221,7 +221,7 @@ def simulate_closed_loop(params='thesis_sec6_2_40deg', setpoints_deg=(50.0, 20.0
     for k in range(n):
         s, phi, s_dot, phi_dot = (float(x) for x in model.state)
         loop.rotation_sample(k * dt_ns, phi, phi_dot)
-        c = loop.control(k * dt_ns)
+        c = loop.cycle(k * dt_ns)   # in FAULT too: 0 Pa (a plant fault of the generated run)
         for key, v in (('t', k * dt), ('p_cmd', c.pressure), ('p', reg.pressure), ('phi', phi),
                        ('phi_dot', phi_dot), ('s', s), ('s_dot', s_dot), ('ref', c.phi_d), ('ref_rate', c.phi_d_dot)):
             out[key][k] = v
