@@ -2,8 +2,8 @@
 """Run every bench script, print its figures, keep them (``./free bench``).
 
     ./free bench                      all benchmarks (about 25 minutes on the 2-core bench VM)
-    ./free bench realtime recorder    only these (names: model lockstep realtime realtime_load realtime_load_peer
-                                      controller_floor controller_profile
+    ./free bench realtime recorder    only these (names: model lockstep main_job realtime realtime_load
+                                      realtime_load_peer controller_floor controller_profile
                                       recorder bag_read camera_tracker camera_fusion console)
     ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also regenerate that file from this run's figures

@@ -115,35 +115,9 @@ def test_info_lists_a_json_channel_as_not_playable(mixed, capsys):
 
 
 def test_play_skips_a_json_channel_with_one_line_and_plays_the_ros_one(mixed, rclpy_context):
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import FluidPressure
     ref = mcap_reference(mixed)
     assert len(ref['/free0/pressure']) == N and len(ref['/notes']) == N // 10
-    node = Node('test_sub', context=rclpy_context)
-    got: list = []
-    node.create_subscription(FluidPressure, '/free0/pressure', got.append,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    ex = SingleThreadedExecutor(context=rclpy_context)
-    ex.add_node(node)
-    stop = threading.Event()
-    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02) for _ in iter(stop.is_set, True)],
-                          daemon=True)
-    th.start()
-    try:
-        proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'play', str(mixed), '--rate', '4',
-                               '--wait-subscribers', '30', '--delay', '0.2', '--no-keyboard'],
-                              env=dict(os.environ), capture_output=True, text=True, timeout=120,
-                              stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 10
-        while len(got) < N and time.monotonic() < deadline:
-            time.sleep(0.02)
-    finally:
-        stop.set()
-        th.join(timeout=5)
-        ex.shutdown()
-        node.destroy_node()
+    proc, got = _play_into_subscriber(mixed, rclpy_context)
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr
     notes = [ln for ln in proc.stderr.splitlines() if '/notes' in ln]
@@ -155,36 +129,10 @@ def test_play_skips_a_json_channel_with_one_line_and_plays_the_ros_one(mixed, rc
 def test_play_skips_a_channel_without_schema_and_names_it(tmp_path, rclpy_context):
     """A channel with schema id 0 used to make play refuse the whole bag with a leaked
     "not enough values to unpack"; now it is skipped with one line naming it."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import FluidPressure
     bag = write_mcap(tmp_path / 'noschema' / 'noschema.mcap', schemaless=True)
     ref = mcap_reference(bag)
     assert len(ref['/free0/mystery']) == N // 10        # the mcap reader reads both channels
-    node = Node('test_sub', context=rclpy_context)
-    got: list = []
-    node.create_subscription(FluidPressure, '/free0/pressure', got.append,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    ex = SingleThreadedExecutor(context=rclpy_context)
-    ex.add_node(node)
-    stop = threading.Event()
-    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02) for _ in iter(stop.is_set, True)],
-                          daemon=True)
-    th.start()
-    try:
-        proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'play', str(bag), '--rate', '4',
-                               '--wait-subscribers', '30', '--delay', '0.2', '--no-keyboard'],
-                              env=dict(os.environ), capture_output=True, text=True, timeout=120,
-                              stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 10
-        while len(got) < N and time.monotonic() < deadline:
-            time.sleep(0.02)
-    finally:
-        stop.set()
-        th.join(timeout=5)
-        ex.shutdown()
-        node.destroy_node()
+    proc, got = _play_into_subscriber(bag, rclpy_context)
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr and 'unpack' not in proc.stderr, proc.stderr
     notes = [ln for ln in proc.stderr.splitlines() if '/free0/mystery' in ln]
@@ -253,3 +201,36 @@ def test_play_on_malformed_metadata_says_malformed(foreign_ok, rclpy_context, tm
         assert pl.topics == ['/free0/pressure']
     finally:
         pl.close()
+
+
+def _play_into_subscriber(bag, rclpy_context):
+    """``./free play BAG`` (4x) into a reliable /free0/pressure subscriber of this process:
+    (the finished play process, the raw messages the subscriber got, in order)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure
+    node = Node('test_sub', context=rclpy_context)
+    got: list = []
+    node.create_subscription(FluidPressure, '/free0/pressure', got.append,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    stop = threading.Event()
+    th = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02) for _ in iter(stop.is_set, True)],
+                          daemon=True)
+    th.start()
+    try:
+        proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'play', str(bag), '--rate', '4',
+                               '--wait-subscribers', '30', '--delay', '0.2', '--no-keyboard'],
+                              env=dict(os.environ), capture_output=True, text=True, timeout=120,
+                              stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while len(got) < N and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+    return proc, got
