@@ -79,3 +79,16 @@ def test_moving_average_is_the_labview_window():
 def test_bank_validation(kw):
     with pytest.raises(ValueError):
         bank(**kw)
+
+
+def test_a_backlog_of_old_commands_does_not_keep_the_watchdog_fed():
+    """Commands are timed by when they were published: a queue of them drained late (their
+    commander dead, the driver's executor behind) trips the watchdog command_timeout after the
+    newest was published, and an older one never moves the watchdog back."""
+    b = bank()
+    b.command(0, 5 * PSI, 1.0)                   # the last command the commander published
+    for k in range(50):                          # its backlog, taken 1.0-1.5 s later: older stamps
+        b.command(0, 5 * PSI, 0.5 + 0.01 * k)
+        assert b[0].last_cmd_t == 1.0
+    volts, ev = b.output(1.26)
+    assert volts[0] == 0.0 and ev == [(0, 'trip')]

@@ -128,6 +128,9 @@ def test_watchdog_vents_after_commander_sigkill(spawn, probe, diag, tmp_path):
     try:
         probe.spin_until(lambda: pressure and abs(pressure_now(pressure) - 5 * PSI) < AO_LSB_PA, WAIT,
                          'pressure from the commander')
+        # a loaded machine can starve the commander past command_timeout once (a real trip):
+        # count the trip the kill causes, not the trips since start
+        trips_before = int(diag(diags, 'channel 0').get('watchdog_trips', '0'))
         commander.send_signal(signal.SIGKILL)
         commander.wait(WAIT)
         t_kill = time.time()
@@ -136,7 +139,8 @@ def test_watchdog_vents_after_commander_sigkill(spawn, probe, diag, tmp_path):
         vented_at = next(stamp(m) for _, m in pressure if stamp(m) > t_kill and m.fluid_pressure < 50.0)
         assert vented_at - t_kill < 2.0
         assert last_volts(tmp_path / 'volts.log')[1] == 0.0
-        probe.spin_until(lambda: diag(diags, 'channel 0').get('watchdog_trips') == '1', WAIT, 'trip count')
+        probe.spin_until(lambda: int(diag(diags, 'channel 0').get('watchdog_trips', '0')) > trips_before, WAIT,
+                         'trip count')
         assert diag(diags, 'channel 0')['watchdog_venting'] == 'True'
     finally:
         if commander.poll() is None:

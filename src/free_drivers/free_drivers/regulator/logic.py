@@ -48,7 +48,8 @@ class RegulatorChannel:
         if lim.accepted:
             self.commands += 1
             self.cmd_pa, self.cmd_volts = lim.pa, lim.volts
-            self.last_cmd_t = now
+            # ``now``: when the command was published; an older one never moves the watchdog back
+            self.last_cmd_t = now if self.last_cmd_t is None else max(self.last_cmd_t, now)
         return lim
 
     def output(self, now: float):

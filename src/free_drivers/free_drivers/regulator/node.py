@@ -89,6 +89,7 @@ class RegulatorNode(LifecycleNode):
         self.daq_errors = 0
         self.consecutive_errors = 0
         self.inactive_commands = 0
+        self.stale_commands = 0          # pressure_cmd older than command_timeout when taken (a backlog)
         self.last_error = ''
         self.last_volts = {}
         self.owners = {}                 # channel -> CommandOwner (configure)
@@ -364,7 +365,16 @@ class RegulatorNode(LifecycleNode):
             return
         if not self._command_allowed(ch, msg.fluid_pressure, info):
             return
-        lim = self.bank.command(ch, msg.fluid_pressure, time.monotonic())
+        now = time.monotonic()
+        src_ns = info.get('source_timestamp') if isinstance(info, dict) else None
+        if src_ns:   # the watchdog counts from when the command was published, not received: a
+            # backlog drained after its commander died (a late executor) must not keep it fed
+            age = time.time() - src_ns * 1e-9
+            if age > 0.0:
+                now -= age
+            if age > self._p('command_timeout'):
+                self.stale_commands += 1
+        lim = self.bank.command(ch, msg.fluid_pressure, now)
         # counted in the bank (diagnostics); logged ≤ once per 2 s per kind, checked before
         # rclpy's logger is called at all (a 10 kHz flood must not cost the loop its period)
         if not lim.accepted:
@@ -417,6 +427,7 @@ class RegulatorNode(LifecycleNode):
         backend = self._p('backend')
         top_vals = {'state': self.state_label, 'backend': backend, 'loop_rate_hz': rate,
                     'daq_errors': self.daq_errors, 'inactive_commands': self.inactive_commands,
+                    'stale_commands': self.stale_commands,
                     'last_error': self.last_error}
         if self.state_label == 'active':
             level, msg = (WARN, 'active, DAQ errors') if self.consecutive_errors else (OK, 'active')
