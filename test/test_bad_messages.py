@@ -192,8 +192,16 @@ def test_bad_messages_sim_controller_recorder(ros_domain, probe, tmp_path):
         assert state_mode(states[-1][1]) == 1.0, 'controller left ACTIVE'
         good = JointTrajectory(joint_names=[contract.JOINT_ROTATION], points=[JointTrajectoryPoint(
             positions=[0.2], time_from_start=Duration(sec=1))])
-        pubs['traj'].publish(good)
-        probe.spin_until(lambda: abs(sim_state[-1][1].position[1] - 0.2) < 0.05, 90.0, 'a good trajectory')
+        # set-points published just before may still be in flight on their own topic (no order
+        # across topics): they would replace the trajectory, so it is sent again every 5 s
+        sent = {'t': 0.0}
+
+        def send_good():
+            if time.monotonic() - sent['t'] > 5.0:
+                pubs['traj'].publish(good)
+                sent['t'] = time.monotonic()
+        probe.spin_until(lambda: abs(sim_state[-1][1].position[1] - 0.2) < 0.05, 90.0, 'a good trajectory',
+                         every=send_good)
         elapsed = time.time() - t0
         assert runner.dead_required() is None
         for name in ('controller', 'simulator', 'recorder'):

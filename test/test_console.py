@@ -233,13 +233,17 @@ def test_console_drives_live_sim_graph(ros_domain, tmp_path, browser):
         # absolute 20° (a 150-s run had drifted 10°)
         rot_a = math.degrees(_fresh(probe, 'rot', 'a fresh rotation sample after re-arm')[2][0])
         sim_a = _sim_deg(probe)
+        t_a = time.monotonic()
         _retry_click(page, ('set-point (°)', '20'), 'Send set-point', 'set-point 20')
         wait_until(lambda: abs(_rot_deg(probe) - 20.0) < 3.0, WAIT, 'the FREE at 20° after re-arm')
         moved = {}
 
         def truth_follows():
+            # the measurement is the BNO055 stand-in's fused heading, which drifts (< 0.3°/s at
+            # rest): the tolerance grows with the time since rot_a, a loaded machine's long waits
             moved['sim'], moved['rot'] = _sim_deg(probe) - sim_a, _rot_deg(probe) - rot_a
-            return moved['sim'] > 5.0 and abs(moved['sim'] - moved['rot']) < 3.0
+            moved['tol'] = 3.0 + 0.3 * (time.monotonic() - t_a)
+            return moved['sim'] > 5.0 and abs(moved['sim'] - moved['rot']) < moved['tol']
         try:
             wait_until(truth_follows, WAIT, 'the simulated FREE (ground truth) moving as the controller measured')
         except AssertionError as exc:
