@@ -325,8 +325,11 @@ def test_second_bench_on_the_domain_refused_and_run_dirs_unique(ros_domain, tmp_
             assert r.returncode in (1, 2), r.stdout + r.stderr
             assert 'another bench is running on ROS_DOMAIN_ID' in r.stderr, r.stderr
             assert '/free0/simulator' in r.stderr or '/free0/controller' in r.stderr
-            assert not (tmp_path / extra[-1]).joinpath('logs').exists() or not list(
-                (tmp_path / extra[-1] / 'logs').glob('*.log')), 'nodes were started'
+            # the graph's processes were started armed (importing while the check ran) and
+            # called off: none constructed a node (an empty log), none is left running
+            logs = sorted((tmp_path / extra[-1]).joinpath('logs').glob('*.log'))
+            assert all(not f.read_text().strip() for f in logs), [(f.name, f.read_text()[:300]) for f in logs]
+            assert not graph_pids(str(tmp_path / extra[-1])), 'processes of the refused graph are still running'
         assert fe.p.poll() is None, 'the first bench was disturbed'
     finally:
         fe.kill()

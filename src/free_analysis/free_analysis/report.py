@@ -51,13 +51,15 @@ def output_dir(path, out_dir=None) -> Path:
     return bag_dir.parent if bag_dir.name == 'bag' else bag_dir
 
 
-def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None) -> dict:
+def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None, on_metrics=None) -> dict:
     """Compute the run's metrics from its bag, write metrics.json (+ plot.png); return the metrics.
 
     ``path``: a run directory (containing ``bag/``) or a bag (directory or file).  A damaged
     bag gives a partial report (``partial: true`` and ``warnings``); an unreadable one
     raises :class:`free_analysis.bag.data.BagError`.  ``sweep``: report as a static sweep
-    (None: when the run metadata says ``kind: sweep``).
+    (None: when the run metadata says ``kind: sweep``).  ``on_metrics(metrics)``: called once
+    the metrics are computed, before the plots are drawn (the experiment prints its table
+    then: drawing the PNGs takes longer than computing what they show).
     """
     bag_path = find_bag(path)
     out = output_dir(path, out_dir)
@@ -75,6 +77,8 @@ def report_run(path, out_dir=None, plot: bool = True, sweep: bool | None = None)
         _add_sweep(bag, metrics)
     out.mkdir(parents=True, exist_ok=True)
     files = {'metrics': str(out / 'metrics.json')}
+    if on_metrics is not None:
+        on_metrics(metrics)
     if plot:
         plots = [('plot', plot_run)]
         if metrics.get('sweep'):

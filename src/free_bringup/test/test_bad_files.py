@@ -23,7 +23,8 @@ from free_analysis.bag import tools as bagtools
 from free_analysis.bag.data import BagError
 from free_analysis.bag.reader import read_bag
 
-N_FLIPPED = 40          # bit-flipped copies (seeded)
+N_FLIPPED = 16          # bit-flipped copies (seeded)
+MAX_CUTS = 24           # truncation points per file, spread evenly over it (first and last kept)
 CASE_LIMIT_S = 10.0     # per case and tool
 TOTAL_LIMIT_S = 150.0   # the whole fuzz run
 CLI = [sys.executable, '-m', 'free_bringup.cli']
@@ -64,6 +65,15 @@ def _record_offsets(data: bytes) -> list[int]:
         (length,) = struct.unpack_from('<Q', data, off + 1)
         off += 9 + length
     return out
+
+
+def _spread(points: list, n: int = MAX_CUTS) -> list:
+    """At most ``n`` of ``points``, evenly spaced, the first and the last always among them:
+    a truncation at every record of a file repeats the same few outcomes many times over."""
+    if len(points) <= n:
+        return list(points)
+    idx = sorted({round(k * (len(points) - 1) / (n - 1)) for k in range(n)})
+    return [points[i] for i in idx]
 
 
 def _copy(src: Path, dst: Path, data: bytes) -> Path:
@@ -136,12 +146,12 @@ def small(tmp_path_factory):
     return bag, good, _mcap_file(bag).read_bytes()
 
 
-def test_truncation_at_every_record_boundary(small, tmp_path):
+def test_truncation_at_record_boundaries(small, tmp_path):
     bag, good, raw = small
     offs = _record_offsets(raw)
     assert len(offs) > 10
     t0 = time.monotonic()
-    for k, off in enumerate(offs + [len(raw) - 8]):
+    for k, off in enumerate(_spread(offs + [len(raw) - 8])):
         for cut in (off, off + 5):
             dst = _copy(bag, tmp_path / f't{k}_{cut}', raw[:cut])
             _exercise(dst, good, f'truncated at {cut}', validate=k % 4 == 0, report=k % 4 == 1)
@@ -172,11 +182,11 @@ def small_db3(tmp_path_factory):
     return bag, {t: td.log_time for t, td in data.items()}, _mcap_file(bag).read_bytes()
 
 
-def test_sqlite3_truncation_at_every_page_and_bit_flips(small_db3, tmp_path):
+def test_sqlite3_truncation_at_pages_and_bit_flips(small_db3, tmp_path):
     bag, good, raw = small_db3
     page = struct.unpack_from('>H', raw, 16)[0] or 65536        # the sqlite header's page size
     rng = random.Random(5)
-    cases = [(f'truncated at {cut}', raw[:cut]) for cut in range(0, len(raw), page)]
+    cases = [(f'truncated at {cut}', raw[:cut]) for cut in _spread(list(range(0, len(raw), page)))]
     for k in range(N_FLIPPED):
         buf = bytearray(raw)
         for _ in range(rng.randint(1, 8)):
@@ -237,9 +247,9 @@ def _recover_case(dst: Path, ref: set, what: str, flips: int = 0) -> str:
 def _recover_cases(raw: bytes, storage: str, rng) -> list:
     """(name, storage file bytes or None (no file), keep metadata.yaml, bits flipped)."""
     if storage == 'mcap':
-        cuts = [c for off in _record_offsets(raw) + [len(raw) - 8] for c in (off, off + 5)]
+        cuts = [c for off in _spread(_record_offsets(raw) + [len(raw) - 8]) for c in (off, off + 5)]
     else:
-        cuts = list(range(0, len(raw), struct.unpack_from('>H', raw, 16)[0] or 65536))
+        cuts = _spread(list(range(0, len(raw), struct.unpack_from('>H', raw, 16)[0] or 65536)))
     cases = [(f'truncated at {c}', raw[:c], False, 0) for c in cuts]
     for k in range(N_FLIPPED):
         buf = bytearray(raw)

@@ -20,7 +20,7 @@ CHILD = textwrap.dedent('''
     with FrontEndSignals(raising=True) as sigs:
         try:
             print('ready', flush=True)
-            sum(range(3 * 10 ** 8))      # seconds in C: no Python handler runs meanwhile
+            sum(range(int(sys.argv[1])))   # seconds in C: no Python handler runs meanwhile
             print('not interrupted', flush=True)
         except Interrupted as exc:
             print(f'interrupted by {exc}', flush=True)
@@ -28,8 +28,14 @@ CHILD = textwrap.dedent('''
 
 
 def _signal_child(*signals) -> tuple[str, str]:
-    """Start :data:`CHILD`, send ``signals`` 0.3 s apart while it is in C code; its (stdout, stderr)."""
-    p = subprocess.Popen([sys.executable, '-c', CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """Start :data:`CHILD`, send ``signals`` 0.3 s apart while it is in C code; its (stdout, stderr).
+
+    The C call sums 5e7 integers per signal (1.4 s of CPU per signal on this 2-core machine,
+    longer in wall time when loaded): the last signal, 0.3 s per signal after ``ready``, lands
+    well inside it."""
+    n = str(5 * 10 ** 7 * len(signals))
+    p = subprocess.Popen([sys.executable, '-c', CHILD, n], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
     try:
         assert p.stdout.readline().strip() == 'ready'
         for sig in signals:

@@ -76,3 +76,65 @@ def test_a_process_still_starting_at_the_timeout_is_named(tmp_path, monkeypatch)
 def test_the_launcher_and_the_node_name_the_same_pipe():
     from free_common.node_main import READY_ENV
     assert launcher.READY_ENV == READY_ENV
+
+
+ARMED = textwrap.dedent('''
+    import sys, time
+    from free_common.node_main import ReadyPipe, wait_for_go
+    ready = ReadyPipe()
+    print('imported', flush=True)
+    if not wait_for_go():
+        print('called off', flush=True)
+        sys.exit(0)
+    print('joined', flush=True)
+    ready.up()
+    time.sleep(60)
+''')
+
+
+def _armed_runner(tmp_path, monkeypatch, n=2):
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    script = tmp_path / 'armed.py'
+    script.write_text(ARMED)
+    specs = [NodeSpec('pkg', 'exe', f'a{i}', '/free0', {}) for i in range(n)]
+    monkeypatch.setattr(launcher, 'command_for', lambda s, _d: [sys.executable, str(script)])
+    runner = launcher.GraphRunner(specs, tmp_path / 'logs')
+    runner.start(armed=True)
+    return runner
+
+
+def _wait_log(p, text, timeout=60.0):
+    end = time.monotonic() + timeout
+    while text not in p.log_path.read_text():
+        assert time.monotonic() < end and p.popen.poll() is None, (text, p.log_path.read_text())
+        time.sleep(0.02)
+
+
+def test_an_armed_graph_imports_and_joins_only_on_go(tmp_path, monkeypatch):
+    """Armed start: the processes are up to their imports while the front end checks for
+    another bench, and none joins the domain before ``go()``."""
+    runner = _armed_runner(tmp_path, monkeypatch)
+    try:
+        for p in runner.procs:
+            _wait_log(p, 'imported')
+        assert runner.wait_ready(0.5) == runner.procs            # nobody said up: all still waiting
+        assert not any('joined' in p.log_path.read_text() for p in runner.procs)
+        runner.go()
+        assert runner.wait_ready(60.0) == []
+        assert all('joined' in p.log_path.read_text() for p in runner.procs)
+    finally:
+        runner.stop()
+
+
+def test_an_armed_graph_called_off_exits_without_joining(tmp_path, monkeypatch):
+    """Another bench found: the armed processes exit (0) having never joined the domain —
+    also when the front end goes straight to ``stop()``."""
+    for how in ('call_off', 'stop'):
+        runner = _armed_runner(tmp_path / how, monkeypatch)
+        for p in runner.procs:
+            _wait_log(p, 'imported')
+        getattr(runner, how)()
+        for p in runner.procs:
+            assert p.popen.wait(10) == 0
+            log = p.log_path.read_text()
+            assert 'called off' in log and 'joined' not in log, (how, log)

@@ -38,6 +38,7 @@ PARENT_POLL = 0.2                # s between parent-pid checks
 # (the launcher kills what is still running 4.6 s after its stop, GraphRunner.STOP_DEADLINE)
 ORPHAN_DEADLINE = 4.6
 READY_ENV = 'FREE_READY_FD'      # set by the launcher: the write end of its start-up pipe
+GO_ENV = 'FREE_GO_FD'            # set by the launcher for an armed start: the read end of its go pipe
 _PR_SET_PDEATHSIG = 1
 
 
@@ -79,6 +80,43 @@ class ReadyPipe:
             pass
         finally:
             os.close(fd)
+
+
+def wait_for_go(environ=None) -> bool:
+    """An armed start: wait for the launcher's ``go`` before joining the ROS graph.
+
+    The launcher starts a graph's processes before its own last check (another bench on the
+    domain, :func:`free_bringup.graph.liveness.find_other_bench`) so that their imports — a
+    second or more per process — overlap it; a node joins DDS (``rclpy.init``) only once the
+    launcher wrote ``go`` on the pipe whose read end is ``FREE_GO_FD``.  End of file instead
+    (the launcher refused to start the graph, or died): False, and the process exits having
+    never been on the domain.  Without ``FREE_GO_FD`` (a node started by hand, by ``ros2
+    launch``, or a launcher that did not arm it): True at once."""
+    env = os.environ if environ is None else environ
+    try:
+        fd = int(env.pop(GO_ENV, '') or -1)
+    except ValueError:
+        return True
+    if fd < 0:
+        return True
+    try:
+        os.set_inheritable(fd, False)
+        got = b''
+        while not got.endswith(b'\n'):
+            chunk = os.read(fd, 16)
+            if not chunk:
+                break
+            got += chunk
+    except OSError:   # not open: started by something that only copied the environment
+        return True
+    except KeyboardInterrupt:   # the launcher's SIGINT before its go: not started, nothing to stop
+        return False
+    finally:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    return got.startswith(b'go')
 
 
 def set_parent_death_signal(sig: int = signal.SIGTERM) -> bool:
@@ -268,6 +306,8 @@ def run_node(factory, name: str, args=None,
     executor); each hook is then called on each node in list order.
     """
     ready = ReadyPipe()
+    if not wait_for_go():   # armed start, and the launcher called it off: never joined the domain
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals(name)
     ParentWatch(name, signals.trigger)

@@ -87,25 +87,33 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
                      if not t.endswith('rotation_setpoint')]
         if (command_topic, 'recorder') not in expected:   # rig: recorded by regex
             expected.append((command_topic, 'recorder'))
-    orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
-    # open-loop lockstep with the camera as the measurement: the stand-in renders every due
-    # frame, late if need be (graph.camera every_frame); the run ends when the last one is in
-    cam_sim = next((s for s in nodes if s.executable == 'camera_sim'), None) \
-        if lockstep and exp.open_loop else None
-    if cam_sim is not None:
-        orch.watch_camera(f'{ns}/camera/camera_info')
-    orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
-    for rec in (s for s in nodes if s.executable == 'recorder'):
-        orch.watch_recorder(rec.fq_name)
+    # armed: the graph's processes import their code while this front end makes its node and
+    # looks for another bench; they join the domain on go()
     runner = GraphRunner(specs, out / 'logs', echo=echo)
+    runner.start(armed=True)
+    try:
+        orch = Orchestrator(ns, lockstep, open_loop=exp.open_loop)
+    except BaseException:
+        runner.call_off()
+        raise
     asked = None   # when the operator's signal came: the stop's deadline counts from it
     try:
+        # open-loop lockstep with the camera as the measurement: the stand-in renders every due
+        # frame, late if need be (graph.camera every_frame); the run ends when the last one is in
+        cam_sim = next((s for s in nodes if s.executable == 'camera_sim'), None) \
+            if lockstep and exp.open_loop else None
+        if cam_sim is not None:
+            orch.watch_camera(f'{ns}/camera/camera_info')
+        orch.watch_drivers([f'{s.fq_name}: driver' for s in specs if s.executable == 'regulator_driver'])
+        for rec in (s for s in nodes if s.executable == 'recorder'):
+            orch.watch_recorder(rec.fq_name)
         # another bench on this domain (same node names / command topic): refuse, do not deadlock
         from free_bringup.graph.liveness import find_other_bench
         other = find_other_bench(orch.node, specs, spin=orch.spin)
         if other:
+            runner.call_off()
             raise ExperimentError(other)
-        runner.start()
+        runner.go()
         orch.wait_wired(expected, runner, timeout=60.0)
         if graph != 'sim':   # the devices (or stand-ins) first: IMU streaming, regulator feedback
             from sensor_msgs.msg import FluidPressure, Imu
@@ -126,7 +134,9 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         if lockstep:
             # the graph reports a subscription slightly before the DDS writer has matched it;
             # a short settle keeps the very first samples from being lost to the recorder
-            orch.spin(0.5)
+            # (composed: the hosted recorder takes the process's own topics in-process)
+            if not composed:
+                orch.spin(0.5)
             orch.start_sim()
         t_start_wall = time.monotonic()
         end_sim = exp.duration - 0.5 / float(cfg['simulator'].get('step_rate', 500.0)) if lockstep else None
@@ -256,12 +266,18 @@ def _main(a) -> int:
           f'({timing["real_time_factor"]:.1f}x real time)')
     if not a.no_report:
         from free_analysis.report import format_table, report_run
+        shown = []
+
+        def _table(metrics):   # printed before the plots are drawn
+            print(format_table(metrics), flush=True)
+            shown.extend(metrics.get('warnings') or [])
         try:
-            metrics = report_run(out)
+            metrics = report_run(out, on_metrics=_table)
         except Exception as exc:  # report problems must not hide that the bag exists
             print(f'report failed ({exc}); the bag is in {out / "bag"}', file=sys.stderr)
             return 1
-        print(format_table(metrics))
+        for w in (metrics.get('warnings') or [])[len(shown):]:   # the plots' own (e.g. plot failed)
+            print(f'warning: {w}')
     print(f'run directory: {out}')
     return 0
 

@@ -58,6 +58,7 @@ FRONT_END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # the start-up handshake's environment variable, free_common.node_main.READY_ENV (spelled out:
 # importing node_main would import rclpy into every front end, also the signal-only ones)
 READY_ENV = 'FREE_READY_FD'
+GO_ENV = 'FREE_GO_FD'        # armed start (free_common.node_main.wait_for_go): the go pipe's read end
 
 
 class Interrupted(KeyboardInterrupt):
@@ -298,12 +299,27 @@ class NodeProcess:
     until the process wrote ``up`` (True) or closed the pipe without it (False: it exited
     during start-up)."""
 
-    def __init__(self, spec: NodeSpec, popen: subprocess.Popen, log_path: Path, ready_fd: int = -1):
+    def __init__(self, spec: NodeSpec, popen: subprocess.Popen, log_path: Path, ready_fd: int = -1,
+                 go_fd: int = -1):
         self.spec = spec
         self.popen = popen
         self.log_path = log_path
         self.ready_fd = ready_fd
         self.ready: bool | None = None if ready_fd >= 0 else True
+        self.go_fd = go_fd    # armed start: write end of the go pipe until go() or call_off()
+
+    def go(self, start: bool = True) -> None:
+        """Armed start: let the process join the graph (``start``) or exit unstarted."""
+        if self.go_fd < 0:
+            return
+        fd, self.go_fd = self.go_fd, -1
+        try:
+            if start:
+                os.write(fd, b'go\n')
+        except OSError:   # already gone: its death shows in the handshake
+            pass
+        finally:
+            os.close(fd)
 
     def read_ready(self) -> None:
         """Take what the process wrote on its start-up pipe (call when it is readable)."""
@@ -357,7 +373,11 @@ class GraphRunner:
     def __exit__(self, *exc):
         self.stop()
 
-    def start(self):
+    def start(self, armed: bool = False):
+        """Start every process.  ``armed``: each imports its code, then waits for :meth:`go`
+        before it joins the domain (:func:`free_common.node_main.wait_for_go`) — the front end
+        runs its check for another bench meanwhile; :meth:`call_off` (or :meth:`stop`) instead
+        lets them exit without having been on the domain."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         cmds = [(s, command_for(s, self.log_dir / 'params')) for s in self.specs]  # fail before starting any
         for spec, cmd in cmds:
@@ -371,20 +391,45 @@ class GraphRunner:
             ready_r, ready_w = os.pipe()
             os.set_blocking(ready_r, False)
             env[READY_ENV] = str(ready_w)
+            go_r = go_w = -1
+            if armed:
+                go_r, go_w = os.pipe()
+                env[GO_ENV] = str(go_r)
             # own session: a terminal's Ctrl-C / hang-up reaches only the launcher, which stops
             # the graph in order; PDEATHSIG from the fork on (also while the node imports)
             try:
                 popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
                                          stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                         preexec_fn=_child_setup, pass_fds=(ready_w,))
+                                         preexec_fn=_child_setup,
+                                         pass_fds=(ready_w,) + ((go_r,) if armed else ()))
             except BaseException:
                 os.close(ready_r)
+                if armed:
+                    os.close(go_w)
                 raise
             finally:
-                os.close(ready_w)   # the child's copy only: its exit closes the pipe
+                os.close(ready_w)   # the child's copies only: its exit closes the pipes
+                if armed:
+                    os.close(go_r)
                 if out:
                     out.close()
-            self.procs.append(NodeProcess(spec, popen, log_path, ready_r))
+            self.procs.append(NodeProcess(spec, popen, log_path, ready_r, go_w))
+
+    def go(self):
+        """Armed start: every process may now join the domain."""
+        for p in self.procs:
+            p.go()
+
+    def call_off(self, timeout: float = 5.0) -> None:
+        """Armed start, not to be: the processes exit without joining the domain."""
+        for p in self.procs:
+            p.go(start=False)
+        for p in self.procs:
+            try:
+                p.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                p.popen.kill()
+                p.popen.wait()
 
     # s from the start for every process to say "up" (imported, constructed, configured): the
     # device checks' own timeout (--startup-timeout) counts from then — on a loaded machine
@@ -462,8 +507,15 @@ class GraphRunner:
         now = time.monotonic()
         end = min(now, now if since is None else since) + (self.STOP_DEADLINE if deadline is None else deadline)
         end = max(end, now + self.STOP_FLOOR)   # a front end that got to it late: still an ordered stop
+        unstarted = [p for p in self.procs if p.go_fd >= 0]   # armed, never given go: they exit on EOF
         for p in self.procs:   # the handshake is over either way
             p.close_ready()
+            p.go(start=False)
+        for p in unstarted:
+            try:
+                p.popen.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
         with _Shielded():
             signalled = []
             for group, gap in zip((first, middle, last), self.STAGE_GAPS + (0.0,)):
@@ -596,12 +648,16 @@ def _launch(a, sigs: FrontEndSignals) -> int:
             if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
+            # armed: the processes import while this front end looks for another bench
+            runner = GraphRunner(specs, out / 'logs', echo=a.echo)
+            runner.start(armed=True)
             probe = GraphProbe()
             other = find_other_bench(probe.node, specs, spin=probe.spin)
             if other:
+                runner.call_off()
+                runner = None
                 raise LaunchError(other)
-            runner = GraphRunner(specs, out / 'logs', echo=a.echo)
-            runner.start()
+            runner.go()
         except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
             print(f'launch: {exc}', file=sys.stderr)
             return 2
