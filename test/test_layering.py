@@ -29,8 +29,10 @@ ALLOWED = {
     'free_drivers': {'free_common'},
     'free_vision': {'free_common'},
     'free_analysis': {'free_common', 'free_sim', 'free_control'},
+    'free_continuum': {'free_common', 'free_sim'},
     'free_recording': {'free_common', 'free_analysis'},
     'free_bringup': {'free_common', 'free_sim', 'free_control', 'free_drivers', 'free_vision', 'free_analysis',
+                     'free_continuum',
                      'free_recording'},
     'free_console': {'free_common', 'free_analysis', 'free_bringup'},
 }

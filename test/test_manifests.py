@@ -24,7 +24,8 @@ PY_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-
            'rosbags': 'python3-rosbags-pip', 'mcap': 'python3-mcap-pip', 'nidaqmx': 'python3-nidaqmx-pip',
            'lz4': 'python3-lz4', 'ruamel': 'python3-ruamel.yaml', 'cv2': 'python3-opencv',
            'nicegui': 'python3-nicegui-pip', 'fastapi': 'python3-fastapi', 'uvicorn': 'python3-uvicorn',
-           'backports': 'python3-rosbags-pip'}   # backports.zstd: installed by rosbags (its requirement)
+           'backports': 'python3-rosbags-pip',   # backports.zstd: installed by rosbags (its requirement)
+           'dask': 'python3-dask', 'distributed': 'python3-distributed'}
 STDLIB_3_14 = {'compression'}    # compression.zstd, the fallback where backports.zstd is absent
 ROS_NAMES = {'rclpy', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py'}
 

@@ -25,6 +25,7 @@
   <exec_depend>free_vision</exec_depend>
   <exec_depend>free_analysis</exec_depend>
   <exec_depend>free_recording</exec_depend>
+  <exec_depend>free_continuum</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

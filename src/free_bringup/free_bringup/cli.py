@@ -24,6 +24,9 @@ COMMANDS = {
     'identify': ('free_analysis.identify:main',
                  'identify stiffness / damping / regulator parameters from bags'),
     'console': ('free_console.node:cli_main', 'live bench console page (127.0.0.1:8080) beside a graph'),
+    'predict': ('free_continuum.predict:main',
+                'continuum model of a FREE from geometry + material; predicted k_e, k_t as a parameter file'),
+    'study': ('free_continuum.study:main', 'design study over a grid (angle x wall x length x material), on Dask'),
     'tune': ('free_bringup.experiment.tune:main',
              'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }

@@ -1,0 +1,1 @@
+"""Continuum model of a FREE (see tube.py, docs/continuum.md)."""
