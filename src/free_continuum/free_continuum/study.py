@@ -76,10 +76,11 @@ def _chunks(seq, n):
 
 
 def run(specs: Sequence[dict], workers: int = 0, scheduler: str = None, chunk: int = 16,
-        progress=None, processes: bool = True) -> List[dict]:
+        progress=None, processes: bool = True, timing: dict = None) -> List[dict]:
     """Rows for ``specs`` in order: serial (workers 0, no scheduler), a LocalCluster of ``workers``
     (processes with one thread each; processes=False: threads in this process, quick to start but
-    held by the GIL), or the Dask scheduler at ``scheduler``."""
+    held by the GIL), or the Dask scheduler at ``scheduler``.  ``timing`` (a dict) receives
+    ``startup_s``, the time to import Dask and start the cluster / connect."""
     if not specs:
         return []
     if workers == 0 and not scheduler:
@@ -89,6 +90,7 @@ def run(specs: Sequence[dict], workers: int = 0, scheduler: str = None, chunk: i
             if progress:
                 progress(i + 1, len(specs))
         return rows
+    t_start = time.perf_counter()
     from dask.distributed import Client, LocalCluster, as_completed
     cluster = None
     if scheduler:
@@ -97,6 +99,8 @@ def run(specs: Sequence[dict], workers: int = 0, scheduler: str = None, chunk: i
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
                                dashboard_address=None, silence_logs=40)
         client = Client(cluster)
+    if timing is not None:
+        timing['startup_s'] = time.perf_counter() - t_start
     try:
         parts = _chunks(list(specs), max(1, chunk))
         futures = client.map(evaluate_many, parts, pure=False)
@@ -192,11 +196,15 @@ def main(argv=None) -> int:
         print(f'./free study: {a.out}: cannot write ({exc.strerror})', file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    rows = run(specs, workers=a.workers, scheduler=a.scheduler, progress=None if a.quiet else _ProgressBar())
-    dt = time.perf_counter() - t0
+    timing = {}
+    rows = run(specs, workers=a.workers, scheduler=a.scheduler, progress=None if a.quiet else _ProgressBar(),
+               timing=timing)
+    dt = time.perf_counter() - t0 - timing.get('startup_s', 0.0)
     write_csv(a.out, rows)
     lost = sum(not r['equilibrium'] for r in rows)
     engine = 'serial' if a.workers == 0 and not a.scheduler else (a.scheduler or f'LocalCluster({a.workers})')
+    if 'startup_s' in timing:
+        engine += f', after {timing["startup_s"]:.1f} s of Dask start-up'
     print(f'{len(rows)} designs in {dt:.2f} s ({len(rows) / dt:.1f}/s, {engine}); {lost} without equilibrium '
           f'at {a.p_psi:g} psi; wrote {a.out}')
     return 0
