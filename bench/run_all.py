@@ -4,7 +4,7 @@
     ./free bench                      all benchmarks (about 25 minutes on the 2-core bench VM)
     ./free bench realtime recorder    only these (names: model lockstep main_job realtime realtime_load
                                       realtime_load_peer controller_floor controller_profile
-                                      recorder bag_read camera_tracker camera_fusion continuum console)
+                                      recorder bag_read camera_tracker camera_fusion continuum fea console)
     ./free bench --quick              smoke check of the scripts (.ci/run; < 3 min; figures meaningless)
     ./free bench --markdown docs/benchmarks.md   also regenerate that file from this run's figures
     ./free bench --render runs/bench-<time> --markdown docs/benchmarks.md   regenerate it from a kept run
@@ -90,6 +90,8 @@ BENCHES = {
     'continuum': ('bench_continuum.py', [], ['--designs', '20', '--no-dask'],
                   'continuum FREE design study: designs/s serial and on a Dask LocalCluster of 1 / 2 workers '
                   '(goal: 10 000 designs < 2 min, speed-up >= 1.8x)'),
+    'fea': ('bench_fea.py', [], ['--p-max-psi', '1'],
+            'open FEA (felupe, neo-Hookean + truss fibres) of the 40° FREE beside the continuum model'),
     'console': ('bench_console.py', ['--seconds', '15'], ['--seconds', '5'],
                 'bench console: CPU added to a 500 Hz graph (target <= 5 %), page rate (>= 20/s), 4 FREEs'),
 }
