@@ -21,6 +21,11 @@ ROTATION = 'rotation'                  # sensor_msgs/JointState ['rotation']
 REFERENCE = 'reference'                # sensor_msgs/JointState ['rotation']
 ROTATION_SETPOINT = 'rotation_setpoint'        # std_msgs/Float64, rad
 ROTATION_TRAJECTORY = 'rotation_trajectory'    # trajectory_msgs/JointTrajectory
+# the operator host's liveness (std_msgs/Header, stamp = its wall clock, frame_id = its host
+# name), published by the console; a rig controller with operator_timeout > 0 applies its
+# link-loss policy when it stops (free_control.link, docs/deployment.md)
+OPERATOR_HEARTBEAT = '/operator/heartbeat'
+OPERATOR_HEARTBEAT_PERIOD = 0.1                 # s
 SIM_STATE = 'sim/state'                # sensor_msgs/JointState ['extension', 'rotation']
 EXTENSION = 'extension'                # sensor_msgs/JointState ['extension']
 CONTROLLER_STATE = 'controller/state'  # sensor_msgs/JointState, PID terms (see free_control)
@@ -67,7 +72,7 @@ JOINT_PRESSURE = 'pressure'            # joint of pressure_schedule, Pa
 # QoS profiles live in free_common.qos (rclpy); ``contract.BENCH_QOS`` etc. still work,
 # imported on first use so that this module stays importable without rclpy (bag analysis).
 _QOS_NAMES = ('BENCH_QOS', 'COMMAND_LATCHED_QOS', 'SCHEDULE_QOS', 'CLOCK_QOS', 'DIAG_QOS', 'IMAGE_QOS',
-              'LIVE_QOS')
+              'LIVE_QOS', 'HEARTBEAT_QOS')
 
 
 def __getattr__(name):

@@ -34,6 +34,9 @@ CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # /diagnostics (REP 107 aggregator-compatible: reliable, volatile).
 DIAG_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
+# /operator/heartbeat: liveness only, the newest one counts (a retransmitted old one says nothing)
+HEARTBEAT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
 # Camera images (camera/image_raw, camera/camera_info): reliable like the rest of the bench,
 # but 30 deep instead of 1000 (a 640x480 mono8 frame is 300 kB; 30 frames = 1 s at 30 Hz of
 # reader stall before the oldest is overwritten).

@@ -42,7 +42,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
-from std_msgs.msg import Float64, UInt64
+from std_msgs.msg import Float64, Header, UInt64
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -120,6 +120,11 @@ class ConsoleNode(Node):
         self.live_feeds = {}           # NiceGUI client id -> that tab's LiveFeed (page.py, live_socket.py)
         self.frames_held = 0           # frame ticks held back: the browser had not answered
         self._status_due = 0.0
+        # /operator/heartbeat from the sampling thread (no executor wake-ups): a rig controller
+        # with operator_timeout > 0 applies its link-loss policy when it stops (docs/deployment.md)
+        self.pub_heartbeat = self.create_publisher(Header, contract.OPERATOR_HEARTBEAT, contract.HEARTBEAT_QOS)
+        self._heartbeat_due = 0.0
+        self._host = socket.gethostname()
         self._received_sub = self.loop.subscription(UInt64, f'{self.recorder_name}/received', 10, raw=False)
         self.cli_rec = self.create_client(GetParameters, f'{self.recorder_name}/get_parameters')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -152,6 +157,11 @@ class ConsoleNode(Node):
             self._status_due = now + STATUS_PERIOD
             HotLoop.take_all(self._diag_sub, self._on_diag, limit=100)
             HotLoop.take_all(self._received_sub, self._on_received, limit=100)
+        if now >= self._heartbeat_due:   # the operator's liveness, for a rig's link-loss policy
+            self._heartbeat_due = now + contract.OPERATOR_HEARTBEAT_PERIOD
+            hb = Header(frame_id=self._host)
+            hb.stamp.sec, hb.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+            self.pub_heartbeat.publish(hb)
 
     def _safe(self, handler, raw):
         try:
@@ -523,15 +533,23 @@ def cli_main(argv) -> int:
     import argparse
     ap = argparse.ArgumentParser(prog='free console', description='Bench console: live page for the '
                                  'running graph (see docs/console.md).')
-    ap.add_argument('--bind', default='127.0.0.1', help='address to serve on (default 127.0.0.1; '
-                    'anything else needs the printed token for operate actions)')
+    ap.add_argument('--bind', '--listen', dest='bind', default='127.0.0.1',
+                    help='address to serve the page on (default 127.0.0.1; beyond loopback every operate '
+                    'action needs the token: --token, else a random one printed at start)')
     ap.add_argument('--port', type=int, default=8080)
     ap.add_argument('--token', default='', help='operate token (default: random when not on loopback)')
     ap.add_argument('--channels', type=int, nargs='+', default=[0, 1, 2, 3])
     ap.add_argument('--runs', default='', help='runs directory (default $FREE_ROOT/runs)')
     ap.add_argument('--set', action='append', default=[], metavar='PARAM=VALUE',
                     help='any other console parameter (sample_rate, fps, p_max, recorder)')
+    from free_common import network
+    network.add_arguments(ap)
     a = ap.parse_args(argv)
+    try:   # before rclpy starts in this process
+        network.setup(a)
+    except network.NetworkError as exc:
+        print(f'console: {exc}', file=sys.stderr)
+        return 2
     ros_args = ['--ros-args', '-p', f'bind:={a.bind}', '-p', f'port:={a.port}',
                 '-p', f'channels:=[{",".join(str(c) for c in a.channels)}]']
     if a.token:

@@ -45,10 +45,11 @@ and ``controller/state`` are published.
 """
 import math
 import sys
+import time
 
 from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import FluidPressure, Imu, JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Header
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
@@ -60,6 +61,7 @@ from free_common.hot_loop_node import HotLoopNode
 from free_common.msgs import stamp_to_ns
 from free_common.node_main import run_node
 from free_common.params import declare_table
+from free_control.link import CommandDeadline, LinkGuard
 from free_control.loop import MODE_ACTIVE, MODE_FAULT, MODE_WAITING, STATE_NAMES, ControlLoop, ControlOutput
 from free_control.node_params import CONTROLLER_FIXED, CONTROLLER_LIVE
 from free_control.pid import AntiWindup, DerivativeMode, PidGains
@@ -94,6 +96,10 @@ class ControllerNode(HotLoopNode):
 
         range_margin, resp_timeout = v['range_fault_margin'], v['response_timeout']
         resp_motion = v['response_min_motion']
+        # operator commands over a link: deadline, heartbeat, link-loss policy (free_control.link)
+        self.deadline = CommandDeadline(v['command_max_age'], v['clock_tolerance'])
+        self.link = LinkGuard(v['operator_timeout'], v['link_loss_policy'])
+        self.safe_rotation = v['safe_rotation']
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
         # σ = dφ/dP sign; an explicit handedness that contradicts the model is an error.
@@ -125,9 +131,14 @@ class ControllerNode(HotLoopNode):
         self._p_sub = self.loop.subscription(FluidPressure, contract.PRESSURE, q) if self.HOT_LOOP else None
         self._enc_joint = JointStateEncoder(b'', [contract.JOINT_ROTATION])
         self._enc_state = JointStateEncoder(b'', STATE_NAMES)
-        self.create_subscription(Float64, contract.ROTATION_SETPOINT, self._on_setpoint, q)
-        self.create_subscription(JointTrajectory, contract.ROTATION_TRAJECTORY, self._on_trajectory,
-                                 contract.SCHEDULE_QOS)
+        # (msg, info): the DDS source timestamp, for the command deadline
+        self.create_subscription(Float64, contract.ROTATION_SETPOINT,
+                                 lambda msg, info: self._on_setpoint(msg, info), q)
+        self.create_subscription(JointTrajectory, contract.ROTATION_TRAJECTORY,
+                                 lambda msg, info: self._on_trajectory(msg, info), contract.SCHEDULE_QOS)
+        if self.link.timeout > 0.0:
+            self.create_subscription(Header, contract.OPERATOR_HEARTBEAT,
+                                     lambda _msg: self.link.heartbeat(time.monotonic()), contract.HEARTBEAT_QOS)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.status_pub = StatusPublisher(self, 'controller')
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
@@ -224,16 +235,48 @@ class ControllerNode(HotLoopNode):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ commands
-    def _on_setpoint(self, msg: Float64):
+    def _late(self, what: str, info) -> bool:
+        """True (refused, counted, logged at a bounded rate) when the command missed its deadline."""
+        src = info.get('source_timestamp') if isinstance(info, dict) else None
+        why = self.deadline.check(src, time.time_ns())
+        if why:
+            self.drops.drop(f'late {what}', f'{what} refused: {why}')
+        return bool(why)
+
+    def _on_setpoint(self, msg: Float64, info=None):
+        if self._late('rotation_setpoint', info):
+            return
         with self.loop.lock:
             if not self.control_loop.set_setpoint(self._clock_ns(), float(msg.data)):
                 self.drops.drop('bad rotation_setpoint', lambda: f'rotation_setpoint {msg.data!r} ignored: not finite')
 
-    def _on_trajectory(self, msg: JointTrajectory):
+    def _on_trajectory(self, msg: JointTrajectory, info=None):
+        if self._late('rotation_trajectory', info):
+            return
         with self.loop.lock:
             why = self._add_trajectory(msg)
         if why:
             self.drops.drop('bad rotation_trajectory', f'rotation_trajectory rejected: {why}')
+
+    def _check_link(self):
+        """Every control period (loop thread, lock held): the link-loss policy, once per loss."""
+        ev = self.link.check(time.monotonic())
+        if ev is None:
+            return
+        log = self.get_logger()
+        if ev == 'restored':
+            log.info('operator heartbeat back' + (' (vented: ~/enable to resume)'
+                                                  if self.link.policy == 'vent' else ''))
+            return
+        what = f'no operator heartbeat for {self.link.timeout:g} s (link lost)'
+        if self.link.policy == 'vent':
+            self.control_loop.fault(what)
+            log.warning(f'{what} → policy vent: 0 Pa, FAULT until ~/enable')
+        elif self.link.policy == 'safe':
+            self.control_loop.set_setpoint(self._clock_ns(), self.safe_rotation)
+            log.warning(f'{what} → policy safe: set-point {self.safe_rotation:g} rad')
+        else:
+            log.warning(f'{what} → policy hold: keeping the last set-point')
 
     def _add_trajectory(self, msg: JointTrajectory):
         """Queue the goal; returns why it was refused ('' when accepted)."""
@@ -302,6 +345,10 @@ class ControllerNode(HotLoopNode):
                 'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples,
                 'clamped_targets': cl.clamped_targets, 'plant_faults': cl.plant_faults,
                 'zero_recaptured': cl.rezeros,
+                'late_commands': self.deadline.late, 'future_commands': self.deadline.future,
+                'operator_link': ('lost' if self.link.lost else 'ok' if self.link.last is not None else 'unheard')
+                if self.link.timeout > 0.0 else 'off',
+                'operator_link_losses': self.link.losses,
                 'last_fault': cl.last_fault[:200]}
         if cl.rotation_limits is not None:
             vals['reachable_min_rad'], vals['reachable_max_rad'] = cl.rotation_limits
@@ -339,6 +386,8 @@ class ControllerNode(HotLoopNode):
         self._publish(self.control_loop.tick(self._clock_ns()))
 
     def _publish(self, out: ControlOutput):
+        if self.link.timeout > 0.0:
+            self._check_link()
         if out is None:
             return
         sec, nsec = divmod(out.t_ns, 1_000_000_000)

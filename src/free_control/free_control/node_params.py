@@ -52,6 +52,17 @@ CONTROLLER_FIXED = tuple(P(*a, **dict(k, read_only=True)) for a, k in (
       'following is a plant fault'), {'lo': 0.0, 'hi': 600.0}),
     (('response_min_motion', 0.05, '... following: at least this much rotation towards the reference '
       'meanwhile, rad'), {'lo': 0.0, 'hi': 100.0}),
+    # operator commands over a link (free_control.link, docs/deployment.md)
+    (('command_max_age', 0.0, 'a rotation_setpoint / rotation_trajectory published longer ago than this '
+      '(DDS source timestamp vs receive time, s) is refused as late and counted (0: off; the rig '
+      'configs set it)'), {'lo': 0.0, 'hi': 60.0}),
+    (('clock_tolerance', 0.05, "how far the operator host's clock may differ from the rig's, s "
+      '(chrony/NTP); a command stamped further in the future is refused'), {'lo': 0.0, 'hi': 10.0}),
+    (('operator_timeout', 0.0, 'the operator heartbeat (/operator/heartbeat) silent this long, once heard, '
+      '→ link_loss_policy, s (0: off; the rig configs set it)'), {'lo': 0.0, 'hi': 600.0}),
+    (('link_loss_policy', 'vent', 'on operator link loss: hold (keep the set-point), safe (go to '
+      'safe_rotation) or vent (0 Pa, FAULT until ~/enable)'), {'choices': ('hold', 'safe', 'vent')}),
+    (('safe_rotation', 0.0, "the 'safe' policy's set-point, rad"), {'lo': -100.0, 'hi': 100.0}),
 ))
 
 CONTROLLER = CONTROLLER_LIVE + CONTROLLER_FIXED + HOT_LOOP_PARAMS

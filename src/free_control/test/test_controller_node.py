@@ -167,3 +167,41 @@ def test_vented_node_keeps_publishing_rotation_and_reference_per_sample(node):
     assert [r[1][0] for r in rots] == pytest.approx(phis, abs=1e-6)
     assert all(r[1] == (0.7,) and r[2] == (0.0,) for r in refs)      # the set-point resumed on enable
     assert all(st[1][-1] == MODE_FAULT for st in states)
+
+
+def test_late_setpoint_is_refused_and_counted_in_diagnostics(rclpy_context):
+    """command_max_age 0.5 s: a set-point whose DDS source timestamp is 2 s old is refused
+    (target unchanged) and counted; a fresh one is taken."""
+    import time
+
+    from std_msgs.msg import Float64
+    n = ControllerNode(context=rclpy_context, parameter_overrides=[
+        Parameter('trigger', value='sample'), Parameter('command_max_age', value=0.5)])
+    try:
+        n._on_imu(_imu(1_000_000_000, 0.0))
+        n._on_setpoint(Float64(data=0.3), {'source_timestamp': time.time_ns()})
+        assert n.control_loop.reference.target == pytest.approx(0.3)
+        n._on_setpoint(Float64(data=0.9), {'source_timestamp': time.time_ns() - 2_000_000_000})
+        assert n.control_loop.reference.target == pytest.approx(0.3)
+        assert n.deadline.late == 1 and n.drops.as_dict().get('dropped_late_rotation_setpoint') == 1
+    finally:
+        n.destroy_node()
+
+
+def test_link_loss_vent_policy_faults_the_loop(rclpy_context):
+    """operator_timeout 0.2 s, policy vent: heard once, then silent → FAULT at the next cycle."""
+    import time
+
+    from free_control.controller_node import MODE_FAULT
+    n = ControllerNode(context=rclpy_context, parameter_overrides=[
+        Parameter('trigger', value='sample'), Parameter('operator_timeout', value=0.2)])
+    try:
+        for name in ('pub_cmd', 'pub_rot', 'pub_ref', 'pub_state'):
+            setattr(n, name, _Capture())
+        n._on_imu(_imu(1_000_000_000, 0.0))
+        n.link.heartbeat(time.monotonic() - 0.5)      # the last heartbeat 0.5 s ago
+        n._on_imu(_imu(1_002_000_000, 0.0))
+        assert n.mode == MODE_FAULT and n.link.losses == 1
+        assert 'operator heartbeat' in n.control_loop.last_fault
+    finally:
+        n.destroy_node()

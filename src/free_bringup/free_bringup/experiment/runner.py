@@ -41,7 +41,7 @@ from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupte
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
 from free_bringup.graph.spec import hosted
-from free_common import contract
+from free_common import contract, network
 from free_common.units import PSI, positive_finite
 
 
@@ -208,6 +208,7 @@ def main(argv=None) -> int:
     ap.set_defaults(distributed=False)
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
+    network.add_arguments(ap)
     a = ap.parse_args(argv)
     # SIGINT, SIGTERM, SIGHUP: leave the run, stop the graph in order (controller first,
     # regulator vents, recorder closes the bag last); further signals wait for that
@@ -240,12 +241,13 @@ def _main(a) -> int:
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
+        network.setup(a, cfg.get('network'), say=lambda line: print(f'  {line}', flush=True))
         if exp.open_loop:
             sw = exp.sweep
             print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '
                   f'{sw["hold"]:g} s holds, {sw["repeats"]} cycle(s) = {exp.duration:g} s', flush=True)
         run_experiment(exp, cfg, out, graph=a.graph, echo=a.echo)
-    except SettingError as exc:   # a --set the nodes would refuse: nothing was started
+    except (SettingError, network.NetworkError) as exc:   # a --set / network setting refused: nothing started
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
     except (ExperimentError, LaunchError, RunDirError, ValueError, OSError, yaml.YAMLError) as exc:

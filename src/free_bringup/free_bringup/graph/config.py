@@ -203,7 +203,14 @@ GRAPH_SETTINGS = {
     'camera_calibration': lambda v: None if isinstance(v, str) and v else f'must be a YAML path, got {v!r}',
     'paused': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
     'composed': lambda v: None if isinstance(v, bool) else f'must be true or false, got {v!r}',
+    # network reach (free_common.network): {peers: [HOST, ...]} | {range: subnet} | {domain: N}
+    'network': lambda v: _network_problem(v),
 }
+
+
+def _network_problem(v):
+    from free_common.network import check_section
+    return check_section(v)
 
 # Node sections a graph builder reads (graph.sim, graph.rig, graph.camera): each one node's
 # (or, ``imu``/``module``, one driver's) parameters.

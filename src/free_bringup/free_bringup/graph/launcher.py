@@ -46,7 +46,7 @@ from free_bringup.graph.liveness import describe_death  # noqa: F401 - re-export
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec, console_spec
-from free_common import dds
+from free_common import dds, network
 
 # Shutdown order (design: controller first, regulator vents, recorder closes the bag last):
 # the commanders stop first (no new pressure commands), then every other node (the drivers
@@ -576,6 +576,7 @@ def main(argv=None) -> int:
     ap.add_argument('--console', action='store_true',
                     help='also start the bench console (/console, http://127.0.0.1:8080; its parameters '
                          'with --set console.port=8081 etc., see docs/console.md); it stops with the graph')
+    network.add_arguments(ap)
     a = ap.parse_args(argv)
     with FrontEndSignals(raising=True) as sigs:
         try:
@@ -596,13 +597,15 @@ def _launch(a, sigs: FrontEndSignals) -> int:
             if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
+            # before rclpy starts here: the probe and every node process inherit it
+            network.setup(a, cfg.get('network'))
             probe = GraphProbe()
             other = find_other_bench(probe.node, specs, spin=probe.spin)
             if other:
                 raise LaunchError(other)
             runner = GraphRunner(specs, out / 'logs', echo=a.echo)
             runner.start()
-        except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
+        except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:   # NetworkError too
             print(f'launch: {exc}', file=sys.stderr)
             return 2
         problems = check_came_up(probe, runner, a.startup_timeout)
