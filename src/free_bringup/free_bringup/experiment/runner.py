@@ -36,7 +36,7 @@ from free_bringup.experiment.config import (
 from free_bringup.experiment.orchestrator import Orchestrator
 from free_bringup.experiment.schedules import Experiment, from_config
 from free_bringup.graph import registry
-from free_bringup.graph.config import SettingError
+from free_bringup.graph.config import SettingError, arm_link_guard
 from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
@@ -241,7 +241,10 @@ def _main(a) -> int:
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
-        network.setup(a, cfg.get('network'), say=lambda line: print(f'  {line}', flush=True))
+        reach = network.resolve(a.peers, a.network, a.domain, cfg.get('network'))
+        network.apply(reach)   # before rclpy starts: this process and every node inherit it
+        armed = arm_link_guard(cfg, reach) if a.graph != 'module' else ''
+        print(f'  {reach.describe()}' + (f'; {armed}' if armed else ''), flush=True)
         if exp.open_loop:
             sw = exp.sweep
             print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '

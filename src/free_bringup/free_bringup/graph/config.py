@@ -208,6 +208,28 @@ GRAPH_SETTINGS = {
 }
 
 
+# A graph that reaches beyond localhost (free_common.network) gets the controller's link
+# safety unless its config sets it: operator commands with a deadline, and the link-loss
+# policy (free_control.link; docs/deployment.md).  Localhost-only graphs keep them off.
+LINK_DEFAULTS = {'command_max_age': 0.5, 'operator_timeout': 1.0}
+
+
+def arm_link_guard(cfg: dict, reach) -> str:
+    """Set :data:`LINK_DEFAULTS` in ``cfg['controller']`` (unless set) when ``reach`` is not
+    localhost-only; returns what the controller will do, for the front end's line ('' if nothing)."""
+    if reach.mode == 'localhost':
+        return ''
+    ctl = cfg.setdefault('controller', {})
+    if ctl is None:
+        ctl = cfg['controller'] = {}
+    for k, v in LINK_DEFAULTS.items():
+        ctl.setdefault(k, v)
+    age, timeout = float(ctl['command_max_age']), float(ctl['operator_timeout'])
+    policy = ctl.get('link_loss_policy', 'vent')
+    return ('controller: ' + (f'operator commands older than {age:g} s refused' if age > 0 else 'no command deadline')
+            + ', ' + (f'no operator heartbeat for {timeout:g} s → {policy}' if timeout > 0 else 'no link-loss policy'))
+
+
 def _network_problem(v):
     from free_common.network import check_section
     return check_section(v)

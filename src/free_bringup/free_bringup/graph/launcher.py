@@ -38,6 +38,7 @@ from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launche
     GRAPH_SETTINGS,
     LaunchError,
     apply_overrides,
+    arm_link_guard,
     config_dir,
     load_config,
     resolve_config,
@@ -506,10 +507,20 @@ def default_run_dir(graph: str, base: str | os.PathLike | None = None) -> Path:
 
 
 def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
-         record: bool = True) -> tuple[dict, Path, list[NodeSpec]]:
+         record: bool = True, net=None) -> tuple[dict, Path, list[NodeSpec]]:
     """The graph config, run directory and node specs of one launch — the single planner of
-    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``)."""
+    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``).
+
+    The network reach (``net``: the ``--peers``/``--network``/``--domain`` flags, else the
+    config's ``network:`` section, else the environment; :mod:`free_common.network`) is
+    written into ``os.environ`` here, before rclpy starts, and printed in one line; beyond
+    localhost the controller's link safety is armed (:func:`~free_bringup.graph.config.arm_link_guard`)."""
     cfg = apply_overrides(load_config(config, graph), sets or [])
+    reach = network.resolve(getattr(net, 'peers', None), getattr(net, 'network', None),
+                            getattr(net, 'domain', None), cfg.get('network'))
+    network.apply(reach)
+    armed = arm_link_guard(cfg, reach) if graph != 'module' else ''
+    print(reach.describe() + (f'; {armed}' if armed else ''), flush=True)
     run_dir = Path(out).resolve() if out else default_run_dir(graph)
     if not record:
         cfg['record'] = False
@@ -593,12 +604,10 @@ def _launch(a, sigs: FrontEndSignals) -> int:
     try:
         try:
             sets = list(a.set) + (['paused=true'] if a.paused else [])
-            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
+            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record, net=a)
             if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
-            # before rclpy starts here: the probe and every node process inherit it
-            network.setup(a, cfg.get('network'))
             probe = GraphProbe()
             other = find_other_bench(probe.node, specs, spin=probe.spin)
             if other:
