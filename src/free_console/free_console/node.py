@@ -96,7 +96,10 @@ class ConsoleNode(Node):
         self.recorder_name = d(self, 'recorder', '/recorder', 'recorder node (count, bag path)',
                                read_only=True)
         self.runs_dir = Path(runs_dir or os.path.join(os.environ.get('FREE_ROOT', os.getcwd()), 'runs'))
-        self.guard = TokenGuard(self.bind, token)
+        try:
+            self.guard = TokenGuard(self.bind, token)
+        except ValueError as exc:
+            raise NodeExit(str(exc), 2) from None
         self.latch = VentLatch()
         self.loop = HotLoop(self, 'console_sampler')
         self.channels = {int(c): Channel(self, int(c)) for c in channels}
@@ -545,6 +548,10 @@ def cli_main(argv) -> int:
     from free_common import network
     network.add_arguments(ap)
     a = ap.parse_args(argv)
+    from free_console.safety import token_problem
+    if token_problem(a.bind, a.token):
+        print(f'console: {token_problem(a.bind, a.token)}', file=sys.stderr)
+        return 2
     try:   # before rclpy starts in this process
         network.setup(a)
     except network.NetworkError as exc:

@@ -63,10 +63,26 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+MIN_TOKEN = 12   # characters of a chosen token when served beyond loopback
+
+
+def token_problem(bind: str, token: str) -> str:
+    """Why ``token`` cannot guard a page served on ``bind`` ('' if it can, or none is needed)."""
+    if is_loopback(bind) or not token or len(token) >= MIN_TOKEN:
+        return ''
+    return (f'a console served on {bind} (beyond localhost) needs a token of at least {MIN_TOKEN} '
+            f'characters, got {len(token)} (leave --token out for a random one)')
+
+
 class TokenGuard:
-    """Operate actions require ``token`` unless the page is served on loopback only."""
+    """Operate actions require ``token`` unless the page is served on loopback only; beyond
+    loopback there is always one (the given one, at least :data:`MIN_TOKEN` characters — a
+    shorter one is refused with ValueError — else 128 random bits)."""
 
     def __init__(self, bind: str, token: str = ''):
+        why = token_problem(bind, token)
+        if why:
+            raise ValueError(why)
         self.required = not is_loopback(bind)
         self.token = token or (secrets.token_urlsafe(16) if self.required else '')
 

@@ -195,7 +195,17 @@ def test_token_guard():
     with pytest.raises(Refused, match='wrong token'):
         g.check(g.token + 'x')
     g.check(g.token)
-    assert TokenGuard('0.0.0.0', 'abc').token == 'abc'
+    assert TokenGuard('0.0.0.0', 'a-chosen-token').token == 'a-chosen-token'
+    with pytest.raises(ValueError, match='at least 12 characters'):
+        TokenGuard('0.0.0.0', 'abc')              # beyond loopback a guessable token is refused
+    assert TokenGuard('127.0.0.1', 'abc').token == 'abc'
+
+
+def test_console_cli_refuses_listening_beyond_loopback_with_a_short_token(capsys):
+    from free_console.node import cli_main
+    assert cli_main(['--listen', '192.168.1.5', '--token', 'abc']) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'at least 12 characters' in err
 
 
 @pytest.mark.parametrize('text, why', [('abc', 'not a number'), ('nan', 'finite'), ('inf', 'finite'),
