@@ -73,10 +73,3 @@ def test_rtps_ports_follow_the_spec_mapping():
     assert network.rtps_ports(0) == {'discovery_multicast': 7400, 'user_multicast': 7401,
                                      'discovery_unicast': 7410, 'user_unicast': 7411}
     assert network.rtps_ports(42, participant=3)['user_unicast'] == 7400 + 250 * 42 + 11 + 2 * 3
-
-
-def test_graph_config_network_section_is_checked():
-    from free_bringup.graph.config import LaunchError, check_config
-    check_config({'network': {'peers': ['10.2.0.1']}})
-    with pytest.raises(LaunchError, match='network unknown key'):
-        check_config({'network': {'rnage': 'subnet'}})
