@@ -1,6 +1,7 @@
 """A host on the far side of a network-namespace link, for test_two_hosts.py.
 
-``operator``: the operator host — publishes /operator/heartbeat (like the console), sends
+``operator``: the operator host — publishes /operator/heartbeat (like the console; and like
+its readers, best-effort subscriptions to the rig's streams), sends
 ``rotation_setpoint`` on ``sp <rad>`` (stdin), answers ``status`` with one JSON line (messages
 received per topic, the last reference, the controller's diagnostics).
 ``listen SECONDS``: an outsider — counts the bench topics it discovers and the messages it
@@ -21,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Header
 
 from free_common import contract
-from free_common.qos import BENCH_QOS, DIAG_QOS, HEARTBEAT_QOS
+from free_common.qos import BENCH_QOS, DIAG_QOS, HEARTBEAT_QOS, LIVE_QOS
 
 
 def _say(obj):
@@ -57,8 +58,9 @@ def operator():
                     st['controller'] = {kv.key: kv.value for kv in s.values}
 
     node.create_timer(contract.OPERATOR_HEARTBEAT_PERIOD, beat)
-    node.create_subscription(JointState, '/free0/rotation', on_rot, BENCH_QOS)
-    node.create_subscription(JointState, '/free0/reference', on_ref, BENCH_QOS)
+    # best-effort, like the console's readers: what the link loses is not resent by the rig
+    node.create_subscription(JointState, '/free0/rotation', on_rot, LIVE_QOS)
+    node.create_subscription(JointState, '/free0/reference', on_ref, LIVE_QOS)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAG_QOS)
     ex = SingleThreadedExecutor()
     ex.add_node(node)

@@ -187,7 +187,10 @@ class Operator:
         self.p = seg.popen('operator', [sys.executable, str(PEER), 'operator'], env, stdin=subprocess.PIPE,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
         self.out = Lines(self.p)
+
+    def wait_ready(self):
         self.out.wait(lambda s: '"ready"' in s, WAIT, 'operator ready')
+        return self
 
     def ask(self, cmd: str) -> dict:
         self.p.stdin.write(cmd + '\n')
@@ -229,6 +232,9 @@ def bench(module_ros_domain, tmp_path_factory):
                         _env(module_ros_domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                         start_new_session=True)
         rig_out = Lines(rig)
+        # the operator starts meanwhile (its imports take seconds on a loaded machine)
+        op = Operator(seg, _env(module_ros_domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                                ROS_STATIC_PEERS=seg.addr['rig']))
         net_line = rig_out.wait(lambda s: s.startswith('network:'), WAIT, "the launcher's network line")
         rig_out.wait(lambda s: 'rig graph running' in s, WAIT, 'rig graph up')
         # the outsiders listen from now on, while the first cases run (their answer: next-but-one case)
@@ -239,8 +245,7 @@ def bench(module_ros_domain, tmp_path_factory):
             'static_peer': seg.popen('outsider', cmd, _env(module_ros_domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                                                            ROS_STATIC_PEERS=seg.addr['rig']),
                                      stdout=subprocess.PIPE, text=True)}
-        op = Operator(seg, _env(module_ros_domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                                ROS_STATIC_PEERS=seg.addr['rig']))
+        op.wait_ready()
         yield {'outsiders': outsiders, 'seg': seg, 'rig': rig, 'rig_out': rig_out, 'op': op, 'out': out, 'marks': {},
                'net_line': net_line, 'domain': module_ros_domain}
     finally:
@@ -281,32 +286,27 @@ def test_outsider_on_the_subnet_sees_nothing(bench):
 
 
 def test_lossy_link_leaves_the_loop_timing_and_setpoints_arrive(bench):
-    """Four rounds of 1 s with a clean link and 1 s with the impaired one (interleaved, so a
-    shared machine's changing load falls on both alike): the rig's control periods (its
-    controller/state stamps, from its bag, last case) are compared there.  A set-point sent
-    in each impaired second arrives (reliable QoS retransmits) or is refused as late and
-    counted by the controller — none is silently lost."""
+    """Three rounds of 1 s with a clean link and 1 s with the impaired one (interleaved, so a
+    shared machine's changing load falls on both alike), a set-point sent at the start of each
+    second.  Checked in the rig's bag (last case): the control periods in both kinds of
+    window, and each set-point arrived (the rig's reference became it; reliable QoS
+    retransmits what the link lost) or was refused as late and counted — none silently lost."""
     op, seg, marks = bench['op'], bench['seg'], bench['marks']
-    marks['clean'], marks['lossy'] = [], []
-    st = None
+    marks['clean'], marks['lossy'], marks['sent'] = [], [], []
+
     def second(target, impaired):   # the same operator traffic in both kinds of window
         t0 = time.time()
         op.ask(f'sp {target}')
-        got = op.until(lambda s: (s['reference'] is not None and abs(s['reference'] - target) < 1e-9)
-                       or int(s['controller'].get('late_commands', '0')) > 0, 10.0, f'set-point {target}')
-        time.sleep(max(0.0, 1.0 - (time.time() - t0)))   # the rest of the window: the loop runs
+        marks['sent'].append((t0, target, impaired))
+        time.sleep(max(0.0, 1.0 - (time.time() - t0)))   # the window itself: the loop runs
         marks['lossy' if impaired else 'clean'].append((t0, time.time()))
-        return got
 
-    for target in (0.3, 0.6, 0.4, 0.7):
+    for target in (0.3, 0.6, 0.5):
         second(target - 0.1, False)
-        how = seg.impair()
-        st = second(target, True)
+        marks['impairment'] = seg.impair()
+        second(target, True)
         seg.clear()
-    print('link impairment:', how)
-    late = int(st['controller'].get('late_commands', '0'))
-    print(f'set-points: 8 sent, 4 of them over the impaired link; {late} refused as late')
-    assert late == 0 or abs(st['reference'] - 0.7) > 1e-9
+    print('link impairment:', marks['impairment'])
 
 
 def test_link_cut_trips_the_policy_within_its_time(bench):
@@ -335,6 +335,21 @@ def test_link_cut_trips_the_policy_within_its_time(bench):
     tp, p = read_series(bag, '/free0/pressure_cmd', lambda m: m.fluid_pressure)
     assert np.all(p[tp > t[fault[0]]] == 0.0)
     bench['marks']['bag'] = (t, mode)
+    bench['marks']['reference'] = read_series(bag, '/free0/reference', lambda m: m.position[0])
+    bench['marks']['late'] = max((int(d.get('late_commands', 0)) for d in _diag(bag, '/free0/controller: controller')),
+                                 default=0)
+
+
+def _diag(bag, name):
+    from bagread import TYPESTORE
+    from rosbags.highlevel import AnyReader
+    out = []
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _t, raw in reader.messages(connections=conns):
+            out += [{kv.key: kv.value for kv in st.values} for st in reader.deserialize(raw, conn.msgtype).status
+                    if st.name == name]
+    return out
 
 
 def _periods(t, windows):
@@ -359,7 +374,16 @@ def test_rig_bag_is_complete_and_loop_timing_unchanged(bench):
     stats = {k: (np.median(v) * 1e3, np.percentile(v, 99) * 1e3, v.size / (v.sum() or 1))
              for k, v in (('clean', clean), ('lossy', lossy))}
     print('control period median / p99 (ms), rate (Hz): ' + '; '.join(
-        f'{k} {m:.3f} / {p:.3f}, {r:.1f}' for k, (m, p, r) in stats.items()) + f' [{bench["seg"].impairment}]')
-    # one-sided: the impaired link must not slow the loop (a quieter second may speed it up)
-    assert stats['lossy'][0] <= 1.25 * stats['clean'][0]
-    assert stats['lossy'][2] >= 0.8 * stats['clean'][2]
+        f'{k} {m:.3f} / {p:.3f}, {r:.1f}' for k, (m, p, r) in stats.items()) + f' [{marks["impairment"]}]')
+    tr, ref = marks['reference']
+    arrived = [any(abs(r - x) < 1e-9 for r in ref[(tr >= t0) & (tr <= t0 + 5.0)]) for t0, x, _ in marks['sent']]
+    print(f'set-points: {len(arrived)} sent ({sum(i for *_, i in marks["sent"])} over the impaired link), '
+          f'{sum(arrived)} arrived, {marks["late"]} refused as late')
+    assert sum(arrived) + marks['late'] == len(arrived)
+    # A loop that waited on the link would stall for retransmissions (Fast DDS's 100 ms
+    # heartbeat, free_common/fastdds_profile.xml) or the delay: no period near that.  The rest
+    # is one-sided and loose: on a shared 2-core machine the other sessions' load moves both
+    # kinds of window by tens of per cent (measured: lossy/clean median 1.06-1.23).
+    assert lossy.max() < 0.1
+    assert stats['lossy'][0] <= 1.5 * stats['clean'][0]
+    assert stats['lossy'][2] >= 0.67 * stats['clean'][2]
