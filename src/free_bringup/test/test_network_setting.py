@@ -27,4 +27,4 @@ def test_front_ends_refuse_a_bad_network_setting_before_starting_anything(front,
     assert cli.main(args + ['--out', str(tmp_path / 'run'), '--peers', 'no such host!']) == 2
     err = capsys.readouterr().err
     assert 'neither an IP address nor a host name' in err and 'Traceback' not in err
-    assert not (tmp_path / 'run' / 'bag').exists()
+    assert not (tmp_path / 'run').exists()

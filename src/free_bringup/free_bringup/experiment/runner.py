@@ -234,6 +234,10 @@ def _main(a) -> int:
         cfg = build_config(exp, a)
         if a.storage:
             cfg.setdefault('recorder', {})['storage'] = a.storage
+        # refused before the run directory exists; applied before rclpy starts (every node inherits it)
+        reach = network.resolve(a.peers, a.network, a.domain, cfg.get('network'))
+        network.apply(reach)
+        armed = arm_link_guard(cfg, reach) if a.graph != 'module' else ''
         if a.out:
             out = Path(a.out).resolve()
         else:   # exclusive create: two runs started in the same second get two directories
@@ -241,9 +245,6 @@ def _main(a) -> int:
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
-        reach = network.resolve(a.peers, a.network, a.domain, cfg.get('network'))
-        network.apply(reach)   # before rclpy starts: this process and every node inherit it
-        armed = arm_link_guard(cfg, reach) if a.graph != 'module' else ''
         print(f'  {reach.describe()}' + (f'; {armed}' if armed else ''), flush=True)
         if exp.open_loop:
             sw = exp.sweep
