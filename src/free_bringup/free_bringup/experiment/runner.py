@@ -36,12 +36,12 @@ from free_bringup.experiment.config import (
 from free_bringup.experiment.orchestrator import Orchestrator
 from free_bringup.experiment.schedules import Experiment, from_config
 from free_bringup.graph import registry
-from free_bringup.graph.config import SettingError
+from free_bringup.graph.config import SettingError, arm_link_guard
 from free_bringup.graph.launcher import FrontEndSignals, GraphRunner, Interrupted, LaunchError
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.sim import SIM_TOPICS
 from free_bringup.graph.spec import hosted
-from free_common import contract
+from free_common import contract, network
 from free_common.units import PSI, positive_finite
 
 
@@ -218,6 +218,7 @@ def main(argv=None) -> int:
     ap.set_defaults(distributed=False)
     ap.add_argument('--no-report', action='store_true')
     ap.add_argument('--echo', action='store_true', help='node output to this terminal')
+    network.add_arguments(ap)
     a = ap.parse_args(argv)
     # SIGINT, SIGTERM, SIGHUP: leave the run, stop the graph in order (controller first,
     # regulator vents, recorder closes the bag last); further signals wait for that
@@ -243,6 +244,10 @@ def _main(a) -> int:
         cfg = build_config(exp, a)
         if a.storage:
             cfg.setdefault('recorder', {})['storage'] = a.storage
+        # refused before the run directory exists; applied before rclpy starts (every node inherits it)
+        reach = network.resolve(a.peers, a.network, a.domain, cfg.get('network'))
+        network.apply(reach)
+        armed = arm_link_guard(cfg, reach) if a.graph != 'module' else ''
         if a.out:
             out = Path(a.out).resolve()
         else:   # exclusive create: two runs started in the same second get two directories
@@ -250,12 +255,13 @@ def _main(a) -> int:
         if (out / 'bag').exists():
             raise ExperimentError(f'{out / "bag"} already exists; choose another --out')
         print(f'{name}: {exp.description}\n  {a.clock} on the {a.graph} graph -> {out}', flush=True)
+        print(f'  {reach.describe()}' + (f'; {armed}' if armed else ''), flush=True)
         if exp.open_loop:
             sw = exp.sweep
             print(f'  open loop: 0 → {sw["p_max_pa"] / PSI:.2f} psi → 0 in {sw["n_steps"]} steps, '
                   f'{sw["hold"]:g} s holds, {sw["repeats"]} cycle(s) = {exp.duration:g} s', flush=True)
         run_experiment(exp, cfg, out, graph=a.graph, echo=a.echo)
-    except SettingError as exc:   # a --set the nodes would refuse: nothing was started
+    except (SettingError, network.NetworkError) as exc:   # a --set / network setting refused: nothing started
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
     except (ExperimentError, LaunchError, RunDirError, ValueError, OSError, yaml.YAMLError) as exc:

@@ -38,6 +38,7 @@ from free_bringup.graph.config import (  # noqa: F401 - re-exported: the launche
     GRAPH_SETTINGS,
     LaunchError,
     apply_overrides,
+    arm_link_guard,
     config_dir,
     load_config,
     resolve_config,
@@ -46,7 +47,7 @@ from free_bringup.graph.liveness import describe_death  # noqa: F401 - re-export
 from free_bringup.graph.preflight import RunDirError, preflight, runs_base, unique_run_dir
 from free_bringup.graph.registry import GRAPHS
 from free_bringup.graph.spec import NodeSpec, console_spec
-from free_common import dds
+from free_common import dds, network
 
 # Shutdown order (design: controller first, regulator vents, recorder closes the bag last):
 # the commanders stop first (no new pressure commands), then every other node (the drivers
@@ -558,10 +559,20 @@ def default_run_dir(graph: str, base: str | os.PathLike | None = None) -> Path:
 
 
 def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
-         record: bool = True) -> tuple[dict, Path, list[NodeSpec]]:
+         record: bool = True, net=None) -> tuple[dict, Path, list[NodeSpec]]:
     """The graph config, run directory and node specs of one launch — the single planner of
-    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``)."""
+    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``).
+
+    The network reach (``net``: the ``--peers``/``--network``/``--domain`` flags, else the
+    config's ``network:`` section, else the environment; :mod:`free_common.network`) is
+    written into ``os.environ`` here, before rclpy starts, and printed in one line; beyond
+    localhost the controller's link safety is armed (:func:`~free_bringup.graph.config.arm_link_guard`)."""
     cfg = apply_overrides(load_config(config, graph), sets or [])
+    reach = network.resolve(getattr(net, 'peers', None), getattr(net, 'network', None),
+                            getattr(net, 'domain', None), cfg.get('network'))
+    network.apply(reach)
+    armed = arm_link_guard(cfg, reach) if graph != 'module' else ''
+    print(reach.describe() + (f'; {armed}' if armed else ''), flush=True)
     run_dir = Path(out).resolve() if out else default_run_dir(graph)
     if not record:
         cfg['record'] = False
@@ -628,6 +639,7 @@ def main(argv=None) -> int:
     ap.add_argument('--console', action='store_true',
                     help='also start the bench console (/console, http://127.0.0.1:8080; its parameters '
                          'with --set console.port=8081 etc., see docs/console.md); it stops with the graph')
+    network.add_arguments(ap)
     a = ap.parse_args(argv)
     with FrontEndSignals(raising=True) as sigs:
         try:
@@ -644,7 +656,7 @@ def _launch(a, sigs: FrontEndSignals) -> int:
     try:
         try:
             sets = list(a.set) + (['paused=true'] if a.paused else [])
-            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
+            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record, net=a)
             if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
@@ -658,7 +670,7 @@ def _launch(a, sigs: FrontEndSignals) -> int:
                 runner = None
                 raise LaunchError(other)
             runner.go()
-        except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:
+        except (LaunchError, RunDirError, OSError, yaml.YAMLError, ValueError) as exc:   # NetworkError too
             print(f'launch: {exc}', file=sys.stderr)
             return 2
         problems = check_came_up(probe, runner, a.startup_timeout)
