@@ -7,6 +7,7 @@
   <maintainer email="bench@free-bench.invalid">FREE bench developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>free_common</exec_depend>
+  <exec_depend>free_analysis</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
