@@ -38,6 +38,8 @@ CAMERA_CAP_POSE = 'camera/cap_pose'    # geometry_msgs/PoseWithCovarianceStamped
                                        # orientation = rotation φ about z; covariance[14] = var s,
                                        # covariance[35] = var φ (the per-sample confidence);
                                        # nothing is published for a frame where the cap is not found
+CAMERA_QUALITY = 'camera/quality'      # sensor_msgs/JointState ['quality', 'valid'] for every frame of the
+                                       # video-tracking modes (line/side/aruco): quality 0..1, valid 1/0
 IMU_FUSED = 'imu/fused'                # sensor_msgs/Imu: imu/data with the camera-corrected twist
                                        # (same stamps, one per imu/data sample; orientation_covariance[8]
                                        # = var φ); a controller remaps imu/data:=imu/fused to use it

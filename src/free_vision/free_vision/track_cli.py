@@ -156,7 +156,7 @@ def run(a) -> int:
             w.writerow([f'{t:.6f}', f'{m.rotation:.9g}', f'{m.extension:.9g}', f'{m.quality:.4f}',
                         int(m.valid), m.reason])
             t_ns = int(round(t * 1e9))
-            bag.add(f'{ns}/camera/quality', JOINT_STATE, t_ns,
+            bag.add(f'{ns}/{contract.CAMERA_QUALITY}', JOINT_STATE, t_ns,
                     encode_joint_state(t_ns, ['quality', 'valid'], [m.quality, float(m.valid)]))
             if not m.valid:
                 continue

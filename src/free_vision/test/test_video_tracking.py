@@ -375,3 +375,39 @@ def test_free_track_command_line(tmp_path):
     p = subprocess.run([sys.executable, '-m', 'free_bringup.cli', '--help'], capture_output=True, text=True,
                        timeout=60)
     assert 'track' in p.stdout
+
+
+# ----------------------------------------------------------------- the live node
+@pytest.mark.system
+def test_tracker_node_modes(rclpy_context):
+    """The node's ``mode`` parameter: an unknown mode refused at start naming the modes; mode
+    line calibrates on its first frames, then publishes rotation and a quality per frame."""
+    from builtin_interfaces.msg import Time
+    from free_vision.camera_tracker_node import CameraTrackerNode
+    from rclpy.parameter import Parameter
+
+    from free_common.image_msg import numpy_to_image
+
+    def node(**p):
+        return CameraTrackerNode(context=rclpy_context, parameter_overrides=[Parameter(k, value=v)
+                                                                             for k, v in p.items()])
+    with pytest.raises(ValueError, match="'mode' must be one of cap, line, side, aruco, got 'squares'"):
+        node(mode='squares')
+    with pytest.raises(ValueError, match='ref_distance'):
+        node(mode='side')
+    n = node(mode='line', rest_frames=3)
+    try:
+        out = {'rot': [], 'q': [], 'pose': []}
+        n.pub_rot.publish = out['rot'].append
+        n.pub_quality.publish = out['q'].append
+        n.pub_pose.publish = out['pose'].append
+        rng = np.random.default_rng(8)
+        phis = [0.0, 0.0, 0.0, 10 * DEG, 20 * DEG]
+        for i, p in enumerate(phis):
+            n._on_image(numpy_to_image(line_cap_frame(p, 0.0, rng), 'mono8', stamp=Time(sec=i)))
+        assert len(out['q']) == 2 and all(q.position[1] == 1.0 for q in out['q'])
+        assert [m.position[0] for m in out['rot']] == pytest.approx(phis[3:], abs=0.3 * DEG)
+        assert [m.header.stamp.sec for m in out['rot']] == [3, 4]
+        assert len(out['pose']) == 2 and out['pose'][0].pose.covariance[14] == pytest.approx(1e6)
+    finally:
+        n.destroy_node()

@@ -31,7 +31,7 @@ from free_bringup.graph.spec import NodeSpec, merged
 
 # what the camera chain publishes (relative to the channel namespace): recorded with it
 CAMERA_TOPICS = ['camera/image_raw/compressed', 'camera/rotation', 'camera/extension', 'camera/cap_pose',
-                 'imu/fused', 'fusion/state']
+                 'camera/quality', 'imu/fused', 'fusion/state']
 FUSED_REMAP = ('imu/data', 'imu/fused')
 
 
