@@ -158,6 +158,9 @@ class CameraTrackerNode(Node):
                 f'{self.cal.meters_per_pixel * 1e3:.3f} mm/px at the cap) → {where}')
         else:
             how = f'calibration {vcal}' if vcal else f'calibrating on the first {self.rest_frames} frames (at rest)'
+            if path:
+                self.get_logger().warning(f"camera tracker: 'calibration' {path} is for mode cap, not used in "
+                                          f"mode {mode} (it calibrates on its rest frames or 'video_calibration')")
             self.get_logger().info(f'camera tracker: mode {mode}, {how} → {where}')
 
     def _on_image(self, msg: Image):

@@ -12,7 +12,8 @@ row per frame, ``nan`` where a frame is not valid or the mode does not measure i
 bag ``OUT/bag`` (MCAP: ``camera/rotation`` and ``camera/extension`` for the valid frames,
 ``camera/quality`` for every frame, stamped at the frame's time).  ``OUT`` defaults to
 ``<video>_track`` beside the video.  Exit 2 with one line on stderr for a missing or
-unreadable video, a failed calibration or an existing output.
+unreadable video, a failed calibration or an existing output; exit 1 for an output that
+cannot be written (the CSV appears whole or not at all).
 """
 from __future__ import annotations
 
@@ -99,6 +100,7 @@ def parser():
 
 
 def run(a) -> int:
+    from free_analysis.bag.atomic import atomic_output
     from free_analysis.bag.synth import JOINT_STATE, BagBuilder, encode_joint_state
 
     from free_common import contract
@@ -134,11 +136,14 @@ def run(a) -> int:
         tracker.calibrate(first)
         if a.save_calibration:
             save_video_calibration(tracker, a.save_calibration)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f'cannot create {out}: {exc.strerror or exc}') from None
     ns = '/' + a.namespace.strip('/')
     meta = {'tool': 'track', 'mode': mode, 'video': str(video), 'fps': fps, 'channel': 0}
     n = valid = 0
-    with open(out / 'track.csv', 'w', newline='') as fcsv, \
+    with atomic_output(out / 'track.csv', newline='') as fcsv, \
             BagBuilder(out / 'bag', metadata=meta) as bag:
         w = csv.writer(fcsv)
         w.writerow(['t', 'rotation', 'extension', 'quality', 'valid', 'reason'])
@@ -179,3 +184,6 @@ def main(argv=None) -> int:
     except TrackError as exc:
         print(f'free track: {exc}', file=sys.stderr)
         return 2
+    except OSError as exc:          # an unwritable or full output (the CSV is written whole or not at all)
+        print(f'free track: {exc}', file=sys.stderr)
+        return 1

@@ -100,11 +100,13 @@ def make_tracker(mode: str, **options):
 
 
 def save_video_calibration(tracker, path) -> Path:
+    """Write the tracker's calibration (YAML) whole or not at all; OSError names the file."""
     import yaml
+    from free_analysis.bag.atomic import atomic_output
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     d = {'version': VERSION, 'mode': tracker.mode, **tracker.calibration()}
-    p.write_text('# FREE bench video-tracking calibration (free_vision.track_modes)\n'
+    with atomic_output(p) as fh:
+        fh.write('# FREE bench video-tracking calibration (free_vision.track_modes)\n'
                  + yaml.safe_dump(d, sort_keys=False))
     return p
 

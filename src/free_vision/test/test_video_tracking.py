@@ -353,8 +353,12 @@ def test_free_track_writes_csv_and_bag(tmp_path, capsys, line_video):
     assert len(rot) == len(err) and len(q) == n
     assert (tmp_path / 'cal.yaml').exists()
     capsys.readouterr()
-    # a second video through the saved calibration
-    assert main([str(video), '--calibration', str(tmp_path / 'cal.yaml'), '-o', str(tmp_path / 'o2')]) == 0
+    # a second (short) video through the saved calibration: its first frames need not be at rest
+    write_video(tmp_path / 'more.avi', frames[8:12])
+    assert main([str(tmp_path / 'more.avi'), '--calibration', str(tmp_path / 'cal.yaml'),
+                 '-o', str(tmp_path / 'o2')]) == 0
+    rows2 = list(csv.DictReader(open(tmp_path / 'o2' / 'track.csv')))
+    assert [float(r['rotation']) for r in rows2] == pytest.approx(truth[8:12, 1], abs=0.5 * DEG)
     # bad input: one line, exit 2, no traceback
     assert main([str(tmp_path / 'missing.avi')]) == 2
     err_text = capsys.readouterr().err
@@ -365,6 +369,9 @@ def test_free_track_writes_csv_and_bag(tmp_path, capsys, line_video):
     assert err_text.count('\n') == 1 and 'junk.avi' in err_text
     assert main([str(video), '-o', str(out)]) == 2                # the output exists: refused
     assert 'exists' in capsys.readouterr().err
+    assert main([str(video), '-o', str(tmp_path / 'junk.avi' / 'sub')]) == 1   # cannot be written
+    err_text = capsys.readouterr().err
+    assert err_text.count('\n') == 1 and 'junk.avi' in err_text and 'Traceback' not in err_text
 
 
 def test_free_track_command_line(tmp_path):
