@@ -49,7 +49,14 @@ from free_common.node_main import run_node
 from free_common.params import ParamHelper
 from free_common.qos import latest_qos
 from free_vision.calibration import CalibrationError, load_calibration
-from free_vision.track_modes import MODES, Measurement, TrackError, load_video_calibration, make_tracker
+from free_vision.track_modes import (
+    MODES,
+    Measurement,
+    TrackError,
+    load_video_calibration,
+    make_tracker,
+    measure_frame,
+)
 from free_vision.tracker import CapTracker
 
 UNOBSERVED = 1e6
@@ -200,7 +207,7 @@ class CameraTrackerNode(Node):
             self.calibration_error = ''
             self.get_logger().info(f'camera tracker: mode {self.mode} calibrated on {len(frames)} frames at rest')
             return
-        m: Measurement = self.video.measure(gray)
+        m: Measurement = measure_frame(self.video, gray)
         self.video_frames += 1
         self.last_result = m
         q = JointState()

@@ -28,6 +28,7 @@ from free_vision.track_modes import (
     TrackError,
     load_video_calibration,
     make_tracker,
+    measure_frame,
     save_video_calibration,
     to_gray,
 )
@@ -156,7 +157,7 @@ def run(a) -> int:
                     break
                 gray = to_gray(frame)
             t = n / fps
-            m = tracker.measure(gray)
+            m = measure_frame(tracker, gray)
             n += 1
             w.writerow([f'{t:.6f}', f'{m.rotation:.9g}', f'{m.extension:.9g}', f'{m.quality:.4f}',
                         int(m.valid), m.reason])

@@ -26,6 +26,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 VERSION = 1
 MODES = ('line', 'side', 'aruco')
 
@@ -47,6 +49,16 @@ class Measurement:
 
 def invalid(reason: str, quality: float = 0.0) -> Measurement:
     return Measurement(False, float(max(0.0, min(1.0, quality))), reason=reason)
+
+
+def measure_frame(tracker, gray) -> Measurement:
+    """``tracker.measure(gray)``; an OpenCV error on a frame it cannot handle (a degenerate
+    fit on a blank or tiny image) is a flagged frame with the reason, not an exception."""
+    import cv2
+    try:
+        return tracker.measure(gray)
+    except (cv2.error, np.linalg.LinAlgError) as exc:
+        return invalid(f'tracker_error: {str(exc).strip().splitlines()[-1][:80]}')
 
 
 def wrap_pi(a: float) -> float:
@@ -74,7 +86,6 @@ def edge_positions(grad, pos, half: int):
 
 def to_gray(frame):
     import cv2
-    import numpy as np
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY if frame.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
     return np.ascontiguousarray(frame)

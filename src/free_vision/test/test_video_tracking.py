@@ -418,3 +418,21 @@ def test_tracker_node_modes(rclpy_context):
         assert len(out['pose']) == 2 and out['pose'][0].pose.covariance[14] == pytest.approx(1e6)
     finally:
         n.destroy_node()
+
+
+def test_every_mode_flags_frames_without_its_target():
+    """Blank, white, noise and tiny frames after calibration: flagged with a reason, never raised."""
+    from free_vision.track_modes import measure_frame
+    rng = np.random.default_rng(9)
+    rest = {'line': ([line_cap_frame(0.0, 0.0, rng) for _ in range(2)], {}),
+            'side': (side_footage(n=2, hand=None)[0], {'ref_distance': 0.04}),
+            'aruco': ([aruco_frame(0.0, 0.0, rng) for _ in range(2)], {'marker_size': 0.016})}
+    bad = [np.zeros((H, W), np.uint8), np.full((H, W), 255, np.uint8),
+           rng.integers(0, 256, (H, W)).astype(np.uint8), np.full((12, 10), 128, np.uint8)]
+    for mode, (frames, opts) in rest.items():
+        tr = make_tracker(mode, **opts)
+        tr.calibrate(frames)
+        for b in bad:
+            m = measure_frame(tr, b)
+            assert not m.valid and m.reason, (mode, m)
+            assert math.isnan(m.rotation) and math.isnan(m.extension)
