@@ -27,7 +27,7 @@ ALLOWED = {
     'free_sim': {'free_common', 'free_drivers'},
     'free_control': {'free_common', 'free_sim'},
     'free_drivers': {'free_common'},
-    'free_vision': {'free_common'},
+    'free_vision': {'free_common', 'free_analysis'},   # ./free track writes its bag with free_analysis.bag
     'free_analysis': {'free_common', 'free_sim', 'free_control'},
     'free_continuum': {'free_common', 'free_sim'},
     'free_recording': {'free_common', 'free_analysis'},

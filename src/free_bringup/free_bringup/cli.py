@@ -27,6 +27,8 @@ COMMANDS = {
     'predict': ('free_continuum.predict:main',
                 'continuum model of a FREE from geometry + material; predicted k_e, k_t as a parameter file'),
     'study': ('free_continuum.study:main', 'design study over a grid (angle x wall x length x material), on Dask'),
+    'track': ('free_vision.track_cli:main',
+              'rotation / extension from a video (line on a cap, side view, ArUco) → CSV and bag'),
     'tune': ('free_bringup.experiment.tune:main',
              'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }
