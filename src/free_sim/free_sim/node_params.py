@@ -32,7 +32,10 @@ SIMULATOR_OWN = (
         '(messages carry exact stamps; /clock only drives timers)', lo=0.0, hi=1.0),
     Param('lockstep_warn_after', 2.0, 'lockstep: warn when a command is this late (wall s)', lo=0.01, hi=600.0),
     # overrides of the stand-ins' profiles (negative: keep the profile's value)
+    # (the parameter file's set may give regulator_time_constant / regulator_dead_time too:
+    # they replace the profile's, and these node parameters replace the file's)
     _ro('regulator_time_constant', -1.0, 'regulator lag τ, s', lo=-1.0, hi=10.0),
+    _ro('regulator_dead_time', -1.0, 'regulator dead time, s', lo=-1.0, hi=1.0),
     _ro('regulator_ramp_rate', -1.0, 'regulator slew limit, Pa/s', lo=-1.0, hi=1e9),
     _ro('regulator_quantum', -1.0, 'command resolution, Pa', lo=-1.0, hi=1e5),
     _ro('imu_gyro_noise', -1.0, 'gyro white noise, rad/s', lo=-1.0, hi=10.0),
@@ -43,7 +46,8 @@ SIMULATOR_OWN = (
 )
 
 # the profile field each override replaces
-REGULATOR_OVERRIDES = {'regulator_time_constant': 'time_constant', 'regulator_ramp_rate': 'ramp_rate',
+REGULATOR_OVERRIDES = {'regulator_time_constant': 'time_constant', 'regulator_dead_time': 'dead_time',
+                       'regulator_ramp_rate': 'ramp_rate',
                        'regulator_quantum': 'quantum'}
 IMU_OVERRIDES = {'imu_gyro_noise': 'gyro_noise', 'imu_orientation_noise': 'orientation_noise',
                  'imu_accel_noise': 'accel_noise', 'imu_gyro_bias': 'gyro_bias_initial',

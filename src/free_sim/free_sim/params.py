@@ -17,7 +17,10 @@ from typing import Any, Dict, List, Mapping, Optional
 
 PARAMS_FILE = 'free_params.yaml'
 _OPTIONAL = ('end_cap_inertia', 'external_force')
-_IGNORED_KEYS = ('description',)
+# not FREE model values: text, where the values came from, the sign check, and the
+# regulator's lag (read by the simulator: free_sim.params_file.regulator_settings)
+_IGNORED_KEYS = ('description', 'provenance', 'rotation_with_pressure', 'regulator_time_constant',
+                 'regulator_dead_time')
 _BOTH_ANGLES = 'give either winding_angle (rad) or winding_angle_deg, not both'
 
 
@@ -113,7 +116,8 @@ class FreeParams:
     def from_dict(cls, d: Mapping[str, Any]) -> 'FreeParams':
         """Build from a mapping of field names; ``winding_angle_deg`` may replace ``winding_angle``.
 
-        A ``description`` key is ignored; any other unknown key is an error (catches typos).
+        ``description``, ``provenance``, ``rotation_with_pressure`` and the regulator keys are
+        not model values and are skipped; any other unknown key is an error (catches typos).
         """
         if not isinstance(d, Mapping):
             raise ValueError(f'FreeParams.from_dict needs a mapping, got {type(d).__name__}')

@@ -26,6 +26,7 @@ on the rig (pressure_cmd vs pressure bag) and override.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Dict
 
 from free_common.units import PSI
@@ -45,11 +46,17 @@ class RegulatorModel:
     quantum        command resolution, Pa (0 -> none)
     p_max_supply   highest deliverable pressure, Pa (TR full scale 10 bar)
     ideal          True -> output follows the (clamped, quantised) command instantly
+    dead_time      transport delay, s: a command acts ``dead_time`` after it was given
+                   (exact for held commands: the delay line keeps each change's time)
     """
 
     def __init__(self, time_constant: float = 0.03, ramp_rate: float = 100.0 * PSI,
-                 quantum: float = 0.0, p_max_supply: float = 1e6, ideal: bool = False):
+                 quantum: float = 0.0, p_max_supply: float = 1e6, ideal: bool = False,
+                 dead_time: float = 0.0):
         self.time_constant = float(time_constant)
+        self.dead_time = float(dead_time)
+        if not (self.dead_time >= 0.0 and math.isfinite(self.dead_time)):
+            raise ValueError(f'dead_time must be >= 0 s, got {dead_time!r}')
         self.ramp_rate = float(ramp_rate)
         self.quantum = float(quantum)
         self.p_max_supply = float(p_max_supply)
@@ -82,6 +89,9 @@ class RegulatorModel:
             raise ValueError(f'pressure must be finite, got {pressure!r}')
         self._p = min(max(p, 0.0), self.p_max_supply)
         self._u = self._p
+        self._t = 0.0
+        self._queue = deque()     # (time it acts, set-point): the dead time's delay line
+        self._acting = self._p
 
     @property
     def pressure(self) -> float:
@@ -108,6 +118,23 @@ class RegulatorModel:
         if not (dt >= 0.0 and math.isfinite(dt)):
             raise ValueError(f'dt must be a non-negative finite time (s), got {dt!r}')
         u = self._u = self.target(command_pa)
+        if self.dead_time <= 0.0:
+            return self._advance(u, dt)
+        t_end = self._t + dt
+        if not self._queue or self._queue[-1][1] != u:
+            self._queue.append((self._t + self.dead_time, u))
+        while self._queue and self._queue[0][0] <= t_end:
+            t_act, u_next = self._queue.popleft()
+            if t_act > self._t:
+                self._advance(self._acting, t_act - self._t)
+                self._t = t_act
+            self._acting = u_next
+        self._advance(self._acting, t_end - self._t)
+        self._t = t_end
+        return self._p
+
+    def _advance(self, u: float, dt: float) -> float:
+        """Track set-point ``u`` for ``dt`` s (lag + rate limit, exact)."""
         if self.ideal:
             self._p = u
             return u
@@ -133,4 +160,5 @@ class RegulatorModel:
 
     def __repr__(self) -> str:
         return (f'RegulatorModel(time_constant={self.time_constant}, ramp_rate={self.ramp_rate}, '
-                f'quantum={self.quantum}, p_max_supply={self.p_max_supply}, ideal={self.ideal})')
+                f'quantum={self.quantum}, p_max_supply={self.p_max_supply}, ideal={self.ideal}, '
+                f'dead_time={self.dead_time})')

@@ -69,6 +69,10 @@ class SimulatorNode(HotLoopNode):
             setattr(self, name, v[name])
         # overrides of the stand-ins' profiles (negative: keep the profile's value)
         reg_over = {field: v[name] for name, field in REGULATOR_OVERRIDES.items() if v[name] >= 0.0}
+        # the FREE's parameter file may carry its regulator's identified lag (below the node's own)
+        from free_sim.params_file import regulator_settings
+        reg_over = {**regulator_settings(self.params_set, self.params_file or None), **reg_over}
+        self.regulator_settings = dict(reg_over)
         imu_over = {field: v[name] for name, field in IMU_OVERRIDES.items() if v[name] >= 0.0}
 
         self.free_params = load_parameter_set(self.params_set, self.params_file or None)
@@ -122,7 +126,9 @@ class SimulatorNode(HotLoopNode):
         self.get_logger().info(
             f'simulator: {self.clock_mode}, {self.step_rate:g} Hz, params {self.params_set!r}, '
             f'Γ={math.degrees(self.free_params.winding_angle):.1f}°, IMU {self.imu_profile!r}, '
-            f'regulator {self.regulator_profile!r}' + (' (paused until sim/run)' if not self.running else ''))
+            f'regulator {self.regulator_profile!r}'
+            + (f' {self.regulator_settings}' if self.regulator_settings else '')
+            + (' (paused until sim/run)' if not self.running else ''))
         if self.clock_mode == 'lockstep':
             if self.running:
                 self._publish_sample(self.stepper.sample())

@@ -9,7 +9,7 @@ import yaml
 
 from free_bringup.experiment.schedules import SWEEP_KEYS, Experiment
 from free_bringup.graph import registry
-from free_bringup.graph.launcher import apply_overrides, load_config
+from free_bringup.graph.launcher import apply_overrides, apply_params, load_config
 from free_common.units import PSI
 
 
@@ -17,12 +17,16 @@ class ExperimentError(RuntimeError):
     pass
 
 
+def shipped_experiments_path() -> str:
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('free_bringup'), 'config', 'experiments.yaml')
+
+
 def load_experiments(path: str | None = None) -> dict:
-    if path is None:
-        from ament_index_python.packages import get_package_share_directory
-        path = os.path.join(get_package_share_directory('free_bringup'), 'config', 'experiments.yaml')
-    with open(path) as fh:
-        return yaml.safe_load(fh) or {}
+    """The experiments of ``path`` (default: the shipped table), checked
+    (:mod:`free_bringup.experiment.schema`; a bad file raises one ``FileError`` line)."""
+    from free_bringup.experiment.schema import check_file
+    return check_file(path or shipped_experiments_path())
 
 
 def resolve(name: str, table: dict) -> tuple[str, dict]:
@@ -67,6 +71,7 @@ def build_config(exp: Experiment, args) -> dict:
     cfg.setdefault('controller', {})
     cfg['controller'].update(exp.controller)
     cfg['controller']['params_set'] = exp.params_set
+    cfg['controller']['p_max'] = min(float(cfg['controller'].get('p_max', exp.p_max_pa)), exp.p_max_pa)
     if sim:
         cfg.setdefault('simulator', {})
         cfg['simulator']['params_set'] = exp.params_set
@@ -91,6 +96,10 @@ def build_config(exp: Experiment, args) -> dict:
         if sim:
             cfg['simulator']['step_rate'] = rate
             cfg['simulator']['imu_rate'] = rate
+    params = getattr(args, 'params_checked', None)
+    if params is not None:
+        exp.params_set = params[1]
+    apply_params(cfg, params)
     if exp.open_loop:
         _open_loop_config(exp, cfg, rate)
     cfg = apply_overrides(cfg, args.set)
@@ -108,23 +117,27 @@ def _open_loop_config(exp: Experiment, cfg: dict, rate: float | None) -> None:
     cfg.pop('controller', None)
     cmd = cfg.setdefault('pressure_schedule', {})
     cmd.setdefault('p_max', 10.0 * PSI)
+    if exp.kind != 'sweep':   # the file's p_max_psi bounds the program; never above the graph's clamp
+        cmd['p_max'] = min(float(cmd['p_max']), exp.p_max_pa)
     if rate:
         cmd['rate'] = rate
-    sweep_top = float(exp.sweep.get('p_max_pa', 0.0))
-    if sweep_top > float(cmd['p_max']):
-        raise ExperimentError(f'sweep p_max {sweep_top:.0f} Pa is above the command clamp '
+    sweep_top = exp.p_top
+    if sweep_top > float(cmd['p_max']) * (1 + 1e-9):
+        raise ExperimentError(f'{exp.kind} p_max {sweep_top:.0f} Pa is above the command clamp '
                               f'pressure_schedule.p_max = {float(cmd["p_max"]):.0f} Pa')
     if 'simulator' in cfg:
         from free_sim.model import critical_pressure, load_parameter_set, static_equilibrium
-        fp = load_parameter_set(exp.params_set, cfg['simulator'].get('params_file') or None)
+        fp = load_parameter_set(cfg['simulator'].get('params_set', exp.params_set),
+                                cfg['simulator'].get('params_file') or None)
         try:
             static_equilibrium(fp, sweep_top)
         except RuntimeError:
             p_crit = critical_pressure(fp, p_max=sweep_top)
             raise ExperimentError(
-                f'sweep p_max {sweep_top / PSI:.2f} psi: the simulated FREE ({exp.params_set}) has no static '
+                f'{exp.kind} p_max {sweep_top / PSI:.2f} psi: the simulated FREE ({exp.params_set}) has no static '
                 f'equilibrium above {p_crit / PSI:.2f} psi (the fibres unwind, Eq. 2.2); '
-                f'choose e.g. --set sweep.p_max_psi={0.85 * p_crit / PSI:.1f}') from None
+                f'choose e.g. {"--set sweep.p_max_psi=" if exp.kind == "sweep" else "levels below "}'
+                f'{0.85 * p_crit / PSI:.1f}') from None
 
 
 def experiment_overrides(name: str, entry: dict, sets: list[str]) -> tuple[dict, list[str]]:

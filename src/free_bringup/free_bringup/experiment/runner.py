@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -32,6 +33,7 @@ from free_bringup.experiment.config import (
     experiment_overrides,
     load_experiments,
     resolve,
+    shipped_experiments_path,
 )
 from free_bringup.experiment.orchestrator import Orchestrator
 from free_bringup.experiment.schedules import Experiment, from_config
@@ -43,6 +45,9 @@ from free_bringup.graph.sim import SIM_TOPICS
 from free_bringup.graph.spec import hosted
 from free_common import contract
 from free_common.units import PSI, positive_finite
+from free_common.yaml_marks import FileError, load_marked
+from free_sim.params import available_parameter_sets
+from free_sim.params_file import resolve_params_spec
 
 
 def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', echo: bool = False,
@@ -58,6 +63,7 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
     commander = 'pressure_schedule' if exp.open_loop else 'controller'   # who publishes pressure_cmd
     command_topic = f'{ns}/pressure_schedule' if exp.open_loop else f'{ns}/rotation_trajectory'
     meta.update({'graph': graph, 'clock_mode': cfg.get('clock_mode'), 'channel': int(cfg.get('channel', 0)),
+                 'params_file': (cfg.get('simulator') or cfg.get('controller') or {}).get('params_file') or None,
                  'gains': None if exp.open_loop else {k: cfg['controller'].get(k) for k in ('kp', 'ki', 'kd')},
                  'p_max': cfg[commander].get('p_max', 10.0 * 6894.757293168),
                  'config': cfg})
@@ -184,8 +190,14 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='free experiment', description='Run a named experiment, record, report.')
-    ap.add_argument('name', nargs='?', help='experiment name or alias (see --list)')
-    ap.add_argument('--list', action='store_true', help='list experiments')
+    ap.add_argument('name', nargs='?', help='experiment name or alias (see --list), or an experiment file '
+                    'PATH.yaml / PATH.yaml:NAME (docs/experiments.md)')
+    ap.add_argument('--list', action='store_true', help='list experiments (of the file given, else the shipped ones)')
+    ap.add_argument('--check', action='store_true',
+                    help='only validate the experiment file (and --params); start nothing')
+    ap.add_argument('--params', metavar='PATH.yaml[:SET]',
+                    help='FREE parameter file (free_params.yaml schema): the simulated FREE and the '
+                         "controller's model; the experiment's params_set is replaced")
     ap.add_argument('--clock', choices=['lockstep', 'realtime'], default='lockstep')
     ap.add_argument('--graph', default='sim', choices=sorted(registry.GRAPHS))
     ap.add_argument('--config', help='graph YAML file or shipped config name (default: sim.yaml; '
@@ -219,15 +231,49 @@ def main(argv=None) -> int:
             return 128 + exc.signum
 
 
+def select(a):
+    """The experiment (name, entry) and the checked ``--params`` of the command line, or a
+    :class:`FileError` naming file, line and key — before anything (rclpy included) starts."""
+    from free_bringup.experiment import schema
+    if a.name and schema.is_file_spec(a.name):
+        path, pick = schema.parse_spec(a.name)
+        if not os.path.isfile(path):
+            raise FileError(path, None, '', 'no such experiment file')
+        table = schema.check_file(path)
+    else:
+        path, pick, table = None, None, load_experiments()
+    a.params_checked = resolve_params_spec(a.params) if a.params else None
+    sets = None if a.params_checked else set(available_parameter_sets())
+    if a.list or not a.name:
+        return path, table, None, None
+    if path is not None:
+        name, entry = schema.pick(path, table, pick)
+    else:
+        name, entry = resolve(a.name, table)
+    if sets is not None and entry['params_set'] not in sets:
+        # a user's file names a set the shipped parameter file lacks: refuse at its line
+        m = load_marked(path or shipped_experiments_path())
+        raise m.error((name, 'params_set'), f'missing parameter set {entry["params_set"]!r} (give --params '
+                                            f'PATH.yaml[:SET]); available: {", ".join(sorted(sets))}')
+    return path, table, name, entry
+
+
 def _main(a) -> int:
     out = None
     try:
-        table = load_experiments()
+        try:
+            path, table, name, entry = select(a)
+        except FileError as exc:
+            print(f'experiment: {exc}', file=sys.stderr)
+            return 2
         if a.list or not a.name:
             for n, e in table.items():
                 print(f'{n:8} ({", ".join(e.get("aliases", []))}): {e.get("description", "")}')
             return 0 if a.list else 2
-        name, entry = resolve(a.name, table)
+        if a.check:
+            print(f'{path or "shipped experiments"}: {len(table)} experiment(s) OK'
+                  + (f'; --params {a.params_checked[0]}:{a.params_checked[1]} OK' if a.params_checked else ''))
+            return 0
         entry, a.set = experiment_overrides(name, entry, a.set)
         exp = from_config(name, entry)
         cfg = build_config(exp, a)

@@ -196,6 +196,19 @@ def main(argv=None) -> int:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:
         return int(exc.code or 0)
+    if args.params.endswith(('.yaml', '.yml')) or '.yaml:' in args.params or '.yml:' in args.params:
+        # --params PATH.yaml[:SET]: a FREE parameter file, checked before anything runs
+        from free_common.yaml_marks import FileError
+        from free_sim.params_file import resolve_params_spec
+        if args.params_file:
+            print('tune: give --params PATH.yaml[:SET] or --params NAME --params-file PATH, not both',
+                  file=sys.stderr)
+            return 2
+        try:
+            args.params_file, args.params = resolve_params_spec(args.params)
+        except FileError as exc:
+            print(f'tune: {exc}', file=sys.stderr)
+            return 2
     return tuning.run(args, _lockstep_check if args.check_lockstep else None)
 
 

@@ -506,16 +506,33 @@ def default_run_dir(graph: str, base: str | os.PathLike | None = None) -> Path:
 
 
 def plan(graph: str, config: str | None = None, sets: list[str] | None = None, out: str | os.PathLike | None = None,
-         record: bool = True) -> tuple[dict, Path, list[NodeSpec]]:
+         record: bool = True, params: tuple[str, str] | None = None) -> tuple[dict, Path, list[NodeSpec]]:
     """The graph config, run directory and node specs of one launch — the single planner of
-    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``)."""
-    cfg = apply_overrides(load_config(config, graph), sets or [])
+    both front ends (``./free launch`` and ``ros2 launch free_bringup <graph>.launch.py``).
+    ``params``: a checked ``--params`` (path, set), applied before the ``--set`` overrides."""
+    cfg = apply_overrides(apply_params(load_config(config, graph), params), sets or [])
     run_dir = Path(out).resolve() if out else default_run_dir(graph)
     if not record:
         cfg['record'] = False
     elif cfg.get('record', True):
         cfg.setdefault('recorder', {}).setdefault('bag_path', str(run_dir / 'bag'))
     return cfg, run_dir, GRAPHS[graph](cfg)
+
+
+def apply_params(cfg: dict, params: tuple[str, str] | None) -> dict:
+    """``--params PATH[:SET]`` (checked: :func:`free_sim.params_file.resolve_params_spec`):
+    every node of the config that models the FREE — simulator, controller (feed-forward,
+    direction), the stand-in IMU's emulator — gets the file and the set."""
+    if params is None:
+        return cfg
+    path, name = params
+    for node in ('simulator', 'controller'):
+        if isinstance(cfg.get(node), dict):
+            cfg[node].update(params_file=path, params_set=name)
+    emu = (cfg.get('imu') or {}).get('emulator')
+    if isinstance(emu, dict) and emu.get('motion', 'free_model') == 'free_model':
+        emu.update(params_file=path, params_set=name)
+    return cfg
 
 
 def run_until_stopped(runner: GraphRunner, failure_grace: float = 3.0,
@@ -558,6 +575,9 @@ def main(argv=None) -> int:
     ap.add_argument('--config', help='graph YAML file or shipped config name, e.g. rig_simulated '
                     '(default: sim.yaml for sim, rig_bucknell.yaml = real hardware for rig/module)')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE')
+    ap.add_argument('--params', metavar='PATH.yaml[:SET]',
+                    help="FREE parameter file (free_params.yaml schema): the simulated FREE and the "
+                         "controller's model (docs/experiments.md)")
     ap.add_argument('--out', help='run directory (default runs/<graph>-<time>)')
     ap.add_argument('--no-record', action='store_true')
     ap.add_argument('--paused', action='store_true',
@@ -592,7 +612,11 @@ def _launch(a, sigs: FrontEndSignals) -> int:
     try:
         try:
             sets = list(a.set) + (['paused=true'] if a.paused else [])
-            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record)
+            params = None
+            if a.params:   # checked before anything starts; --set still wins
+                from free_sim.params_file import resolve_params_spec
+                params = resolve_params_spec(a.params)
+            cfg, out, specs = plan(a.graph, a.config, sets, a.out, record=not a.no_record, params=params)
             if a.console:
                 specs = specs + [console_spec(cfg.get('console'), out.parent)]
             preflight(out, cfg)
