@@ -428,13 +428,48 @@ def identify_regulator(t_cmd, p_cmd, t_p, p, max_samples: int = 200_000) -> dict
     ss = float(np.sum((p - p.mean()) ** 2))
     r2 = 1.0 - float(np.sum(err ** 2)) / ss if ss > 0 else float('nan')
     rate_limited = bool(np.max(np.abs(u - p)) > rate * tau * 1.05)
-    return {'time_constant': {'value': tau, 'method': 'least-squares fit of a first-order lag + rate limit'},
-            'ramp_rate': {'value': rate, 'identifiable': rate_limited,
+    ci = _log_param_ci95(sol, t_p.size)
+    return {'time_constant': {'value': tau, 'ci95': ci[0],
+                              'method': 'least-squares fit of a first-order lag + rate limit'},
+            'ramp_rate': {'value': rate, 'identifiable': rate_limited, 'ci95': ci[1] if rate_limited else None,
                           'method': 'same fit' + ('' if rate_limited else
                                                   ' -- NOT identifiable: no command step large enough to '
                                                   'saturate the rate (|u - p| < rate·τ)')},
             'r2': r2, 'rmse_pa': float(np.sqrt(np.mean(err ** 2))), 'max_abs_error_pa': float(np.max(np.abs(err))),
             'samples': int(t_p.size), 'initial_guess': {'time_constant': tau0, 'ramp_rate': rate0}}
+
+
+def _log_param_ci95(sol, n: int) -> list:
+    """95 % intervals of least-squares parameters fitted as logarithms: x ± 1.96·σ with
+    cov = s²(JᵀJ)⁻¹ (Gauss-Newton), s² the residual variance; exp of the bounds.
+    (Samples of a lag are correlated, so this is a lower bound on the true spread.)"""
+    try:
+        J = np.asarray(sol.jac, float)
+        dof = max(n - J.shape[1], 1)
+        s2 = 2.0 * float(sol.cost) / dof
+        cov = np.linalg.pinv(J.T @ J) * s2
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        return [[math.exp(x - 1.96 * d), math.exp(x + 1.96 * d)] for x, d in zip(sol.x, sd)]
+    except (ValueError, np.linalg.LinAlgError, OverflowError):
+        return [None] * len(sol.x)
+
+
+def ci95(r: dict):
+    """95 % interval of one identified value, or None when the method gives none:
+    the mean over sweep levels (Student t, n−1), a regression slope (t, n−2), or an
+    interval the fit already carries."""
+    from scipy.stats import t as student
+    if r.get('value') is None:
+        return None
+    if r.get('ci95') is not None:
+        return [float(x) for x in r['ci95']]
+    if 'per_level' in r and r.get('n_levels', 0) > 1:
+        half = float(student.ppf(0.975, r['n_levels'] - 1)) * r['std'] / math.sqrt(r['n_levels'])
+        return [r['value'] - half, r['value'] + half]
+    if r.get('slope_stderr') is not None and r.get('n', 0) > 2:
+        half = float(student.ppf(0.975, r['n'] - 2)) * r['slope_stderr']
+        return [r['value'] - half, r['value'] + half]
+    return None
 
 
 def regulator_from_bag(bag) -> dict:
@@ -451,41 +486,90 @@ def _g(x) -> str:
 
 
 def params_yaml(name: str, base, base_name: str, identified: dict, regulator: dict | None, sources: dict) -> str:
-    """A free_params.yaml-schema document with one set; fit quality as comments."""
+    """A free_params.yaml-schema document with one set (free_sim.params_file checks it):
+    the identified values, the regulator's lag as ``regulator_time_constant`` (and
+    ``regulator_ramp_rate`` when the data saturated the rate) which the simulator reads
+    from the same set, and ``provenance`` (source bags, base set, date, per value: method,
+    fit quality, residual and 95 % interval).  Fit quality is also the comment next to
+    each value.  A value the data does not determine is ``null`` with the reason and the
+    data that would determine it (``undetermined:``): the file is refused until it is given."""
+    now = _dt.datetime.now(_dt.timezone.utc)
     if base is None:   # only the regulator was identified
-        lines = [f'# Regulator identified by `./free identify` on {_dt.datetime.now():%Y-%m-%d %H:%M}.']
+        lines = [f'# Regulator identified by `./free identify` on {now:%Y-%m-%d %H:%M} UTC.']
         lines += [f'#   {k}: {v}' for k, v in sources.items()]
         return '\n'.join(lines) + '\n' + _regulator_yaml(regulator)
     d = base.to_dict()
     comments = {k: f'from base set {base_name}' for k in d}
     undetermined = {}
+    fits = {}
     for key in ('k_e', 'k_t', 'c_e', 'c_t'):
         r = identified.get(key)
         if r is None:
             continue
         d[key] = r['value']
         comments[key] = r['quality']
+        fits[key] = {'value': r['value'], 'ci95': ci95(r), 'method': r.get('method', ''), 'quality': r['quality']}
+        for q in ('r2', 'std', 'cv_pct', 'n_levels', 'slope_stderr'):
+            if r.get(q) is not None:
+                fits[key][q] = r[q]
         if r.get('undetermined'):
             undetermined[key] = r['undetermined']
             comments[key] = f'UNDETERMINED: {r["undetermined"]["reason"]}; needs: {r["undetermined"]["needs"]}'
-    lines = [f'# FREE parameters identified by `./free identify` on {_dt.datetime.now():%Y-%m-%d %H:%M}.',
+    if regulator:
+        d['regulator_time_constant'] = regulator['time_constant']['value']
+        rq = (f'regulator fit: R² {regulator["r2"]:.5f}, RMSE {regulator["rmse_pa"]:.3g} Pa over '
+              f'{regulator["samples"]} samples')
+        comments['regulator_time_constant'] = rq
+        fits['regulator_time_constant'] = {'value': regulator['time_constant']['value'],
+                                           'ci95': regulator['time_constant'].get('ci95'),
+                                           'r2': regulator['r2'], 'rmse_pa': regulator['rmse_pa'],
+                                           'method': regulator['time_constant']['method']}
+        if regulator['ramp_rate'].get('identifiable', True):
+            d['regulator_ramp_rate'] = regulator['ramp_rate']['value']
+            comments['regulator_ramp_rate'] = rq
+            fits['regulator_ramp_rate'] = {'value': regulator['ramp_rate']['value'],
+                                           'ci95': regulator['ramp_rate'].get('ci95'),
+                                           'method': regulator['ramp_rate']['method']}
+    prov = {'tool': 'free identify', 'date': now.isoformat(timespec='seconds'), 'base_set': base_name,
+            'sources': dict(sources), 'fits': fits,
+            'not_identified': [k for k in ('k_e', 'k_t', 'c_e', 'c_t', 'regulator_time_constant')
+                               if k not in fits],
+            'regulator_dead_time': 'not identified (the regulator fit has no dead time term)'}
+    lines = [f'# FREE parameters identified by `./free identify` on {now:%Y-%m-%d %H:%M} UTC.',
              f'# Base set (values not identified): {base_name}.  Sources:']
     lines += [f'#   {k}: {v}' for k, v in sources.items()]
-    lines += ['# Load: free_sim.model.load_parameter_set(NAME, THIS_FILE); the fit quality of each',
-              '# identified value is the comment next to it (identify.json has the details).', '',
+    lines += ['# Use: ./free experiment NAME --params THIS_FILE (docs/experiments.md); the fit quality',
+              '# of each identified value is the comment next to it, provenance has the 95 % intervals',
+              '# (identify.json has all details).', '',
               'parameter_sets:', f'  {name}:',
-              f'    description: "identified {_dt.date.today().isoformat()} from {", ".join(sources)}"']
+              f'    description: "identified {now.date().isoformat()} from {", ".join(sources)}"']
     for key, v in d.items():
         val = 'null' if v is None else _g(math.degrees(v)) if key == 'winding_angle' else _g(v)
         k = 'winding_angle_deg' if key == 'winding_angle' else key
         entry = f'    {k}: {val}'
-        lines.append(f'{entry:<46}# {comments[key]}')
+        lines.append(f'{entry:<45} # {comments[key]}')
+    import yaml
+    lines.append('    provenance:')
+    lines += ['      ' + ln for ln in yaml.safe_dump(_plain(prov), sort_keys=False, allow_unicode=True,
+                                                      width=1000).splitlines()]
     if undetermined:     # machine-readable: what is unknown, why, and what data would determine it
         lines += ['', '# Parameters this data does not determine (null above): why, and what would.', 'undetermined:']
         for key, u in undetermined.items():
             lines += [f'  {key}:', f'    reason: {json.dumps(u["reason"], ensure_ascii=False)}',
                       f'    needs: {json.dumps(u["needs"], ensure_ascii=False)}']
-    return '\n'.join(lines) + '\n' + (_regulator_yaml(regulator) if regulator else '')
+    return '\n'.join(lines) + '\n'
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def _regulator_yaml(regulator: dict) -> str:
@@ -562,6 +646,12 @@ def identify(base_params, base_name: str = 'base', loading=None, sweep=None, vib
         raise IdentifyError('FREE parameters need a base parameter set (geometry, mass): give --params')
     result['yaml'] = params_yaml(name, base_params, base_name, ident, reg, result['sources'])
     result['name'] = name
+    if base_params is not None and not any(r.get('undetermined') for r in ident.values()):
+        from free_sim.params_file import check_file  # what --params will accept: say it if not
+        try:
+            check_file('identified parameters', name, text=result['yaml'])
+        except ValueError as exc:
+            result['notes'].append(f'the written set will be refused by --params: {exc}')
     return result
 
 

@@ -242,3 +242,44 @@ def test_identify_cli_writes_loadable_yaml(fp, tmp_path, capsys):
     assert 'k_t' in capsys.readouterr().out
     assert identify.main(['--params', 'thesis_sec6_2_40deg']) == 1
     assert 'nothing identified' in capsys.readouterr().err
+
+
+def test_identified_file_is_a_params_file_the_bench_runs(fp, tmp_path, capsys):
+    """identify output -> ``--params`` load: the schema check passes, provenance names the bags
+    with 95 % intervals, the simulator reads the regulator's lag from the same set, and an
+    experiment's simulator and controller both get the identified set."""
+    from types import SimpleNamespace
+
+    from free_bringup.experiment.config import build_config, load_experiments, resolve
+    from free_bringup.experiment.schedules import from_config
+    from free_sim.params import load_parameter_set
+    from free_sim.params_file import regulator_settings, resolve_params_spec
+    sch = sweep.sweep_schedule(4 * PSI, 4, 1.0)
+    o = simulate(fp, lambda t: sweep.pressure_at(sch, t), sweep.sweep_duration(sch, 1.0), 500.0)
+    write(tmp_path / 'run' / 'bag', o)
+    out = tmp_path / 'identified.yaml'
+    assert identify.main(['--sweep', str(tmp_path / 'run'), '--regulator', str(tmp_path / 'run'),
+                          '-o', str(out), '--name', 'ident']) == 0, capsys.readouterr().err
+    path, name = resolve_params_spec(str(out))
+    assert (path, name) == (str(out), 'ident')
+    import yaml
+    st = yaml.safe_load(out.read_text())['parameter_sets']['ident']
+    prov = st['provenance']
+    assert str(tmp_path / 'run') in ' '.join(map(str, prov['sources'].values()))
+    assert prov['date'][:4].isdigit() and prov['base_set'] == 'thesis_sec6_2_40deg'
+    for key in ('k_e', 'k_t', 'regulator_time_constant'):
+        lo, hi = prov['fits'][key]['ci95']
+        assert lo <= st[key] <= hi and hi > lo
+    assert 'c_e' in prov['not_identified']
+    p = load_parameter_set('ident', str(out))
+    assert p.k_t == pytest.approx(fp.k_t, rel=0.005)
+    # enfield_tr, the profile simulate() used: τ = 30 ms (free_sim.regulator docstring)
+    assert regulator_settings('ident', str(out))['time_constant'] == pytest.approx(0.03, rel=0.02)
+    n, entry = resolve('fig6.16', load_experiments())
+    args = SimpleNamespace(graph='sim', clock='lockstep', config=None, rate=None, imu_profile=None, regulator=None,
+                           set=[], params_checked=(path, name))
+    exp = from_config(n, entry)
+    cfg = build_config(exp, args)
+    for node in ('simulator', 'controller'):
+        assert (cfg[node]['params_file'], cfg[node]['params_set']) == (path, 'ident')
+    assert exp.metadata()['params_set'] == 'ident'

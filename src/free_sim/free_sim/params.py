@@ -20,7 +20,7 @@ _OPTIONAL = ('end_cap_inertia', 'external_force')
 # not FREE model values: text, where the values came from, the sign check, and the
 # regulator's lag (read by the simulator: free_sim.params_file.regulator_settings)
 _IGNORED_KEYS = ('description', 'provenance', 'rotation_with_pressure', 'regulator_time_constant',
-                 'regulator_dead_time')
+                 'regulator_dead_time', 'regulator_ramp_rate')
 _BOTH_ANGLES = 'give either winding_angle (rad) or winding_angle_deg, not both'
 
 

@@ -1,5 +1,6 @@
 """Checking a FREE parameter file (the ``free_params.yaml`` schema) before anything starts,
-and writing one (identified parameters with provenance).  Pure Python, no rclpy.
+the ``--params PATH.yaml[:SET]`` of the front ends.  Pure Python, no rclpy.
+``./free identify`` writes this schema (free_analysis.identify.params_yaml).
 
 Schema (docs/experiments.md, "Parameter files")::
 
@@ -18,13 +19,13 @@ Schema (docs/experiments.md, "Parameter files")::
         rotation_with_pressure: positive       optional: checked against the sign of Γ
         regulator_time_constant: 0.03          optional: the simulated regulator's lag τ, s
         regulator_dead_time: 0.0               optional: its dead time, s
+        regulator_ramp_rate: 689476            optional: its slew limit, Pa/s
         provenance: {...}                      optional: who made these values (identify)
 
 Errors are one :class:`free_common.yaml_marks.FileError` line: ``FILE:LINE: SET.KEY: …``.
 """
 from __future__ import annotations
 
-import datetime as _dt
 import math
 import os
 from typing import Any, Dict, Optional
@@ -46,9 +47,10 @@ RANGES = {
     'gravity': (0.0, 100.0, 'm/s²', False, False),
     'regulator_time_constant': (0.0, 10.0, 's', False, False),
     'regulator_dead_time': (0.0, 1.0, 's', False, False),
+    'regulator_ramp_rate': (0.0, 1e9, 'Pa/s', True, False),
 }
 NULLABLE = {'end_cap_inertia': (0.0, 1.0, 'kg·m²', True), 'external_force': (-1e4, 1e4, 'N', False)}
-REGULATOR_KEYS = ('regulator_time_constant', 'regulator_dead_time')
+REGULATOR_KEYS = ('regulator_time_constant', 'regulator_dead_time', 'regulator_ramp_rate')
 OTHER_KEYS = ('description', 'winding_angle', 'winding_angle_deg', 'rotation_with_pressure', 'provenance')
 KEYS = tuple(RANGES) + tuple(NULLABLE) + OTHER_KEYS
 
@@ -62,13 +64,21 @@ def parse_spec(spec: str) -> tuple[str, Optional[str]]:
     return spec, None
 
 
-def check_set(m: Marked, name: str, entry: Any, partial: bool = False) -> Dict[str, Any]:
+def check_set(m: Marked, name: str, entry: Any, partial: bool = False,
+              undetermined: Optional[dict] = None) -> Dict[str, Any]:
     """Validate one parameter set; return it with plain floats.  ``partial``: the
-    ruler-and-scale keys may be all that is given (no stiffness/damping required)."""
+    ruler-and-scale keys may be all that is given (no stiffness/damping required).
+    ``undetermined``: the file's ``undetermined:`` section (``./free identify``): a null
+    value listed there is refused with its reason and the data that would determine it."""
     w = ('parameter_sets', name)
     if not isinstance(entry, dict):
         raise m.error(w, f'a parameter set must be a mapping of keys, got {type(entry).__name__}')
     unknown_keys(m, w, entry, KEYS)
+    for k, v in entry.items():
+        if v is None and k in (undetermined or {}):
+            u = undetermined[k] if isinstance(undetermined[k], dict) else {}
+            raise m.error(w + (k,), f'{k} is undetermined ({u.get("reason")}; needs: {u.get("needs")}): '
+                                    'give a value')
     out: Dict[str, Any] = {}
     if 'winding_angle' in entry and 'winding_angle_deg' in entry:
         raise m.error(w + ('winding_angle',), 'give either winding_angle (rad) or winding_angle_deg, not both')
@@ -118,18 +128,20 @@ def check_set(m: Marked, name: str, entry: Any, partial: bool = False) -> Dict[s
     return out
 
 
-def check_file(path: str, name: Optional[str] = None, partial: bool = False) -> tuple[str, Dict[str, Any]]:
-    """Validate ``path`` (every set) and pick set ``name`` (or the only one).  Returns
-    (set name, checked values).  Raises :class:`FileError`."""
-    m = load_marked(path)
+def check_file(path: str, name: Optional[str] = None, partial: bool = False,
+               text: Optional[str] = None) -> tuple[str, Dict[str, Any]]:
+    """Validate ``path`` (every set; or ``text`` reported as ``path``) and pick set ``name``
+    (or the only one).  Returns (set name, checked values).  Raises :class:`FileError`."""
+    m = load_marked(path, text)
     doc = m.data
     if not isinstance(doc, dict) or 'parameter_sets' not in doc:
         raise m.error((), 'expected a top-level mapping "parameter_sets: {NAME: {...}}"')
-    unknown_keys(m, (), doc, ('parameter_sets',))
+    unknown_keys(m, (), doc, ('parameter_sets', 'undetermined'))
     sets = doc['parameter_sets']
     if not isinstance(sets, dict) or not sets:
         raise m.error(('parameter_sets',), 'must map set names to parameter sets (at least one)')
-    checked = {n: check_set(m, n, e, partial=partial) for n, e in sets.items()}
+    und = doc.get('undetermined') if isinstance(doc.get('undetermined'), dict) else {}
+    checked = {n: check_set(m, n, e, partial=partial, undetermined=und) for n, e in sets.items()}
     if name is None:
         if len(sets) != 1:
             raise m.error(('parameter_sets',), f'{len(sets)} sets: pick one with {path}:NAME '
@@ -146,47 +158,6 @@ def regulator_settings(name: str, path: Optional[str]) -> Dict[str, float]:
     from free_sim.params import _load_sets
     entry = _load_sets(path).get(name) or {}
     return {k[len('regulator_'):]: float(entry[k]) for k in REGULATOR_KEYS if entry.get(k) is not None}
-
-
-def write_params_file(path: str, name: str, values: Dict[str, Any], provenance: Dict[str, Any],
-                      description: str = '', overwrite: bool = False) -> str:
-    """Write one parameter set in the ``free_params.yaml`` schema with ``provenance``
-    (source bags, fit residuals, 95 % intervals, date).  Checked by :func:`check_file`
-    after writing; an existing file is kept unless ``overwrite``."""
-    import yaml
-    entry: Dict[str, Any] = {}
-    if description:
-        entry['description'] = description
-    for k, v in values.items():
-        if k == 'winding_angle':
-            entry['winding_angle_deg'] = float(math.degrees(v))
-        elif k in KEYS and k not in OTHER_KEYS:
-            entry[k] = None if v is None else float(v)
-    prov = {'date': _dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'), **provenance}
-    entry['provenance'] = _plain(prov)
-    text = ('# FREE parameter set written by the identification tool (free_params.yaml schema,\n'
-            '# docs/experiments.md "Parameter files").  provenance: where each value came from.\n')
-    text += yaml.safe_dump({'parameter_sets': {name: entry}}, sort_keys=False, allow_unicode=True)
-    if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f'{path} exists; not replaced (ask for it with --force)')
-    tmp = f'{path}.tmp'
-    with open(tmp, 'w', encoding='utf-8') as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-    check_file(path, name)
-    return path
-
-
-def _plain(v):
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if hasattr(v, 'item') and not isinstance(v, (str, bytes)):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def resolve_params_spec(spec: str, partial: bool = False) -> tuple[str, str]:
