@@ -38,8 +38,11 @@ comment), and printed as such.
 
 Output: a parameter YAML in the schema of free_sim/config/free_params.yaml (one set,
 loadable by ``free_sim.model.load_parameter_set(name, path)``) with the fit quality as a
-comment next to each identified value, a ``regulator:`` section with RegulatorModel
-keywords, and identify.json with all details.
+comment next to each identified value, the regulator's lag as ``regulator_time_constant``
+(and ``regulator_ramp_rate``) in the set — read by the simulator from the same set —, a
+``provenance`` mapping (sources, date, base set, per value method, fit quality and 95 %
+interval; docs/experiments.md), and identify.json with all details.  Only the regulator
+identified (no base set): a ``regulator:`` section with RegulatorModel keywords.
 """
 from __future__ import annotations
 

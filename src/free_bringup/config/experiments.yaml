@@ -1,5 +1,6 @@
 # Named experiments (./free experiment NAME).  Times in s, angles in degrees here
-# (converted to rad on the wire).  Thesis Sec. 6.2, Figs. 6.16-6.18.
+# (converted to rad on the wire).  Thesis Sec. 6.2, Figs. 6.16-6.18.  Schema (every key,
+# unit, default, range; your own files: ./free experiment PATH.yaml[:NAME]): docs/experiments.md
 fig6_16:
   aliases: [step-sequence, fig6.16]
   description: "PID step sequence of Fig. 6.16: 40° FREE (Γ=−40°, Sec. 6.2 parameters), set-points 50°, 20°, 80° held 3 s each"

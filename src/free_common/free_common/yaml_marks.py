@@ -133,7 +133,14 @@ def number(m: Marked, where: Tuple, v, lo: float | None = None, hi: float | None
     """``v`` as a finite number in the stated range, else ``m.error``."""
     u = f' {unit}' if unit else ''
     if not is_number(v):
-        raise m.error(where, f'must be a number{u}, got {v!r}')
+        hint = ''
+        if isinstance(v, str):
+            try:
+                float(v)
+                hint = ' (YAML reads it as text: write an exponent with its sign, 1.0e+4, or a decimal point)'
+            except ValueError:
+                pass
+        raise m.error(where, f'must be a number{u}, got {v!r}{hint}')
     if not math.isfinite(v):
         raise m.error(where, f'must be finite, got {v!r}')
     if integer and v != int(v):

@@ -7,6 +7,10 @@
 # negatively (thesis Fig. 2.14).  You may give winding_angle (rad) instead.
 #   end_cap_inertia: null  -> I_l = m_l·R²            (App. A: I_l = m_l*R^2)
 #   external_force:  null  -> F_l = m_l·g along +s     (App. A: F_l = m_l*9.81, "F_l = F_gravity")
+# Optional per set: rotation_with_pressure (positive | negative, checked against the sign
+# of Γ), regulator_time_constant / regulator_dead_time / regulator_ramp_rate (the simulated
+# regulator's lag, read by the simulator from the same set), provenance.  Your own FREE:
+# a file of the same schema, given with --params PATH.yaml[:SET] (docs/experiments.md).
 # The thesis mixes L = 11 cm (ch. 2-3 text, Sec. 6.1 samples "cut to 11 cm") and
 # L = 12 cm (App. A scripts, Sec. 6.2 text): both variants are provided where it matters.
 
