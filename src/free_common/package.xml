@@ -16,6 +16,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <!-- image_msg's JPEG/PNG (CompressedImage) only: pip opencv-python-headless -->
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>
