@@ -25,7 +25,7 @@ COMMANDS = {
                  'identify stiffness / damping / regulator parameters from bags'),
     'console': ('free_console.node:cli_main', 'live bench console page (127.0.0.1:8080) beside a graph'),
     'characterize': ('free_bringup.experiment.characterize:main',
-                     'SIL: sweep, steps, identification -> a parameter file (stages saved, --only STAGE)'),
+                     'SIL: sweep, steps, identify, design, verify -> a parameter file (stages saved, --only STAGE)'),
     'tune': ('free_bringup.experiment.tune:main',
              'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }

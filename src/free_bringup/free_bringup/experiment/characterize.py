@@ -7,8 +7,10 @@ against the regulator's full scale and the simulated FREE's critical pressure), 
 pressure program of steps: the regulator's lag and the FREE's step responses),
 ``identify`` (k_e, k_t from the sweep, the regulator's time constant from the steps, with
 95 % intervals; what the data does not determine is flagged) and ``write`` (the whole set
-to ``--params-out``, never replacing an existing file unless ``--force``).  Not yet: gain
-design, closed-loop verification, the report, the rig and ``--attach``.
+to ``--params-out``, never replacing an existing file unless ``--force``), ``design`` (PI
+gains on the identified plant, sampled-loop stable at the control rate) and ``verify``
+(one step through the graph, measured vs predicted).  Not yet: the regulator's lag and
+the sensor's delay in the design, the report, the rig and ``--attach``.
 
 The protocol itself (:class:`Protocol`) is plain Python: a stage is a function
 ``(context) -> dict``; its result goes to ``OUT/stages/NN-name.json`` (with ``ok``, the
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -166,8 +169,58 @@ def _write(ctx: dict) -> dict:
     return {'params_out': str(dst)}
 
 
+def _design(ctx: dict) -> dict:
+    """Gains on the identified plant: the fastest PI without overshoot whose pressure stays
+    under the limit for a 25° step (free_control.tuning.search_gains, the linearised loop of
+    Eqs. 3.16-3.21), stable as a sampled loop at the control rate, at the rest angle and at
+    the step's target (the loop gain grows with pressure).  Not in the loop yet: the
+    regulator's lag and the IMU's delay."""
+    from free_control.tuning.search import search_gains
+    from free_sim.model import load_parameter_set
+    a = ctx['args']
+    fp = load_parameter_set(a.name, str(ctx['out'] / 'identified.yaml'))
+    step = math.radians(VERIFY_STEP_DEG)
+    res = search_gains(fp, p_max=ctx['results']['preflight']['sweep_top_pa'], step=step,
+                       control_period=1.0 / CONTROL_RATE, overshoot_tol=1.0)
+    if res.best is None:
+        raise StageFailed(f'no PI gains found for a {VERIFY_STEP_DEG:g}° step under the pressure limit at '
+                          f'{CONTROL_RATE:g} Hz')
+    b = res.best
+    return {'kp': b.kp, 'ki': b.ki, 'kd': b.kd, 'rate_hz': CONTROL_RATE, 'step_deg': VERIFY_STEP_DEG,
+            'predicted': {'rise_time_s': b.rise_time, 'overshoot_pct': b.overshoot,
+                          'settling_time_s': b.settling_time, 'peak_pressure_pa': b.peak_pressure},
+            'evaluated': res.evaluated,
+            'not_in_design': 'regulator lag and IMU delay (the sampled-loop check has the control period only)'}
+
+
+def _verify(ctx: dict) -> dict:
+    """The designed gains through the graph: one step of the design's size, measured vs predicted."""
+    import json as _json
+
+    from free_analysis.report import report_run
+    d = ctx['results']['design']
+    entry = {'kind': 'steps', 'params_set': ctx['set'], 'setpoints_deg': [d['step_deg']], 'hold': 3.0,
+             'rate': d['rate_hz'], 'p_max_psi': ctx['args'].p_max_psi,
+             'controller': {'kp': d['kp'], 'ki': d['ki'], 'kd': d['kd']}}
+    run = _run(ctx, 'verify', entry)
+    m = report_run(Path(run))
+    st = m['steps'][0]
+    meas = {'rise_time_s': st.get('rise_time_s'), 'overshoot_pct': st.get('overshoot_pct'),
+            'settling_time_s': st.get('settling_time_s')}
+    pred = d['predicted']
+    out = {'run': run, 'measured': meas, 'predicted': pred, 'step_ok': bool(st.get('ok')),
+           'problems': st.get('problems', [])}
+    if meas['rise_time_s'] and pred['rise_time_s']:
+        out['rise_time_ratio'] = meas['rise_time_s'] / pred['rise_time_s']
+    (Path(run) / 'verification.json').write_text(_json.dumps(out, indent=1, default=str))
+    return out
+
+
+VERIFY_STEP_DEG = 25.0
+CONTROL_RATE = 500.0
+
 STAGES = [('preflight', _preflight), ('sweep', _sweep), ('dynamic', _dynamic), ('identify', _identify),
-          ('write', _write)]
+          ('write', _write), ('design', _design), ('verify', _verify)]
 
 
 def main(argv=None) -> int:
