@@ -29,6 +29,8 @@ COMMANDS = {
     'study': ('free_continuum.study:main', 'design study over a grid (angle x wall x length x material), on Dask'),
     'track': ('free_vision.track_cli:main',
               'rotation / extension from a video (line on a cap, side view, ArUco) → CSV and bag'),
+    'characterize': ('free_bringup.experiment.characterize:main',
+                     'SIL: sweep, steps, identify, design, verify -> a parameter file (stages saved, --only STAGE)'),
     'tune': ('free_bringup.experiment.tune:main',
              'root loci, gain search, nonlinear / lockstep-graph checks (Sec. 3.2)'),
 }
