@@ -59,7 +59,9 @@ def test_main_job_fig6_16_lockstep(ros_domain, tmp_path):
     assert info['storage_identifier'] == 'mcap'
     assert info['message_count'] > 9 * 500 * 5
     custom = json.loads(info['custom_data']['free_bench'])
-    assert custom['experiment'] == 'fig6_16' and custom['gains']['kp'] == 10342.0
+    from free_bringup.experiment.config import load_experiments
+    shipped = load_experiments()['fig6_16']['controller']
+    assert custom['experiment'] == 'fig6_16' and custom['gains']['kp'] == shipped['kp']
 
     t, phi = read_series(bag, f'{NS}/rotation', _rotation)
     ts, truth = read_series(bag, f'{NS}/sim/state', lambda m: m.position[1])
@@ -77,6 +79,29 @@ def test_main_job_fig6_16_lockstep(ros_domain, tmp_path):
     metrics = json.loads((out / 'metrics.json').read_text())
     assert len(metrics['steps']) == 3
     assert (out / 'plot.png').stat().st_size > 10_000
+
+
+def test_fig6_17_holds_70deg_without_oscillation_with_the_default_stand_ins(ros_domain, tmp_path):
+    """``./free experiment fig6.17`` with the default stand-ins (BNO055 IMU, Enfield TR regulator
+    lag): the true rotation (sim/state) holds the 70° set-point still at the end of the hold
+    (peak-to-peak < 0.2°; the thesis's gains oscillated there at ~34 Hz with growing amplitude,
+    4.7° p-p at 8.9 s) and every step of the report is ok."""
+    out = tmp_path / 'run'
+    proc = subprocess.run([sys.executable, '-m', 'free_bringup.cli', 'experiment', 'fig6.17', '--out', str(out)],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    cfg = metadata(out / 'bag')
+    custom = json.loads(cfg['custom_data']['free_bench'])
+    assert custom['experiment'] == 'fig6_17'
+    ts, truth = read_series(out / 'bag', f'{NS}/sim/state', lambda m: m.position[1])
+    last = (ts >= 8.0) & (ts <= 9.0)
+    assert last.sum() > 100
+    pp = math.degrees(float(truth[last].max() - truth[last].min()))
+    assert pp < 0.2, f'true rotation peak-to-peak {pp:.3f} deg in the last second of the 70 deg hold'
+    assert abs(math.degrees(float(truth[last].mean())) - 70.0) < 1.0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert len(metrics['steps']) == 3
+    assert all(s['ok'] for s in metrics['steps']), metrics['steps']
 
 
 def test_realtime_smoke(ros_domain, tmp_path):

@@ -74,6 +74,7 @@ def build_config(exp: Experiment, args) -> dict:
         # wiring wait and the commands' start (now + 1 s), so a duration counted from there cut
         # runs short on a loaded machine — it runs until the graph is stopped instead
         cfg['simulator']['duration'] = exp.duration if args.clock == 'lockstep' else 0.0
+        cfg['simulator'].update(getattr(exp, 'simulator', None) or {})
         if args.imu_profile:
             cfg['simulator']['imu_profile'] = args.imu_profile
         if args.regulator:

@@ -35,6 +35,9 @@ class Experiment:
     controller: dict = field(default_factory=dict)
     setpoints: list = field(default_factory=list)  # rad, for reports
     rate: float | None = None          # control/sample rate the experiment needs, Hz
+    # simulator stand-ins the experiment is defined with (imu_profile, regulator_profile);
+    # --imu-profile / --regulator override them
+    simulator: dict = field(default_factory=dict)
     # open loop ('sweep'): [(t s, gauge pressure Pa), ...] held from t on (pressure_schedule
     # topic), and the sweep's settings (p_max_pa, n_steps, hold, repeats, settle_fraction)
     pressure_schedule: list = field(default_factory=list)
@@ -130,4 +133,23 @@ def from_config(name: str, entry: dict) -> Experiment:
                       params_set=str(entry.get('params_set', 'thesis_sec6_2_40deg')),
                       commands=cmds, duration=float(entry.get('duration', hold * len(sp))),
                       controller=dict(entry.get('controller', {})), setpoints=sp,
-                      rate=float(entry['rate']) if entry.get('rate') else None)
+                      rate=float(entry['rate']) if entry.get('rate') else None,
+                      simulator=_stand_ins(name, entry.get('simulator')))
+
+
+SIMULATOR_KEYS = {'imu_profile': ('ideal', 'bno055', 'razor', 'vmu931'), 'regulator_profile': ('ideal', 'enfield_tr')}
+
+
+def _stand_ins(name: str, entry) -> dict:
+    """An experiment's ``simulator:`` entry: the stand-in profiles it is defined with."""
+    if entry is None:
+        return {}
+    if not isinstance(entry, dict):
+        raise ValueError(f'experiment {name}: simulator must be a mapping of {", ".join(SIMULATOR_KEYS)}')
+    for k, v in entry.items():
+        if k not in SIMULATOR_KEYS:
+            raise ValueError(f'experiment {name}: unknown simulator key {k!r} (known: {", ".join(SIMULATOR_KEYS)})')
+        if v not in SIMULATOR_KEYS[k]:
+            raise ValueError(f'experiment {name}: simulator.{k} must be one of {", ".join(SIMULATOR_KEYS[k])}, '
+                             f'got {v!r}')
+    return dict(entry)

@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--lockstep-imu-profile', choices=['ideal', 'bno055', 'razor', 'vmu931'],
                    help='IMU stand-in of the simulator (default: sim.yaml, bno055)')
     g.add_argument('--lockstep-regulator', choices=['ideal', 'enfield_tr'],
-                   help='regulator stand-in of the simulator (default: sim.yaml, enfield_tr)')
+                   help='regulator stand-in of the simulator (default: --regulator); also the '
+                        'in-process and range checks\' one unless --regulator is given')
     g.add_argument('--lockstep-set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                    help='graph overrides for the lockstep run, as ./free experiment --set')
     g.add_argument('--lockstep-out', metavar='DIR',
@@ -172,13 +173,13 @@ def _lockstep_check(params, gains, setpoints, nonlinear, args) -> int:
         metrics, cfg = run_lockstep_check(
             args.params, gains, setpoints, args.hold, args.dt, out, trajectory_time=args.trajectory_time,
             params_file=args.params_file, imu_profile=args.lockstep_imu_profile,
-            regulator=args.lockstep_regulator, overrides=args.lockstep_set)
+            regulator=args.lockstep_regulator or args.regulator, overrides=args.lockstep_set)
     except (ExperimentError, LaunchError, BagError, OSError, ValueError) as exc:
         print(f'free tune: lockstep check failed: {exc}', file=sys.stderr)
         return 2
     sim = cfg.get('simulator', {})
     print(f'  plant: simulator {sim.get("params_set")}, IMU {sim.get("imu_profile", "bno055")}, regulator '
-          f'{sim.get("regulator_profile", "enfield_tr")}; in-process: exact φ, no regulator lag')
+          f'{sim.get("regulator_profile", "enfield_tr")}; in-process: exact φ, regulator {args.regulator}')
     lines, ok = side_by_side(nonlinear, metrics, args.band_deg, args.hold)
     print('\n'.join('  ' + ln for ln in lines))
     band = ('within ±1°' if args.band_deg == 1.0 else
@@ -196,6 +197,8 @@ def main(argv=None) -> int:
         args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:
         return int(exc.code or 0)
+    if args.regulator is None and args.lockstep_regulator:
+        args.regulator = args.lockstep_regulator     # the in-process check and the range check too
     return tuning.run(args, _lockstep_check if args.check_lockstep else None)
 
 

@@ -20,6 +20,13 @@ from free_control.tuning.plant import (
     rotation_plant,
 )
 from free_control.tuning.plots import plot_linear_steps, plot_nonlinear, plot_root_locus
+from free_control.tuning.robust import (
+    POINT_HEADER,
+    RangeRequirement,
+    check_range,
+    operating_points,
+    stand_ins_for,
+)
 from free_control.tuning.root_locus import root_locus
 from free_control.tuning.search import search_gains
 from free_control.tuning.verify import NL_HEADER, verify_nonlinear
@@ -67,6 +74,22 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--anti-windup', default=AntiWindup.CONDITIONAL.value,
                     choices=[a.value for a in AntiWindup])
     ap.add_argument('--out', default=None, help='directory for PNG plots')
+    g = ap.add_argument_group('stability over the operating range with the stand-ins (free_control.tuning.robust)')
+    g.add_argument('--sensor', default='lockstep', choices=['lockstep', 'ideal', 'bno055', 'razor', 'vmu931'],
+                   help='sensor sampling: lockstep (one IMU sample per control period, the simulator in '
+                        'lockstep; default) or an IMU profile\'s output rate (free_sim.imu_model, as on the rig)')
+    g.add_argument('--sensor-latency', type=float, default=0.0, help='sensor latency, s (default 0)')
+    g.add_argument('--regulator', default=None, choices=['enfield_tr', 'ideal'],
+                   help='regulator stand-in (free_sim.regulator): its lag enters the range check, the '
+                        'search and the in-process --check (default enfield_tr, as the simulator)')
+    g.add_argument('--regulator-dead-time', type=float, default=0.0, help='regulator dead time, s (default 0)')
+    g.add_argument('--range-deg', type=float, nargs=2, metavar=('LO', 'HI'), default=None,
+                   help='rotations the loop must be stable over (deg, FREE coordinates; default: rest to '
+                        'the set-points of --check, or to the --step-deg step)')
+    g.add_argument('--range-points', type=int, default=5,
+                   help='operating points over the range, both extremes included (default 5)')
+    g.add_argument('--min-gain-margin', type=float, default=2.0, help='required gain margin, factor (default 2 = 6 dB)')
+    g.add_argument('--min-phase-margin', type=float, default=45.0, help='required phase margin, deg (default 45)')
     return ap
 
 
@@ -118,6 +141,28 @@ def _run(args, extra_check=None) -> int:
     out = args.out
     if out:
         os.makedirs(out, exist_ok=True)
+    sps = ([math.radians(v) for v in args.setpoints_deg] if args.setpoints_deg else [pl.sign * step])
+    if args.range_deg:
+        phi_range = tuple(math.radians(v) for v in args.range_deg)
+    else:
+        phi_range = (min([0.0] + sps), max([0.0] + sps))
+    if args.range_points < 1:
+        raise ValueError('--range-points must be >= 1')
+    for name in ('sensor_latency', 'regulator_dead_time'):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f'--{name.replace("_", "-")} must be >= 0 s')
+    if not (args.dt > 0 and math.isfinite(args.dt)):
+        raise ValueError('--dt must be > 0')
+    if args.regulator is None:
+        args.regulator = 'enfield_tr'
+    stand_ins = stand_ins_for(args.dt, args.sensor, args.regulator, args.sensor_latency)
+    if args.regulator_dead_time:
+        import dataclasses
+        stand_ins = dataclasses.replace(stand_ins, regulator_dead_time=args.regulator_dead_time)
+    points = operating_points(p, phi_range, args.range_points)
+    requirement = RangeRequirement(stand_ins, points, args.min_gain_margin, args.min_phase_margin,
+                                   args.overshoot_tol)
 
     print(f'parameter set {args.params}: Gamma = {math.degrees(p.winding_angle):.1f} deg '
           f'({"left" if pl.sign > 0 else "right"}-handed: pressure rotates phi '
@@ -177,12 +222,15 @@ def _run(args, extra_check=None) -> int:
         res = search_gains(p, p_max, step, np.geomspace(kpr[0], kpr[1], int(kpr[2])),
                            np.geomspace(kir[0], kir[1], int(kir[2])), args.kd_values,
                            args.overshoot_tol, control_period=period or None,
-                           min_damping_ratio=args.min_damping)
-        print(f'\ngain search: {res.evaluated} candidates, {len(res.feasible)} feasible '
-              f'(stable, overshoot <= {args.overshoot_tol} %, 0 <= P <= {args.p_max_psi:.3g} psi '
+                           min_damping_ratio=args.min_damping, range_requirement=requirement)
+        print(f'\ngain search: {res.evaluated} candidates, {len(res.feasible)} feasible in the linear '
+              f'model (stable, overshoot <= {args.overshoot_tol} %, 0 <= P <= {args.p_max_psi:.3g} psi '
               f'for a {math.degrees(step):.3g} deg step'
               + (f', sampled loop stable at {period:g} s' if period else '')
               + (f', damping >= {args.min_damping:g}' if args.min_damping > 0 else '') + ')')
+        print(f'  then the fastest of those stable over {_range_text(phi_range, points)} with '
+              f'{stand_ins.describe()}: GM >= {args.min_gain_margin:g}, PM >= {args.min_phase_margin:g} deg, '
+              f'small-step overshoot <= {args.overshoot_tol} % at every point ({res.range_screened} tried)')
         if res.best is None:
             print('  no feasible gains in the search range')
             return 1
@@ -190,6 +238,7 @@ def _run(args, extra_check=None) -> int:
         for r in res.feasible[:10]:
             print(r.row())
         best = res.best
+        print('  (the table: the fastest in the linear model; the range requirement picks the best below)')
         print(f'best: Kp = {best.kp:.5g} Pa/rad, Ki = {best.ki:.5g} Pa/(rad s), Kd = {best.kd:.5g} Pa s/rad'
               f'  (max stable control period '
               f'{1e3 * max_stable_period(pl, best.kp, best.ki, best.kd):.3g} ms)')
@@ -198,16 +247,25 @@ def _run(args, extra_check=None) -> int:
             print('  plot: ' + plot_linear_steps(pl, sets, step, os.path.join(out, 'linear_steps.png')))
 
     rc = 0
+    gk = (best.kp, best.ki, best.kd) if best is not None else (kp, ki, kd)
+    rr = (res.range_check if best is not None and res.range_check is not None
+          else check_range(p, gk, stand_ins, None, min_gain_margin=args.min_gain_margin,
+                           min_phase_margin=args.min_phase_margin, points=points))
+    print(f'\nstability over {_range_text(phi_range, points)} (FREE linearised at each point, '
+          f'{stand_ins.describe()}; Kp = {gk[0]:.5g}, Ki = {gk[1]:.5g}, Kd = {gk[2]:.5g}):')
+    print('  ' + POINT_HEADER)
+    for pt in rr.points:
+        print('  ' + pt.row())
+    print(f'range check: {"PASS" if rr.passed else "FAIL"} (every point stable, GM >= {args.min_gain_margin:g}, '
+          f'PM >= {args.min_phase_margin:g} deg' + (f', small-step overshoot <= {args.overshoot_tol:g} %'
+                                                   if best is not None else '') + ')')
     if args.check or extra_check is not None:
-        gk = (best.kp, best.ki, best.kd) if best is not None else (kp, ki, kd)
         gains = PidGains(kp=gk[0], ki=gk[1], kd=gk[2], output_max=p_max,
                          anti_windup=AntiWindup(args.anti_windup))
-        sps = ([math.radians(v) for v in args.setpoints_deg] if args.setpoints_deg
-               else [pl.sign * step])
         res_nl = verify_nonlinear(p, gains, sps, dt=args.dt, hold_time=args.hold,
                                   trajectory_time=args.trajectory_time,
-                                  band=math.radians(args.band_deg))
-        print(f'\nnonlinear check (FreeModel + PidController, dt = {args.dt:g} s, band '
+                                  band=math.radians(args.band_deg), regulator=args.regulator)
+        print(f'\nnonlinear check (FreeModel + regulator {args.regulator} + PidController, dt = {args.dt:g} s, band '
               f'{args.band_deg:g} deg, Kp = {gk[0]:.5g}, Ki = {gk[1]:.5g}, Kd = {gk[2]:.5g}):')
         print(NL_HEADER)
         for m in res_nl.steps:
@@ -220,10 +278,15 @@ def _run(args, extra_check=None) -> int:
         if out:
             print('  plot: ' + plot_nonlinear(res_nl, os.path.join(out, 'nonlinear_check.png'),
                                               f'{args.params}: Kp={gk[0]:.4g} Ki={gk[1]:.4g} Kd={gk[2]:.4g}'))
-        rc = 0 if ok else 1
+        rc = 0 if ok and rr.passed else 1
         if extra_check is not None:
             rc = max(rc, int(extra_check(p, gains, sps, res_nl, args) or 0))
     return rc
+
+
+def _range_text(phi_range, points) -> str:
+    return (f'{math.degrees(phi_range[0]):.4g}..{math.degrees(phi_range[1]):.4g} deg ({len(points)} points, '
+            f'{points[0][1] / PSI:.3g}..{points[-1][1] / PSI:.3g} psi)')
 
 
 if __name__ == '__main__':

@@ -21,6 +21,8 @@ class SearchResult:
     feasible: List[StepAnalysis]          # sorted, fastest first
     evaluated: int
     criteria: Dict[str, float] = field(default_factory=dict)
+    range_check: Optional[object] = None  # robust.RangeResult of best (with ``range_requirement``)
+    range_screened: int = 0               # candidates the range requirement was tried on
 
 
 def _feasible(a: StepAnalysis, p_max: float, overshoot_tol: float, p_min: float,
@@ -50,7 +52,8 @@ def search_gains(params, p_max: float = DEFAULT_OUTPUT_MAX, step: float = math.r
                  kd_values: Sequence[float] = (0.0,), overshoot_tol: float = 0.1,
                  refine: bool = True, p_min: float = 0.0,
                  control_period: Optional[float] = None,
-                 min_damping_ratio: float = 0.0) -> SearchResult:
+                 min_damping_ratio: float = 0.0, range_requirement=None,
+                 max_range_checks: int = 4000) -> SearchResult:
     """Fastest (Kp, Ki[, Kd]) without overshoot whose pressure stays in [p_min, p_max]
     for a step of ``step`` rad from rest (see module doc for the procedure).
 
@@ -58,6 +61,12 @@ def search_gains(params, p_max: float = DEFAULT_OUTPUT_MAX, step: float = math.r
     to be stable at that period, both with the plant gain at phi = 0 and at the step target
     (:func:`target_gain_ratio`; needs FreeParams, not a bare RotationPlant).
     ``min_damping_ratio``: reject closed-loop poles less damped than this (default off).
+    ``range_requirement`` (:class:`free_control.tuning.robust.RangeRequirement`): the best is
+    the fastest linear-feasible candidate that also passes it - the sampled loop with the
+    sensor and regulator stand-ins, stable with the margins at every operating point of the
+    experiment's range (tried fastest first, a numpy pre-screen before python-control's
+    margins; at most ``max_range_checks`` candidates); the refinement grid is then centred
+    on that candidate.
     """
     pl = _plant(params)
     p_max = float(p_max)
@@ -97,15 +106,48 @@ def search_gains(params, p_max: float = DEFAULT_OUTPUT_MAX, step: float = math.r
                     if ok(a):
                         feas.append(a)
 
-    run(kp_values, ki_values, kd_values)
     key = (lambda a: (a.settling_time, a.rise_time))
-    if refine and feas:
-        b = min(feas, key=key)
-        run(_local(kp_values, b.kp), _local(ki_values, b.ki), [b.kd])
-    feas.sort(key=key)
-    return SearchResult(feas[0] if feas else None, feas, len(results),
+    tried = {}
+
+    def robust_best():
+        """Fastest candidate (of ``feas``) passing the range requirement, and its RangeResult."""
+        from free_control.tuning.robust import fast_screen
+        req = range_requirement
+        plants = getattr(req, '_plants', None)
+        if plants is None:
+            from free_control.tuning.robust import discrete_plant
+            plants = req._plants = [discrete_plant(params, P0, req.stand_ins) for _f, P0 in req.points]
+        for a in sorted(feas, key=key):
+            g = (a.kp, a.ki, a.kd)
+            if g not in tried:
+                if len(tried) >= max_range_checks:
+                    break
+                r = None
+                if fast_screen(params, req.points, g, req.stand_ins, req.overshoot_tol, plants=plants):
+                    r = req.check(params, g)
+                tried[g] = r if r is not None and r.passed else None
+            if tried[g] is not None:
+                return a, tried[g]
+        return None, None
+
+    run(kp_values, ki_values, kd_values)
+    rr = None
+    if range_requirement is None:
+        if refine and feas:
+            b = min(feas, key=key)
+            run(_local(kp_values, b.kp), _local(ki_values, b.ki), [b.kd])
+        feas.sort(key=key)
+        best = feas[0] if feas else None
+    else:
+        best, rr = robust_best()
+        if refine and best is not None:
+            run(_local(kp_values, best.kp), _local(ki_values, best.ki), [best.kd])
+            best, rr = robust_best()
+        feas.sort(key=key)
+    return SearchResult(best, feas, len(results),
                         {'p_max': p_max, 'step': step, 'overshoot_tol': overshoot_tol, 'p_min': p_min,
-                         'control_period': control_period, 'min_damping_ratio': min_damping_ratio})
+                         'control_period': control_period, 'min_damping_ratio': min_damping_ratio},
+                        rr, len(tried))
 
 
 def _local(grid: np.ndarray, centre: float, n: int = 11) -> np.ndarray:

@@ -75,7 +75,7 @@ def _model_dt(p) -> float:
 def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1e-3,
                      hold_time: float = 3.0, trajectory_time: Optional[float] = None,
                      band: float = math.radians(1.0), model_dt: Optional[float] = None,
-                     winding_handedness: Optional[str] = None) -> NonlinearResult:
+                     winding_handedness: Optional[str] = None, regulator=None) -> NonlinearResult:
     """Closed loop of free_sim's nonlinear FreeModel (Eqs. 2.1, 2.2, 2.17, 2.18) and
     the controller's own loop (:class:`free_control.loop.ControlLoop`: same first cycle,
     goals and σ as the controller node) at a fixed control period ``dt`` (pressure held between
@@ -90,6 +90,12 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     If the rotation runs away out of the model's domain (fibres unwound - the lumped model
     has no equilibrium above ``free_sim.model.critical_pressure``) the run stops there and
     ``diverged`` says why.
+
+    ``regulator``: None (the commanded pressure acts at once) or a regulator stand-in
+    (:class:`free_sim.regulator.RegulatorModel` or its profile name, e.g. 'enfield_tr')
+    between the controller and the FREE, stepped as the lockstep simulator does (the
+    regulator over the period with the held command, then the model at its output).
+    ``pressure`` in the result is then still the commanded pressure.
     """
     from free_sim.model import FreeModel
     p = resolve_params(params)
@@ -105,6 +111,9 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
     if not (math.isfinite(h) and h > 0):
         raise ValueError('model_dt must be > 0')
     model = FreeModel(p, max_substep=h)
+    if isinstance(regulator, str):
+        from free_sim.regulator import RegulatorModel
+        regulator = RegulatorModel.from_profile(regulator)
     loop = ControlLoop(gains, sigma, lockstep=True)
     for t0, target in sched:   # each change is a goal stamped with its start, as the experiment runner sends
         loop.add_trajectory(int(round(t0 * 1e9)), [(float(trajectory_time or 0.0), target)], clock_ns=0)
@@ -125,7 +134,7 @@ def verify_nonlinear(params, gains: PidGains, setpoints: Sequence, dt: float = 1
         PHI[k], REF[k], S[k], PR[k], sat[k] = phi, out.phi_d, float(st[0]), u, bool(out.state[8])
         if k < n:
             try:
-                model.step(u, dt)
+                model.step(u if regulator is None else regulator.step(u, dt), dt)
             except ValueError as exc:          # ModelDomainError: rotation ran away
                 diverged = f't = {T[k] + dt:.4g} s: {exc}'
                 n = k
