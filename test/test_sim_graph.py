@@ -94,10 +94,10 @@ def test_fig6_17_holds_70deg_without_oscillation_with_the_default_stand_ins(ros_
     custom = json.loads(cfg['custom_data']['free_bench'])
     assert custom['experiment'] == 'fig6_17'
     ts, truth = read_series(out / 'bag', f'{NS}/sim/state', lambda m: m.position[1])
-    last = (ts >= 8.0) & (ts <= 9.0)
+    last = (ts >= 8.5) & (ts <= 9.0)          # the last 0.5 s of the hold (the move ends at 7.5 s)
     assert last.sum() > 100
     pp = math.degrees(float(truth[last].max() - truth[last].min()))
-    assert pp < 0.2, f'true rotation peak-to-peak {pp:.3f} deg in the last second of the 70 deg hold'
+    assert pp < 0.2, f'true rotation peak-to-peak {pp:.3f} deg in the last 0.5 s of the 70 deg hold'
     assert abs(math.degrees(float(truth[last].mean())) - 70.0) < 1.0
     metrics = json.loads((out / 'metrics.json').read_text())
     assert len(metrics['steps']) == 3

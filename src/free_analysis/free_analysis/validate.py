@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -105,10 +106,12 @@ def _check_span(t_p: np.ndarray, max_substep: float) -> None:
                          f'{MAX_SUBSTEPS:.0e} integrator steps; use --t-end or a larger --max-substep')
 
 
-def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: float = 1e-4):
+def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: float = 1e-4,
+                       initial_state=None):
     """Model response to the pressure samples (t_p, p), zero-order hold; state at each t_p.
 
-    Returns (t, state) with state rows [s, φ, ṡ, φ̇] (n × 4), starting at rest in the static
+    Returns (t, state) with state rows [s, φ, ṡ, φ̇] (n × 4), starting from ``initial_state``
+    ([s, φ, ṡ, φ̇] at the first pressure sample) or, by default, at rest in the static
     equilibrium of p[0]."""
     from free_sim.model import FreeModel, static_equilibrium
     t_p = np.asarray(t_p, float)
@@ -123,8 +126,10 @@ def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: 
     if t_p.size < 2:
         raise ValueError('need at least two pressure samples')
     _check_span(t_p, max_substep)
-    s0, phi0 = static_equilibrium(params, float(p[0]))
-    model = FreeModel(params, state=[s0, phi0, 0.0, 0.0], max_substep=max_substep)
+    if initial_state is None:
+        s0, phi0 = static_equilibrium(params, float(p[0]))
+        initial_state = [s0, phi0, 0.0, 0.0]
+    model = FreeModel(params, state=[float(x) for x in initial_state], max_substep=max_substep)
     out = np.empty((t_p.size, 4))
     out[0] = model.state
     dts = np.diff(t_p)
@@ -134,8 +139,75 @@ def simulate_open_loop(params, t_p, p, t_end: float | None = None, max_substep: 
     return t_p, out
 
 
+INITIAL_STATES = ('auto', 'bag', 'rest')
+# auto: the bag does not start at rest when its first measured position is this far from the
+# model's static equilibrium at the first pressure (and more than AT_REST_FRACTION of the
+# measured range), or it is moving faster than this
+AT_REST_ROTATION = math.radians(0.5)      # rad
+AT_REST_EXTENSION = 0.05e-3               # m
+AT_REST_FRACTION = 0.05
+AT_REST_RATE_TIME = 0.5                   # s: a rate moving this far in this long is not at rest
+FIT_SAMPLES = 7                           # first samples the initial value and rate are fitted over
+
+
+def initial_from_samples(t, x, t0: float, n: int = FIT_SAMPLES):
+    """(value, rate) at ``t0`` from a quadratic least-squares fit over the first ``n``
+    samples at or after it (a line with fewer than 4, the sample itself with one)."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    ok = np.isfinite(t) & np.isfinite(x) & (t >= t0 - 1e-12)
+    t, x = t[ok][:n], x[ok][:n]
+    if t.size == 0:
+        return None
+    if t.size == 1 or t[-1] - t[0] <= 0:
+        return float(x[0]), 0.0
+    deg = 2 if t.size >= 4 else 1
+    c = np.polyfit(t - t0, x, deg)
+    return float(np.polyval(c, 0.0)), float(np.polyval(np.polyder(c), 0.0))
+
+
+def bag_initial_state(fp, t_first: float, p0: float, rot, ext):
+    """The model's state [s, φ, ṡ, φ̇] at ``t_first`` from the bag's first samples (the
+    measured rotation and extension are taken as the model's coordinates: the bench zeroes
+    them at rest at 0 Pa, where the model's are ~0); a quantity the bag lacks starts at the
+    static equilibrium of ``p0``.  Also: whether the bag starts away from rest, and why."""
+    from free_sim.model import static_equilibrium
+    s_eq, phi_eq = static_equilibrium(fp, float(p0))
+    state = [s_eq, phi_eq, 0.0, 0.0]
+    why = []
+    for k, (meas, tol, unit, scale) in enumerate(((ext, AT_REST_EXTENSION, 'mm', 1e3),
+                                                   (rot, AT_REST_ROTATION, '°', 1 / math.radians(1.0)))):
+        if meas is None:
+            continue
+        got = initial_from_samples(meas[0], meas[1], t_first)
+        if got is None:
+            continue
+        x0, v0 = got
+        state[k], state[k + 2] = x0, v0
+        xs = np.asarray(meas[1], float)
+        span = float(np.nanmax(xs) - np.nanmin(xs)) if xs.size else 0.0
+        lim = max(tol, AT_REST_FRACTION * span)
+        eq = (s_eq, phi_eq)[k]
+        name = ('extension', 'rotation')[k]
+        if abs(x0 - eq) > lim:
+            why.append(f'{name} starts {(x0 - eq) * scale:.3g} {unit} from the static equilibrium at '
+                       f'{p0:.0f} Pa')
+        elif abs(v0) * AT_REST_RATE_TIME > lim:
+            why.append(f'{name} starts moving at {v0 * scale:.3g} {unit}/s')
+    return state, why
+
+
 def validate_bag(path, params=None, out_dir=None, plot: bool = True, relative: bool = True,
-                 max_substep: float = 1e-4, t_end: float | None = None) -> dict:
+                 max_substep: float = 1e-4, t_end: float | None = None, initial_state: str = 'auto') -> dict:
+    """Open-loop validation of the model against a bag (thesis Eq. 6.3 per quantity).
+
+    ``initial_state``: where the model starts - ``rest`` (the static equilibrium of the first
+    pressure), ``bag`` (rotation, extension and their rates from the bag's first samples,
+    :func:`bag_initial_state`) or ``auto`` (default: ``bag`` when the bag does not start at
+    rest - a free-vibration or mid-run bag - else ``rest``, so noise on a bag that starts at
+    rest does not set the model moving)."""
+    if initial_state not in INITIAL_STATES:
+        raise ValueError(f'initial_state must be one of {", ".join(INITIAL_STATES)}, got {initial_state!r}')
     bag_path = find_bag(path)
     bag = read_bag(bag_path)
     fp, src = resolve_params(params, bag.meta)
@@ -149,9 +221,16 @@ def validate_bag(path, params=None, out_dir=None, plot: bool = True, relative: b
         res['warnings'].append('no measured pressure topic: driving the model with pressure_cmd')
     res['pressure_source'] = pres[2]
     z = experiment_time_zero(bag)
-    t_pred, state = simulate_open_loop(fp, pres[0], pres[1], None if t_end is None else t_end + z, max_substep)
     rot = rotation_signal(bag)
     ext = extension_signal(bag)
+    t_p0 = float(np.min(pres[0]))
+    p_first = float(np.asarray(pres[1], float)[int(np.argmin(pres[0]))])
+    x0, why = bag_initial_state(fp, t_p0, p_first, rot, ext)
+    use_bag = initial_state == 'bag' or (initial_state == 'auto' and bool(why))
+    res['initial_state'] = {'mode': initial_state, 'used': 'bag' if use_bag else 'rest',
+                            'state': [float(v) for v in x0] if use_bag else None, 'not_at_rest': why}
+    t_pred, state = simulate_open_loop(fp, pres[0], pres[1], None if t_end is None else t_end + z, max_substep,
+                                       initial_state=x0 if use_bag else None)
     t_first = float(t_pred[0])
     pred = {'rotation': state[:, 1], 'elongation': state[:, 0]}
     series = {}
@@ -216,6 +295,15 @@ def _plot(series, pres, res, png):
 def format_validate(res: dict) -> str:
     lines = [f'bag: {res["bag"]}', f'model parameters: {res["params_source"]}',
              f'driven by: {res.get("pressure_source")} (zero-order hold)']
+    ini = res.get('initial_state') or {}
+    if ini.get('used') == 'bag':
+        st = ini['state']
+        lines.append(f'initial state: from the bag ({ini["mode"]}; '
+                     + ('; '.join(ini['not_at_rest']) if ini['not_at_rest'] else 'as asked')
+                     + f'): s = {1e3 * st[0]:.4g} mm, φ = {math.degrees(st[1]):.4g}°, '
+                     f'ṡ = {1e3 * st[2]:.4g} mm/s, φ̇ = {math.degrees(st[3]):.4g}°/s')
+    elif ini:
+        lines.append(f'initial state: at rest (static equilibrium of the first pressure; {ini["mode"]})')
     for name, scale, unit in (('rotation', 1 / DEG, '°'), ('elongation', 1000.0, 'mm')):
         r = res.get(name) or {}
         if r.get('rmsd') is None:
@@ -237,12 +325,16 @@ def main(argv=None) -> int:
     ap.add_argument('--absolute', action='store_true', help='compare absolute values, not changes from the start')
     ap.add_argument('--max-substep', type=float, default=1e-4, help='RK4 substep, s (default 1e-4)')
     ap.add_argument('--t-end', type=float, help='validate only up to this experiment time, s')
+    ap.add_argument('--initial-state', choices=INITIAL_STATES, default='auto',
+                    help='where the model starts: bag (rotation, extension and their rates from the bag\'s '
+                         'first samples), rest (static equilibrium of the first pressure) or auto (default: '
+                         'bag when the bag does not start at rest, e.g. free vibration; else rest)')
     ap.add_argument('--json', action='store_true')
     ap.add_argument('--no-plot', action='store_true')
     a = ap.parse_args(argv)
     try:
         res = validate_bag(a.bag, a.params, a.out, plot=not a.no_plot, relative=not a.absolute,
-                           max_substep=a.max_substep, t_end=a.t_end)
+                           max_substep=a.max_substep, t_end=a.t_end, initial_state=a.initial_state)
     except (BagError, ParamsError, OSError) as exc:
         print(f'validate: {exc}', file=sys.stderr)
         return 1

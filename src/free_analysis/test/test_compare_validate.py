@@ -144,3 +144,38 @@ def test_validate_without_metadata_needs_params(tmp_path, capsys):
     assert validate.main([str(tmp_path / 'bag'), '--no-plot', '--params', 'thesis_sec6_2_40deg',
                           '--out', str(tmp_path)]) == 0
     assert 'RMSD' in capsys.readouterr().out
+
+
+def _damped(x0, v0, wn, zeta, t):
+    """Closed-form free vibration of m x'' + c x' + k x = 0 (underdamped), x(0) = x0, x'(0) = v0."""
+    sig = zeta * wn
+    wd = wn * np.sqrt(1.0 - zeta ** 2)
+    return np.exp(-sig * t) * (x0 * np.cos(wd * t) + (v0 + sig * x0) / wd * np.sin(wd * t))
+
+
+def test_validate_starts_a_free_vibration_bag_from_its_initial_state(tmp_path, capsys):
+    """A bag that starts displaced and moving (free vibration at 0 Pa, where Eqs. 2.17/2.18 are
+    linear): from rest the model stays still and scores poorly; started from the bag's first
+    samples it follows the oscillation.  Truth: the damped-oscillator closed form."""
+    from free_sim.model import load_parameter_set
+    fp = load_parameter_set('thesis_sec6_2_40deg')
+    t = np.arange(0.0, 0.3, 1.0 / 5000.0)
+    I, m = fp.inertia, fp.end_cap_mass
+    s_eq = fp.force_load / fp.k_e                       # hanging load, 0 Pa
+    phi = _damped(np.radians(5.0), np.radians(200.0), np.sqrt(fp.k_t / I), fp.c_t / (2 * np.sqrt(fp.k_t * I)), t)
+    s = s_eq + _damped(0.5e-3, 0.0, np.sqrt(fp.k_e / m), fp.c_e / (2 * np.sqrt(fp.k_e * m)), t)
+    sb.write_series_bag(tmp_path / 'bag', pressure=(t, np.zeros_like(t)), sim_state=(t, s, phi),
+                        metadata={'channel': 0})
+    kw = dict(params='thesis_sec6_2_40deg', plot=False, out_dir=tmp_path)
+    rest = validate.validate_bag(tmp_path / 'bag', initial_state='rest', **kw)
+    bag = validate.validate_bag(tmp_path / 'bag', initial_state='bag', **kw)
+    auto = validate.validate_bag(tmp_path / 'bag', **kw)
+    for name in ('rotation', 'elongation'):
+        assert rest[name]['rmsd'] > 0.3, name                 # poor: the model sits at rest
+        assert bag[name]['rmsd'] < 0.1, name                  # > 90 % (Eq. 6.3)
+        assert auto[name]['rmsd'] == pytest.approx(bag[name]['rmsd'])
+    assert auto['initial_state']['used'] == 'bag' and auto['initial_state']['not_at_rest']
+    assert rest['initial_state']['used'] == 'rest'
+    assert validate.main([str(tmp_path / 'bag'), '--no-plot', '--params', 'thesis_sec6_2_40deg', '--out',
+                          str(tmp_path), '--initial-state', 'rest']) == 0
+    assert 'initial state: at rest' in capsys.readouterr().out
