@@ -93,3 +93,12 @@ def test_sensor_sampling_becomes_a_loop_delay():
     assert stand_ins_for(0.002).delay_samples == 0
     with pytest.raises(ValueError):
         StandIns(0.0)
+
+
+def test_tune_prints_the_range_check(capsys):
+    from free_control.tuning.cli import main
+    rc = main(['--params', PARAMS, '--kp', '17237', '--ki', '603290', '--dt', '0.0005', '--range-deg', '0', '70',
+               '--range-points', '2'])
+    out = capsys.readouterr().out
+    assert rc == 0                                   # analysis only: no --check
+    assert 'range check: UNSTABLE at 70 deg' in out and 'regulator lag 30 ms' in out
