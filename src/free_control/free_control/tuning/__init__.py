@@ -53,8 +53,13 @@ analysis holds).  The fastest feasible candidate - the smallest 2 % settling tim
 broken by the rise time - wins.  Optionally (``control_period``; the CLI uses ``--dt``)
 the *sampled* loop as the controller node runs it (:func:`sampled_closed_loop_poles`) must
 be stable at that period, with the plant gain at phi = 0 and at the step target.  The
-linear model has no regulator lag, so check the result with :func:`verify_nonlinear`
-(``--check``), through the real lockstep node graph (``./free tune --check-lockstep``,
+linear model has no regulator lag and one linearisation point, so the search also takes a
+:class:`~free_control.tuning.robust.RangeRequirement` (the CLI always does): the sampled loop
+with the regulator's lag and the sensor's sampling and latency, linearised at several
+operating points over the experiment's range, stable with gain and phase margins at every
+one (:mod:`free_control.tuning.robust`; the rotation gain grows ~4x towards the critical
+pressure).  Check the result with :func:`verify_nonlinear` (``--check``, through the
+regulator stand-in), through the real lockstep node graph (``./free tune --check-lockstep``,
 added by ``free_bringup.experiment.tune``: simulator with regulator and IMU stand-ins + controller
 processes) and on the rig.
 
@@ -80,6 +85,7 @@ from free_control.tuning.plant import (
     rotation_plant,
 )
 from free_control.tuning.plots import plot_linear_steps, plot_nonlinear, plot_root_locus
+from free_control.tuning.robust import RangeRequirement, RangeResult, StandIns, check_range, stand_ins_for
 from free_control.tuning.root_locus import RootLocus, break_points, default_gain_range, root_locus
 from free_control.tuning.search import SearchResult, search_gains, target_gain_ratio
 from free_control.tuning.verify import NL_HEADER, NonlinearResult, StepMetrics, verify_nonlinear
@@ -90,5 +96,6 @@ __all__ = [
     'rotation_plant', 'max_stable_period', 'sampled_closed_loop_poles', 'RootLocus', 'break_points',
     'default_gain_range', 'root_locus', 'TABLE_HEADER', 'StepAnalysis', 'analyze_step', 'step_info',
     'SearchResult', 'search_gains', 'target_gain_ratio', 'NL_HEADER', 'NonlinearResult', 'StepMetrics',
-    'verify_nonlinear', 'plot_linear_steps', 'plot_nonlinear', 'plot_root_locus', 'build_parser', 'main', 'run',
+    'verify_nonlinear', 'RangeRequirement', 'RangeResult', 'StandIns', 'check_range', 'stand_ins_for',
+    'plot_linear_steps', 'plot_nonlinear', 'plot_root_locus', 'build_parser', 'main', 'run',
 ]
