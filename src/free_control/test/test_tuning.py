@@ -184,7 +184,7 @@ def test_nonlinear_check_detects_bad_loops(p62):
 
 
 def test_cli_root_locus(tmp_path, capsys):
-    rc = tu.main(['--params', SEC32, '--root-locus', 'kp', '--out', str(tmp_path)])
+    rc = tu.main(['--params', SEC32, '--root-locus', 'kp', '--out', str(tmp_path), '--range-points', '1'])
     out = capsys.readouterr().out
     assert rc == 0
     assert 'break point' in out and 'Kp[Pa/rad]' in out
@@ -194,7 +194,8 @@ def test_cli_root_locus(tmp_path, capsys):
 
 def test_cli_search_and_check(capsys):
     rc = tu.main(['--params', SEC62, '--search', '--step-deg', '30', '--check',
-                  '--kp-range', '1e3', '1e5', '7', '--ki-range', '1e4', '1e7', '10', '--hold', '1.5'])
+                  '--kp-range', '1e3', '1e5', '7', '--ki-range', '1e4', '1e7', '10', '--hold', '1.5',
+                  '--range-points', '2'])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert 'best: Kp' in out and 'check: PASS' in out

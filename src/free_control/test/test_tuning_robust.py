@@ -5,6 +5,7 @@ the extremes of the range an experiment visits, with the regulator's lag and the
 Expected verdicts come from a discrete-time closed loop built here by hand (numpy / scipy's
 expm; the FREE linearised by free_sim at the tuner's operating pressure, which is checked to
 hold the rotation), not from the tuner's own functions."""
+import functools
 import math
 from pathlib import Path
 
@@ -20,12 +21,17 @@ TAU = 0.03            # free_sim.regulator 'enfield_tr' lag (the simulator's def
 EXPERIMENTS = Path(__file__).resolve().parents[2] / 'free_bringup' / 'config' / 'experiments.yaml'
 
 
+@functools.lru_cache(maxsize=1)
+def _params():
+    from free_sim.params import load_parameter_set
+    return load_parameter_set(PARAMS)
+
+
 def _hand_built_radius(P0, kp, ki, dt, tau=TAU):
     """Largest |z| of: FREE (linearised at P0) + lag tau p' = c - p, command c held over dt,
     PI c_k = kp e_k + i_k with i_k = i_{k-1} + ki dt e_k, e_k = -phi_k (phi sampled at t_k)."""
     from free_sim.linear import linear_state_space
-    from free_sim.params import load_parameter_set
-    A, B, _c, _d = linear_state_space(load_parameter_set(PARAMS), P0)
+    A, B, _c, _d = linear_state_space(_params(), P0)
     # continuous state [s, phi, s', phi', p]; input c
     Ac = np.zeros((5, 5))
     Ac[:4, :4] = A
@@ -51,14 +57,13 @@ def _hand_built_radius(P0, kp, ki, dt, tau=TAU):
 
 def _phi_at(P0):
     from free_sim.linear import static_equilibrium
-    from free_sim.params import load_parameter_set
-    return math.degrees(static_equilibrium(load_parameter_set(PARAMS), P0)[1])
+    return math.degrees(static_equilibrium(_params(), P0)[1])
 
 
 def test_thesis_trajectory_gains_fail_at_the_top_of_the_range_and_the_shipped_ones_pass():
     top = math.radians(70.0)                     # Fig. 6.17 visits 0..70 deg
     # the thesis's Fig. 6.17 gains at their 2 kHz with the default stand-ins (one IMU sample per step)
-    thesis = check_range(PARAMS, (17237.0, 603290.0, 0.0), stand_ins_for(0.0005), (0.0, top), n=2)
+    thesis = check_range(_params(), (17237.0, 603290.0, 0.0), stand_ins_for(0.0005), (0.0, top), n=2)
     lo, hi = thesis.points
     assert _phi_at(hi.pressure) == pytest.approx(70.0, abs=1e-3)
     assert _hand_built_radius(lo.pressure, 17237.0, 603290.0, 0.0005) < 1.0          # stable at rest ...
@@ -70,7 +75,7 @@ def test_thesis_trajectory_gains_fail_at_the_top_of_the_range_and_the_shipped_on
     entry = yaml.safe_load(EXPERIMENTS.read_text())['fig6_17']
     g = entry['controller']
     dt = 1.0 / float(entry.get('rate', 500.0))     # the graph's default control rate: 500 Hz
-    shipped = check_range(PARAMS, (g['kp'], g['ki'], g.get('kd', 0.0)), stand_ins_for(dt), (0.0, top), n=2)
+    shipped = check_range(_params(), (g['kp'], g['ki'], g.get('kd', 0.0)), stand_ins_for(dt), (0.0, top), n=2)
     for pt in shipped.points:
         assert _hand_built_radius(pt.pressure, g['kp'], g['ki'], dt) < 1.0
     assert shipped.passed, [p.row() for p in shipped.points]
