@@ -39,6 +39,9 @@ class Experiment:
     controller: dict = field(default_factory=dict)
     setpoints: list = field(default_factory=list)  # rad, for reports
     rate: float | None = None          # control/sample rate the experiment needs, Hz
+    # simulator stand-ins the experiment is defined with (imu_profile, regulator_profile);
+    # --imu-profile / --regulator override them
+    simulator: dict = field(default_factory=dict)
     # open loop ('sweep'): [(t s, gauge pressure Pa), ...] held from t on (pressure_schedule
     # topic), and the sweep's settings (p_max_pa, n_steps, hold, repeats, settle_fraction)
     pressure_schedule: list = field(default_factory=list)
@@ -139,6 +142,7 @@ def from_config(name: str, entry: dict) -> Experiment:
     common = dict(name=name, description=str(entry.get('description', '')), kind=kind,
                   params_set=str(entry.get('params_set', 'thesis_sec6_2_40deg')),
                   rate=float(entry['rate']) if entry.get('rate') else None,
+                  simulator=_stand_ins(name, entry.get('simulator')),
                   p_max_pa=float(entry.get('p_max_psi', 10.0)) * _PSI)
     if kind == 'pressure_program':
         sched = [(float(t), float(p) * _PSI) for t, p in entry['points']]
@@ -221,3 +225,21 @@ def excitation_program(entry: dict) -> list:
 
 
 _PSI = 6894.757293168
+
+
+SIMULATOR_KEYS = {'imu_profile': ('ideal', 'bno055', 'razor', 'vmu931'), 'regulator_profile': ('ideal', 'enfield_tr')}
+
+
+def _stand_ins(name: str, entry) -> dict:
+    """An experiment's ``simulator:`` entry: the stand-in profiles it is defined with."""
+    if entry is None:
+        return {}
+    if not isinstance(entry, dict):
+        raise ValueError(f'experiment {name}: simulator must be a mapping of {", ".join(SIMULATOR_KEYS)}')
+    for k, v in entry.items():
+        if k not in SIMULATOR_KEYS:
+            raise ValueError(f'experiment {name}: unknown simulator key {k!r} (known: {", ".join(SIMULATOR_KEYS)})')
+        if v not in SIMULATOR_KEYS[k]:
+            raise ValueError(f'experiment {name}: simulator.{k} must be one of {", ".join(SIMULATOR_KEYS[k])}, '
+                             f'got {v!r}')
+    return dict(entry)

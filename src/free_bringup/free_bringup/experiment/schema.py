@@ -21,7 +21,9 @@ MAX_DURATION = 36_000.0       # s
 ANGLE_DEG = 720.0             # |set-point| bound, deg
 NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 
-COMMON = {'aliases', 'description', 'kind', 'params_set', 'rate', 'duration', 'p_max_psi'}
+COMMON = {'aliases', 'description', 'kind', 'params_set', 'rate', 'duration', 'p_max_psi', 'simulator'}
+# the simulator stand-ins an experiment is defined with (--imu-profile / --regulator override them)
+SIMULATOR = {'imu_profile': ('ideal', 'bno055', 'razor', 'vmu931'), 'regulator_profile': ('ideal', 'enfield_tr')}
 CLOSED_LOOP = {'controller'}
 GAINS = ('kp', 'ki', 'kd')
 PER_KIND = {
@@ -77,6 +79,15 @@ def check_entry(m: Marked, name: str, entry: Any, known_sets: Optional[set] = No
     if known_sets is not None and ps not in known_sets:
         raise m.error(w + ('params_set',), f'missing parameter set {ps!r}; available: {", ".join(sorted(known_sets))}')
     e['params_set'] = ps
+    if 'simulator' in entry:
+        sim = entry['simulator']
+        if not isinstance(sim, dict):
+            raise m.error(w + ('simulator',), f'must be a mapping of {", ".join(SIMULATOR)}')
+        unknown_keys(m, w + ('simulator',), sim, tuple(SIMULATOR))
+        for k, v in sim.items():
+            if v not in SIMULATOR[k]:
+                raise m.error(w + ('simulator', k), f'must be one of {", ".join(SIMULATOR[k])}, got {v!r}')
+        e['simulator'] = dict(sim)
     if 'rate' in entry:
         e['rate'] = number(m, w + ('rate',), entry['rate'], 1.0, 20000.0, unit='Hz')
     if 'duration' in entry:
