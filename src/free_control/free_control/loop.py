@@ -52,8 +52,12 @@ it continues from the last command (the integral absorbs the change of the P and
 over the gap, :meth:`PidController.initialize_output`) — without it the proportional term
 of the error the gap left behind (the rig's watchdog vented meanwhile) made the first
 command jump (23.7 → 33 kPa after a 1 s SIGSTOP).  The transfer waits for a fresh
-rotation: the samples queued during the freeze arrive over the first cycles, oldest first,
-and until the newest is fresh the last command is held (:meth:`ControlLoop._resume`).
+rotation: the samples queued during the freeze arrive over the first cycles, oldest first
+(and the first cycle may run before any of them is delivered, with the sample taken before
+the freeze as the newest), so until a sample received after the freeze is fresh the last
+command is held (:meth:`ControlLoop._resume`).  The transfer cycle adds one nominal
+period of I (``Ki e T``), not the time the command was held: so the first command after a
+freeze is within ``Ki |e| T`` of the last one before it, and ordinary control follows.
 Resetting the integral instead would drop the pressure the FREE is holding.  The gap is
 counted and logged.
 
@@ -641,6 +645,10 @@ class ControlLoop:
             if held is not None:
                 return ControlOutput(t_ns, held, self.phi, self.phi_dot, phi_d, phi_d_dot,
                                      self._state_tuple(self.pid.last_state, held))
+            # the transfer cycle: one nominal period of I on top of the last command, not the
+            # time the command was held (late wake-ups while the backlog drained; the error
+            # over it is that of stale samples)
+            dt = nominal
         limit = self._driver_limit(t_ns)
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
@@ -664,13 +672,16 @@ class ControlLoop:
 
     def _resume(self, t_ns: int, r: float, u: float, ff: float) -> Optional[float]:
         """After a freeze: the samples that queued up meanwhile arrive over the first cycles,
-        oldest first (the transport's threads were stopped too), so the rotation is stale
-        until the newest sample is fresh (received within :data:`RESUME_FRESH_NS` of its
-        stamp; at most ``sensor_timeout`` is waited for that).  Until then the last command
-        is held (returned); then the PID is re-initialised to continue from it with the
-        present error (bumpless transfer) and None is returned."""
+        oldest first (the transport's threads were stopped too), and the first cycles may
+        even run before any of them is delivered — the newest sample is then the one taken
+        before the freeze.  So the rotation is fresh only with a sample *received after the
+        freeze ended* (at or after the resume's first cycle) within :data:`RESUME_FRESH_NS`
+        of its stamp; at most ``sensor_timeout`` is waited for one.  Until then the last
+        command is held (returned); then the PID is re-initialised to continue from it with
+        the present error (bumpless transfer) and None is returned."""
         rx, stamp = self.last_sample_rx, self.last_sample_ns
-        fresh = rx is not None and stamp is not None and rx - stamp <= self.RESUME_FRESH_NS
+        fresh = (rx is not None and stamp is not None and rx >= self._resume_since
+                 and rx - stamp <= self.RESUME_FRESH_NS)
         if not fresh and (t_ns - self._resume_since) * 1e-9 < self.sensor_timeout:
             return self.last_command
         self._resume_since = None

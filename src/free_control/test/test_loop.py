@@ -470,6 +470,46 @@ def test_resume_waits_for_fresh_samples_before_the_bumpless_transfer():
     assert max(abs(d) for d in steps) <= ki * 0.873 * 0.002 + 1.0, (last, outs)   # one period of I at most
 
 
+def test_resume_before_the_backlog_arrives_and_after_a_late_cycle_is_still_bumpless():
+    """The first cycles after a freeze may run before the transport delivers any queued
+    sample (its threads were stopped too): the newest sample is then the one taken just
+    before the freeze, received on time, but 1 s old.  The loop must not take it for fresh
+    (a transfer on it, then the backlog's fallen-back rotation: a P jump of Kp x 0.4 rad).
+    And the cycle that finally sees a fresh sample may itself be late (20 ms): the held
+    time is not integrated at the old error either."""
+    kp, ki = 10342.0, 94803.0
+    c = ControlLoop(PidGains(kp=kp, ki=ki, output_max=P_MAX), 1.0, nominal_period=0.002, sensor_timeout=0.5)
+    t = 0
+    for _ in range(5):
+        c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+        c.control(t)
+        t += MS2
+    c.set_setpoint(t, 0.873)
+    for _ in range(100):                    # mid-step at 0.4 rad
+        c.imu_sample(t, _q(0.4), (0.0, 0.0, 0.0), rx_ns=t)
+        last = c.control(t).pressure
+        t += MS2
+    t_freeze = t
+    t += 1000 * MS2 // 2                    # frozen 1 s
+    outs = [c.control(t).pressure]          # before the backlog: no new sample yet
+    t += MS2
+    outs.append(c.control(t).pressure)
+    t += MS2
+    for k in range(0, 450, 90):             # the backlog (FREE fallen back to 0) drains, its
+        for j in range(90):                 # newest samples (the last 0.1 s) not delivered yet
+            c.imu_sample(t_freeze + (k + j) * MS2, _q(0.0 if k + j > 150 else 0.4), (0.0, 0.0, 0.0), rx_ns=t)
+        outs.append(c.control(t).pressure)
+        t += MS2
+    t += 10 * MS2                           # a late cycle (20 ms) sees the first fresh sample
+    c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+    outs.append(c.control(t).pressure)
+    assert c.long_periods == 1
+    steps = [b - a for a, b in zip([last] + outs, outs)]
+    # held until the fresh sample, then one nominal period of I at the 0.873 rad error
+    assert all(d == 0.0 for d in steps[:-1]), steps
+    assert 0.0 < steps[-1] <= ki * 0.873 * 0.002 + 1.0, (last, outs)
+
+
 def test_enable_after_a_long_vent_recaptures_the_zero_a_short_one_keeps_it():
     """An IMU's heading drifts while the vented FREE sits at rest: after >= REZERO_AFTER s at
     0 Pa the zero is taken again from the next sample (the FREE at rest reads 0); after a
