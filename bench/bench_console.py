@@ -11,6 +11,8 @@ Phases (each in a private ROS domain, realtime sim graph at 500 Hz: simulator + 
      "added by the console" = console process + the graph's increase over A; the page's
      update rate as the browser counts it (live frames applied to the chart per second of
      the browser's clock) and the console's sampled rates and source (its /diagnostics);
+     then the console process in each mode with the tab open: idle (B itself, at rest), RUN
+     (a 0.7 rad set-point held) and vented (VENT ALL clicked: latched, the controller in FAULT);
   C  4 FREEs: the graph on /free0 plus simulators on /free1../free3 (``--four-rates``: 500 Hz,
      then 100 Hz IMU) and a second recorder for /free1../free3 (every channel recorded, every
      channel fed), console on all four channels with a tab open: per-channel sampled rates,
@@ -164,6 +166,9 @@ class ConsoleDiag:
         self.node = Node('bench_console_probe')
         self.values = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 10)
+        from std_msgs.msg import Float64
+        self._Float64 = Float64
+        self._sp = self.node.create_publisher(Float64, '/free0/rotation_setpoint', 10)
         self._stop = False
         self._t = threading.Thread(target=self._spin, daemon=True)
         self._t.start()
@@ -172,6 +177,9 @@ class ConsoleDiag:
         for st in arr.status:
             if st.name == '/console':
                 self.values = {kv.key: kv.value for kv in st.values}
+
+    def setpoint(self, rad: float) -> None:
+        self._sp.publish(self._Float64(data=float(rad)))
 
     def _spin(self):
         import rclpy
@@ -217,10 +225,10 @@ def main():
     ap.add_argument('--seconds', type=float, default=15.0)
     ap.add_argument('--direct', action='store_true', help='graph with record: false (console reads the '
                     'topics directly)')
-    ap.add_argument('--four-rates', nargs='+', type=float, default=[500.0, 100.0],
+    ap.add_argument('--four-rates', nargs='*', type=float, default=[500.0, 100.0],
                     help='phase C, once per value: IMU rate of the simulators on /free1../free3 (Hz); at 500 Hz the '
                     'graph alone saturates 2 cores (4 simulators + 2 recorders), so the lower rate shows whether the '
-                    'console keeps up when the machine does')
+                    'console keeps up when the machine does; no value: no phase C')
     a = ap.parse_args()
     chromium = os.environ.get('FREE_CHROMIUM') or shutil.which('chromium') or shutil.which('chromium-browser')
     if not chromium:
@@ -260,6 +268,16 @@ def main():
             res['B_graph_increase'] = res['B_graph_cpu'] - res['A_graph_cpu']
             res['B_frames'] = {k: v for k, v in diag.values.items() if k.startswith('frames_')}
             res['B_added_cpu'] = res['B_graph_cpu'] - res['A_graph_cpu'] + res['B_console_cpu']
+            # the console process in each mode, one tab open: idle (B: set-point 0, at rest), RUN
+            # (holding a set-point), vented (VENT ALL clicked: the controller in FAULT, latched)
+            res['modes'] = {'idle': res['B_console_cpu']}
+            diag.setpoint(0.7)
+            time.sleep(2.0)
+            res['modes']['RUN'] = measure({'console': con.pid}, a.seconds / 2)['console']
+            page.get_by_role('button', name='VENT ALL').click()
+            page.get_by_text('VENTED').first.wait_for(timeout=30000)
+            time.sleep(2.0)
+            res['modes']['vented'] = measure({'console': con.pid}, a.seconds / 2)['console']
             page.close()
             stop(con)
             # C: four FREEs, once per IMU rate of /free1../free3 (the graph on /free0 stays at 500 Hz)
@@ -327,6 +345,8 @@ def main():
               f"{res['B_console_cpu'] + f['percent_at_50hz']:.1f} % (target ≤ 5 %; the graph's increase above "
               f"is within its run-to-run noise)")
     print(f"    console process with no page open: {res['B0_console_cpu_no_page']:.1f} %")
+    print('    console process per mode, one tab open: ' + ', '.join(
+        f'{k} {v:.1f} %' for k, v in res['modes'].items()) + ' (target ≤ 10 % in every mode)')
     print(f"    page: {res['B_fps']:.1f} live frames/s applied in the browser (target ≥ 20), headless Chromium "
           f"{res['B_browser_cpu']:.0f} %; "
           f"sampled: {res['B_console_rates']}")
@@ -359,6 +379,9 @@ def figures(res: dict, seconds: float) -> None:
     figure(f'console.{src}.fps', f'{lab}: live frames applied per second in the browser', res['B_fps'], 'frames/s',
            digits=1, target=('>=', 20))
     figure(f'console.{src}.browser', f'{lab}: headless Chromium', res['B_browser_cpu'], '% of a core', digits=0)
+    for mode, v in res['modes'].items():
+        figure(f'console.{src}.mode.{mode}', f'{lab}: console process while {mode}', v, '% of a core', digits=1,
+               target=('<=', 10))
     try:
         sent = float(res['B_frames'].get('frames_sent_hz'))
     except (TypeError, ValueError):

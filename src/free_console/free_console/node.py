@@ -19,8 +19,10 @@ The node is the adapter between the graph and the page (:mod:`.page`, NiceGUI):
 
 Vent-all: latch; publish 0 Pa on every channel's ``pressure_cmd`` at once; disable every
 controller through its ``~/enable`` service (std_srvs/SetBool false: the controller itself
-then commands 0 Pa every cycle); keep publishing 0 Pa at 20 Hz and answer every IMU sample
-with a 0 Pa command carrying its stamp (so a lockstep simulator keeps stepping, vented).
+then commands 0 Pa every cycle, and answers every IMU sample with 0 Pa stamped with it);
+keep publishing 0 Pa at 20 Hz, and on a channel whose controller does not report FAULT (gone,
+or not yet disabled) answer every IMU sample with a 0 Pa command carrying its stamp (so a
+lockstep simulator keeps stepping, vented).
 Re-arm: set-point 0 rad (the vented rest), ``~/enable`` true, then stop the 0 Pa stream.
 The drivers remain the last word on safety (clamp, watchdog, 0 V on exit); the console
 never commands a pressure other than 0 Pa and refuses a controller ``p_max`` above its own
@@ -231,6 +233,8 @@ class ConsoleNode(Node):
         if self.latch.latched:
             for chan in self.channels.values():
                 self._publish_zero(chan)
+                if self._needs_echo(chan) != (chan.echo_sub is not None):
+                    self._vent_gc.trigger()
         prog = self.program
         if prog is not None and not self.latch.latched:
             now = time.monotonic()
@@ -250,14 +254,30 @@ class ConsoleNode(Node):
             stamp = chan.last_imu_stamp or divmod(time.time_ns(), 1_000_000_000)
         chan.pub_cmd.publish(encode_fluid_pressure(stamp[0], stamp[1], b'console_vent', 0.0))
 
+    ECHO_NOT_NEEDED_AGE = 0.5   # s: a controller state this recent saying FAULT answers the samples itself
+
+    def _needs_echo(self, chan: Channel) -> bool:
+        """Latched, and no controller on the channel reports FAULT now: a controller in FAULT
+        answers every IMU sample with 0 Pa stamped with it (free_control.loop), so the
+        console's own answer (~40 % of a core at 500 Hz: every sample delivered to and
+        answered from Python) is only for a channel whose controller is gone or has not
+        faulted yet."""
+        if not self.latch.latched:
+            return False
+        last = chan.buf.series['terms'].last()
+        fresh = time.monotonic() - chan.last_rx.get('terms', -math.inf) <= self.ECHO_NOT_NEEDED_AGE
+        return not (last is not None and fresh and MODES.get(last[5]) == 'FAULT')
+
     def _sync_echo(self):
-        """(executor thread) the IMU echo subscriptions follow the latch."""
+        """(executor thread) the IMU echo subscriptions follow the latch and the controllers
+        (:meth:`_needs_echo`)."""
         for chan in self.channels.values():
-            if self.latch.latched and chan.echo_sub is None:
+            need = self._needs_echo(chan)
+            if need and chan.echo_sub is None:
                 chan.echo_sub = self.create_subscription(
                     Imu, f'{chan.ns}/{contract.IMU}', lambda raw, c=chan: self._echo(c, raw),
                     contract.BENCH_QOS, raw=True)
-            elif not self.latch.latched and chan.echo_sub is not None:
+            elif not need and chan.echo_sub is not None:
                 self.destroy_subscription(chan.echo_sub)
                 chan.echo_sub = None
 

@@ -386,3 +386,32 @@ def test_channel_readout_status_takes_the_fault_from_its_own_controller():
     assert tag == 'FAULT: disabled by request' and 3.0 <= ages['rotation'] < 60.0
     node.latch.latched = True
     assert Channel.readout_status(chan)[0] == 'FAULT: vented'
+
+
+def test_vented_console_answers_imu_samples_only_where_no_controller_is_in_fault():
+    """While latched the console answers every IMU sample with 0 Pa (a lockstep simulator keeps
+    stepping) only on a channel whose controller does not answer them itself: a controller
+    state saying FAULT, received just now, means it does (and the console's answer at 500 Hz
+    cost ~40 % of a core); a stale state (the controller gone) or one still saying active
+    does not."""
+    import time
+    from types import SimpleNamespace
+
+    from free_console.node import ConsoleNode
+    latch = VentLatch()
+    node = SimpleNamespace(latch=latch, ECHO_NOT_NEEDED_AGE=ConsoleNode.ECHO_NOT_NEEDED_AGE)
+
+    def chan(mode, age):
+        buf = ChannelBuffers(0)
+        if mode is not None:
+            buf.add('terms', 1.0, 0.0, 0.0, 0.0, 0.0, mode)
+        return SimpleNamespace(buf=buf, last_rx={} if mode is None else {'terms': time.monotonic() - age})
+
+    def needs(c):
+        return ConsoleNode._needs_echo(node, c)
+    assert not needs(chan(2.0, 0.0))                      # not latched: never
+    latch.vent('test')
+    assert not needs(chan(2.0, 0.05))                     # the controller vented and answers itself
+    assert needs(chan(1.0, 0.05))                         # not (yet) in FAULT
+    assert needs(chan(2.0, 5.0))                          # its last state is old: the controller is gone
+    assert needs(chan(None, 0.0))                         # no controller state ever seen
