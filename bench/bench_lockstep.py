@@ -34,9 +34,10 @@ def _fig(name: str) -> str:
 
 def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distributed'),
         record_options=(True,), duration=None) -> dict:
-    from free_bringup.experiment.config import build_config, load_experiments
+    from free_bringup.experiment.config import ExperimentError, build_config, load_experiments
     from free_bringup.experiment.runner import run_experiment
     from free_bringup.experiment.schedules import from_config
+    from free_bringup.graph.config import LaunchError
 
     class A:
         clock, graph, config, imu_profile, regulator, set, rate = 'lockstep', 'sim', None, None, None, [], None
@@ -54,22 +55,28 @@ def run(experiments=('fig6_16', 'fig6_17', 'fig6_18'), modes=('composed', 'distr
                 cfg['record'] = rec
                 rate = float(cfg['simulator']['step_rate'])
                 load = os.getloadavg()[0]
-                with tempfile.TemporaryDirectory() as d:
-                    run_dir = run_experiment(exp, cfg, Path(d) / 'run')
-                    t = json.loads((run_dir / 'timing.json').read_text())
-                steps = exp.duration * rate
                 key = f'{name}_{rate:g}Hz_{mode}_{"rec" if rec else "norec"}'
+                how = 'composed (one process)' if mode == 'composed' else 'distributed (a process per node, DDS)'
+                fig_key = f'lockstep.{name}.{mode}.{"rec" if rec else "norec"}'
+                fig_label = (f'lockstep {_fig(name)} ({rate:g} Hz, {exp.duration:g} s simulated), {how}, '
+                             f'{"with" if rec else "without"} the recorder')
+                try:
+                    with tempfile.TemporaryDirectory() as d:
+                        run_dir = run_experiment(exp, cfg, Path(d) / 'run')
+                        t = json.loads((run_dir / 'timing.json').read_text())
+                except (ExperimentError, LaunchError, OSError, ValueError) as exc:
+                    # one line, not a traceback: the run is reported as not measured
+                    print(f'{key:36} experiment failed: {str(exc).splitlines()[0]} [load {load:.2f}]', flush=True)
+                    figure(fig_key, fig_label, None, '× real time', digits=2)
+                    continue
+                steps = exp.duration * rate
                 rtf[mode] = t['real_time_factor']
                 out[key] = {'wall_s': t['wall_s'], 'rtf': t['real_time_factor'],
                             'ms_per_step': 1e3 * t['wall_s'] / steps, 'load': load}
                 print(f'{key:36} {exp.duration:5.1f} s sim  wall {t["wall_s"]:6.2f} s  '
                       f'RTF {t["real_time_factor"]:6.2f}x  {out[key]["ms_per_step"]:.3f} ms/step  [load {load:.2f}]',
                       flush=True)
-                how = 'composed (one process)' if mode == 'composed' else 'distributed (a process per node, DDS)'
-                figure(f'lockstep.{name}.{mode}.{"rec" if rec else "norec"}',
-                       f'lockstep {_fig(name)} ({rate:g} Hz, {exp.duration:g} s simulated), {how}, '
-                       f'{"with" if rec else "without"} the recorder',
-                       t['real_time_factor'], '× real time', digits=2,
+                figure(fig_key, fig_label, t['real_time_factor'], '× real time', digits=2,
                        target=('>=', TARGETS[name]) if rec and mode == 'composed' and name in TARGETS else None)
             line = f'  {name} {"with" if rec else "without"} the recorder:'
             if 'composed' in rtf and 'distributed' in rtf:

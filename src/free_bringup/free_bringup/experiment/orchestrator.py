@@ -186,7 +186,42 @@ class Orchestrator:
         raise ExperimentError('graph not wired after %.0f s; missing subscriptions: %s' % (
             timeout, ', '.join(f'{n} on {t}' for t, n in missing)))
 
-    def send_commands(self, exp: Experiment, t0_ns: int):
+    # Handshake limits: a base plus a share per message and reader, times the machine's load
+    # per core (at least 1): a loaded machine delays DDS acknowledgements and executors by its
+    # run queue, so a fixed short deadline failed a start at load 3.5 on 2 cores.
+    HANDSHAKE_BASE = 10.0       # s
+    HANDSHAKE_PER_MESSAGE = 0.5  # s per message and matched reader
+    PROGRESS_EVERY = 5.0        # s between progress lines while a handshake waits
+
+    def handshake_limit(self, messages: int = 1, readers: int = 1) -> float:
+        """The limit (s) for a handshake of ``messages`` to ``readers`` on this machine now."""
+        load = os.getloadavg()[0] / max(os.cpu_count() or 1, 1)
+        return (self.HANDSHAKE_BASE + self.HANDSHAKE_PER_MESSAGE * max(messages, 1) * max(readers, 1)) * max(1.0, load)
+
+    def _wait_handshake(self, done, what: str, limit: float, runner: GraphRunner | None, progress=print):
+        """Wait until ``done()`` (polled, spinning between), up to ``limit`` s; a dead node of
+        the graph fails at once (the readiness it was to give will not come), a progress line
+        every :data:`PROGRESS_EVERY` s says what is awaited; over the limit, one-line error."""
+        t0 = time.monotonic()
+        note = t0 + self.PROGRESS_EVERY
+        while not done():
+            now = time.monotonic()
+            if runner is not None:
+                self.check(runner)
+            if now - t0 > limit:
+                raise ExperimentError(f'{what}: no answer within {limit:.0f} s (the limit for this handshake at '
+                                      f'load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)')
+            if now >= note:
+                progress(f'  waiting for {what} ({now - t0:.0f} s of at most {limit:.0f} s)', flush=True)
+                note += self.PROGRESS_EVERY
+            self.spin(0.02)
+
+    def _wait_acked(self, pub, what: str, messages: int, runner: GraphRunner | None):
+        from rclpy.duration import Duration as RclDuration
+        limit = self.handshake_limit(messages, pub.get_subscription_count())
+        self._wait_handshake(lambda: pub.wait_for_all_acked(RclDuration(seconds=0.2)), what, limit, runner)
+
+    def send_commands(self, exp: Experiment, t0_ns: int, runner: GraphRunner | None = None):
         from builtin_interfaces.msg import Duration
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -202,12 +237,11 @@ class Orchestrator:
                 pt.time_from_start = Duration(sec=int(tfs), nanosec=int(round((tfs % 1.0) * 1e9)))
                 msg.points.append(pt)
             self.pub_traj.publish(msg)
-        from rclpy.duration import Duration as RclDuration
-        if not self.pub_traj.wait_for_all_acked(RclDuration(seconds=10.0)):
-            raise ExperimentError('controller/recorder did not acknowledge the experiment commands')
-        self.barrier('controller')
+        self._wait_acked(self.pub_traj, f'controller/recorder to acknowledge the {len(exp.commands)} experiment '
+                         'commands', len(exp.commands), runner)
+        self.barrier('controller', runner=runner)
 
-    def barrier(self, node_name: str, timeout: float = 10.0):
+    def barrier(self, node_name: str, timeout: float | None = None, runner: GraphRunner | None = None):
         """Return once ``node_name`` (in this namespace) has *handled* what it has received.
 
         ``wait_for_all_acked`` means the goals are in the node's DDS reader, not that its
@@ -218,25 +252,19 @@ class Orchestrator:
         reply comes after the goals were queued."""
         from rcl_interfaces.srv import GetParameters
         cli = self.node.create_client(GetParameters, f'{node_name}/get_parameters')
+        limit = self.handshake_limit() if timeout is None else float(timeout)
         try:
-            deadline = time.monotonic() + timeout
-            while not cli.service_is_ready():
-                if time.monotonic() > deadline:
-                    raise ExperimentError(f'{node_name} did not offer its parameter service within {timeout:g} s')
-                self.spin(0.02)
+            self._wait_handshake(cli.service_is_ready, f'{node_name} to offer its parameter service', limit, runner)
             fut = cli.call_async(GetParameters.Request(names=[]))
-            while not fut.done():
-                if time.monotonic() > deadline:
-                    raise ExperimentError(f'{node_name} did not answer within {timeout:g} s after the commands')
-                self.spin(0.02)
+            self._wait_handshake(fut.done, f'{node_name} to answer after the commands (it has handled them)',
+                                 limit, runner)
         finally:
             self.node.destroy_client(cli)
 
-    def send_pressure_schedule(self, exp: Experiment, t0_ns: int):
+    def send_pressure_schedule(self, exp: Experiment, t0_ns: int, runner: GraphRunner | None = None):
         """The open-loop program (``exp.pressure_schedule``) as one latched JointTrajectory
         (joint ``pressure``, stamp = t0, levels held from each point's time_from_start on)."""
         from builtin_interfaces.msg import Duration
-        from rclpy.duration import Duration as RclDuration
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         from free_common.msgs import stamp_from_ns
@@ -248,9 +276,8 @@ class Orchestrator:
             msg.points.append(JointTrajectoryPoint(
                 positions=[float(p)], time_from_start=Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
         self.pub_schedule.publish(msg)
-        if not self.pub_schedule.wait_for_all_acked(RclDuration(seconds=10.0)):
-            raise ExperimentError('pressure_schedule/recorder did not acknowledge the pressure program')
-        self.barrier('pressure_schedule')
+        self._wait_acked(self.pub_schedule, 'pressure_schedule/recorder to acknowledge the pressure program', 1, runner)
+        self.barrier('pressure_schedule', runner=runner)
 
     def wait_streaming(self, topics: list[tuple[str, type]], runner: GraphRunner, timeout: float):
         """Wait until a message arrived on each (topic, type): the devices really stream."""

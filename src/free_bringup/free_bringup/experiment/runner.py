@@ -120,9 +120,9 @@ def run_experiment(exp: Experiment, cfg: dict, out: Path, graph: str = 'sim', ec
         else:
             t0_ns = orch.node.get_clock().now().nanoseconds + int(1.0e9)
         if exp.open_loop:
-            orch.send_pressure_schedule(exp, t0_ns)
+            orch.send_pressure_schedule(exp, t0_ns, runner)
         else:
-            orch.send_commands(exp, t0_ns)
+            orch.send_commands(exp, t0_ns, runner)
         if lockstep:
             # the graph reports a subscription slightly before the DDS writer has matched it;
             # a short settle keeps the very first samples from being lost to the recorder
