@@ -106,10 +106,15 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
     node = Node('camera_loop_probe', context=rclpy_context)
     ex = SingleThreadedExecutor(context=rclpy_context)
     ex.add_node(node)
-    modes = []
-    node.create_subscription(DiagnosticArray, '/diagnostics', lambda arr: modes.extend(
-        (st.level, st.message, {kv.key: kv.value for kv in st.values}.get('mode')) for st in arr.status
-        if 'rotation fusion' in st.name), contract.DIAG_QOS)
+    modes, estimates = [], set()
+
+    def on_diag(arr):
+        modes.extend((st.level, st.message, {kv.key: kv.value for kv in st.values}.get('mode'))
+                     for st in arr.status if 'rotation fusion' in st.name)
+        # which estimate the controller's phi is, as it tells the console
+        estimates.update(kv.value for st in arr.status if st.name.endswith(': controller')
+                         for kv in st.values if kv.key == 'estimate')
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, contract.DIAG_QOS)
     # The experiment's commands (latched) go out only once the runner has seen the graph wired.
     # In realtime the simulator and the camera chain run before that, so "fused" can come
     # first; killing camera_sim then (before the runner saw its sim/state subscription) made
@@ -144,6 +149,7 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
             proc.kill()
         node.destroy_node()
     assert proc.returncode == 0, log                                 # the run went on to its end
+    assert estimates == {'camera+IMU fusion'}, estimates             # phi labelled: on imu/fused
     fusion_log = next((out / 'logs').glob('*rotation_fusion*')).read_text()
     assert 'rotation from the IMU only' in fusion_log
     assert 'Traceback' not in fusion_log

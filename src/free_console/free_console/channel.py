@@ -188,7 +188,29 @@ class Channel:
                       if name.startswith(prefix)), '')
         now = time.monotonic()
         return (mode_tag(self.mode(), node.latch.latched, fault),
-                {k: now - t for k, t in list(self.last_rx.items())})
+                {k: now - t for k, t in list(self.last_rx.items())}, self.estimate())
+
+    def estimate(self) -> str:
+        """Which estimate φ is and its health, from this channel's controller's and rotation
+        fusion's /diagnostics: ``IMU heading`` (the IMU's own orientation: it drifts at rest;
+        the controller re-captures the zero after a vent of >= REZERO_AFTER s, counted), or
+        ``camera+IMU`` with the fusion's mode (``fused``; ``IMU only``: the camera lost, the
+        drift no longer corrected; ``waiting`` for the camera).  '' before the controller's
+        diagnostics arrived."""
+        values = getattr(self.node, 'diag_values', {})
+        ctl = next((v for name, v in list(values.items()) if name.startswith(f'{self.ns}/controller:')), None)
+        if not ctl or 'estimate' not in ctl:
+            return ''
+        est = ctl['estimate']
+        if est.startswith('camera'):
+            fus = next((v for name, v in list(values.items()) if name.startswith(f'{self.ns}/rotation_fusion:')),
+                       None)
+            mode = (fus or {}).get('mode', 'no fusion diagnostics')
+            health = {'fused': 'fused', 'imu_only': 'IMU only: camera lost, drift not corrected',
+                      'waiting': 'waiting for the camera'}.get(mode, mode)
+            return f'camera+IMU: {health}'
+        n = ctl.get('zero_recaptured', '0')
+        return f'{est}: drifts at rest' + (f'; zero re-captured {n}x' if n not in ('', '0') else '')
 
     def mode(self) -> str:
         last = self.buf.series['terms'].last()

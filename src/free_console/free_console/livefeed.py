@@ -156,15 +156,16 @@ _READOUT = (('rotation', 'φ', DEG, '°'), ('reference', 'φ_d', DEG, '°'),
             ('pressure_cmd', 'p_cmd', 1 / PSI, ' psi'), ('pressure', 'p', 1 / PSI, ' psi'))
 
 
-def readout(series, tag: str | None = None, ages: dict | None = None) -> tuple[str, bool]:
+def readout(series, tag: str | None = None, ages: dict | None = None, estimate: str = '') -> tuple[str, bool]:
     """(text, alarm): the newest value of each readout series; φ with the controller's mode
-    ``tag`` beside it; a value not received for :data:`STALE_AFTER` s (``ages``: series ->
+    ``tag`` and which estimate it is (``estimate``, :meth:`free_console.channel.Channel.estimate`)
+    beside it; a value not received for :data:`STALE_AFTER` s (``ages``: series ->
     s since its last receipt) marked ``stale``.  ``alarm``: the mode is not ``active`` or a
     value is stale (the page shows the readout in red)."""
     parts, alarm = [], tag is not None and tag != 'active'
     for name, label, scale, unit in _READOUT:
         last = series[name].last()
-        notes = [tag] if name == 'rotation' and tag else []
+        notes = [n for n in (tag, estimate) if n] if name == 'rotation' else []
         age = None if ages is None else ages.get(name)
         if last and age is not None and age > STALE_AFTER:
             notes.append(f'stale {age:.0f} s')
@@ -306,8 +307,8 @@ class LiveFeed:
 
     def _readout(self, ch, m: dict, force: bool = False) -> dict | None:
         """Add the readout (and its alarm flag) to ``m`` when it changed; ``m``, or None."""
-        tag, ages = self.status(ch) if self.status is not None else (None, None)
-        text, alarm = readout(self.buffers[ch].series, tag, ages)
+        tag, ages, est = (tuple(self.status(ch)) + ('',))[:3] if self.status is not None else (None, None, '')
+        text, alarm = readout(self.buffers[ch].series, tag, ages, est)
         if text == self.readout and not force:
             return m or None
         m['readout'] = self.readout = text

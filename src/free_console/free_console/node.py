@@ -104,6 +104,7 @@ class ConsoleNode(Node):
         self.channels = {int(c): Channel(self, int(c)) for c in channels}
         self.bad_samples = 0
         self.diagnostics: dict = {}      # status name -> (level, message, monotonic)
+        self.diag_values: dict = {}      # status name -> {key: value}
         self.recorder_count = None
         self.recorder_rx = 0.0
         self.bag_path = ''
@@ -169,6 +170,7 @@ class ConsoleNode(Node):
         for st in msg.status:
             self.diagnostics[st.name] = (int.from_bytes(st.level, 'little') if isinstance(st.level, bytes)
                                          else int(st.level), st.message, now)
+            self.diag_values[st.name] = {kv.key: kv.value for kv in st.values}
 
     def _on_received(self, msg: UInt64):
         self.recorder_count = int(msg.data)

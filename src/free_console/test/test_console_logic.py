@@ -382,7 +382,8 @@ def test_channel_readout_status_takes_the_fault_from_its_own_controller():
         '/free1/controller: controller': (1, 'FAULT (plant fault: rotation 3.100 rad): commanding 0 Pa', now),
         '/free0/controller: controller': (1, 'FAULT (disabled by request): commanding 0 Pa until ~/enable', now)})
     chan = SimpleNamespace(node=node, ns='/free0', last_rx={'rotation': now - 3.0}, mode=lambda: 'FAULT')
-    tag, ages = Channel.readout_status(chan)
+    chan.estimate = lambda: ''
+    tag, ages, _ = Channel.readout_status(chan)
     assert tag == 'FAULT: disabled by request' and 3.0 <= ages['rotation'] < 60.0
     node.latch.latched = True
     assert Channel.readout_status(chan)[0] == 'FAULT: vented'
@@ -415,3 +416,33 @@ def test_vented_console_answers_imu_samples_only_where_no_controller_is_in_fault
     assert needs(chan(1.0, 0.05))                         # not (yet) in FAULT
     assert needs(chan(2.0, 5.0))                          # its last state is old: the controller is gone
     assert needs(chan(None, 0.0))                         # no controller state ever seen
+
+
+def test_readout_says_which_estimate_phi_is_and_its_health():
+    """Beside φ the readout says whether φ is the IMU's own heading (which drifts at rest;
+    how often the zero was re-captured) or the camera + IMU fusion, and then whether the
+    camera is correcting it (fused) or was lost (IMU only) — from this channel's controller
+    and rotation fusion /diagnostics, not another channel's."""
+    from types import SimpleNamespace
+
+    from free_console.buffers import ChannelBuffers
+    from free_console.channel import Channel
+    from free_console.livefeed import readout
+
+    def est(values):
+        return Channel.estimate(SimpleNamespace(node=SimpleNamespace(diag_values=values), ns='/free0'))
+    other = {'/free1/controller: controller': {'estimate': 'camera+IMU fusion'}}
+    assert est(other) == ''                                  # no diagnostics of our controller yet
+    imu = dict(other, **{'/free0/controller: controller': {'estimate': 'IMU heading', 'zero_recaptured': '0'}})
+    assert est(imu) == 'IMU heading: drifts at rest'
+    imu['/free0/controller: controller']['zero_recaptured'] = '2'
+    assert est(imu) == 'IMU heading: drifts at rest; zero re-captured 2x'
+    cam = {'/free0/controller: controller': {'estimate': 'camera+IMU fusion'},
+           '/free0/rotation_fusion: rotation fusion': {'mode': 'fused'}}
+    assert est(cam) == 'camera+IMU: fused'
+    cam['/free0/rotation_fusion: rotation fusion']['mode'] = 'imu_only'
+    assert est(cam).startswith('camera+IMU: IMU only')
+    buf = ChannelBuffers(0)
+    buf.add('rotation', 1.0, 0.5)
+    text, alarm = readout(buf.series, 'active', None, est(cam))
+    assert '(active, camera+IMU: IMU only' in text and not alarm

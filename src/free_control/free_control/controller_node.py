@@ -120,6 +120,10 @@ class ControllerNode(HotLoopNode):
         self.declare_hot_loop('control_loop')
         # (a composed lockstep process hands the samples over in-process: no subscription)
         self._imu_sub = self.loop.subscription(Imu, contract.IMU, q) if self.HOT_LOOP else None
+        # which estimate phi is: the IMU's own heading, or the camera + IMU fusion (the camera
+        # graphs remap imu/data:=imu/fused; free_vision.rotation_fusion_node), in /diagnostics
+        imu_topic = self.resolve_topic_name(contract.IMU)
+        self._estimate = ESTIMATE_FUSED if imu_topic.endswith('/imu/fused') else ESTIMATE_IMU
         # measured pressure (regulator feedback / simulator): driver-side saturation
         # (composed: the simulator hands it over with the IMU sample, see lockstep_composed)
         self._p_sub = self.loop.subscription(FluidPressure, contract.PRESSURE, q) if self.HOT_LOOP else None
@@ -301,7 +305,7 @@ class ControllerNode(HotLoopNode):
                 'faults': cl.faults, 'bad_imu_samples': cl.bad_samples, 'refused_goals': cl.refused_goals,
                 'pending_goals': len(cl.pending), 'dropped_inputs': self.drops.total + cl.bad_samples,
                 'clamped_targets': cl.clamped_targets, 'plant_faults': cl.plant_faults,
-                'zero_recaptured': cl.rezeros,
+                'zero_recaptured': cl.rezeros, 'estimate': self._estimate,
                 'last_fault': cl.last_fault[:200]}
         if cl.rotation_limits is not None:
             vals['reachable_min_rad'], vals['reachable_max_rad'] = cl.rotation_limits
@@ -347,6 +351,10 @@ class ControllerNode(HotLoopNode):
             self.pub_rot.publish(self._enc_joint.encode(sec, nsec, (out.phi,), (out.phi_dot,)))
             self.pub_ref.publish(self._enc_joint.encode(sec, nsec, (out.phi_d,), (out.phi_d_dot,)))
         self.pub_state.publish(self._enc_state.encode(sec, nsec, out.state))
+
+
+ESTIMATE_IMU = 'IMU heading'            # the IMU's fused orientation about the FREE axis (drifts)
+ESTIMATE_FUSED = 'camera+IMU fusion'    # imu/fused: the IMU corrected by the camera
 
 
 def main(args=None):

@@ -96,6 +96,13 @@ sensor: 0 Pa until :meth:`enable`), counted in :attr:`plant_faults`:
   ``response_min_motion`` towards the reference from its lowest point (burst, disconnected
   or blocked FREE); the window restarts at a new lowest point and after a freeze.
 
+Zero re-capture
+---------------
+An IMU's fused heading drifts while the FREE sits at rest.  The rotation zero is taken again
+from the next sample after :attr:`ControlLoop.REZERO_AFTER` s at 0 Pa: on :meth:`ControlLoop.enable`
+after a vent or fault that long, and while idle (set-point 0, no goal pending, 0 Pa commanded:
+:meth:`ControlLoop._idle_rezero`); counted in :attr:`ControlLoop.rezeros`.
+
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
 resumes only after :meth:`ControlLoop.enable`.  In FAULT every sample (:meth:`ControlLoop.cycle`,
@@ -219,6 +226,7 @@ class ControlLoop:
         self._stuck_since: Optional[int] = None   # command at its upper limit since (ns) ...
         self._stuck_u0 = 0.0                      # ... with the actuated rotation u = σφ then
         self._resume_since: Optional[int] = None   # a freeze ended then: resume pending (_resume)
+        self._idle_since: Optional[int] = None     # idle at 0 Pa, reference 0, since (_idle_rezero)
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -350,6 +358,7 @@ class ControlLoop:
         self._gap_since = None
         self._stuck_since = None
         self._resume_since = None
+        self._idle_since = None
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
@@ -660,6 +669,8 @@ class ControlLoop:
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
         self.last_command = out
         st = self.pid.last_state
+        if dt > 0.0:
+            self._idle_rezero(t_ns, out, phi_d, phi_d_dot)
         if dt > 0.0 and self._not_responding(t_ns, s * phi_d, s * self.phi, out, limit):
             return self.safe_output(t_ns)
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, self._state_tuple(st, st.output))
@@ -667,6 +678,29 @@ class ControlLoop:
     def _state_tuple(self, st, out: float) -> Tuple[float, ...]:
         return (st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
                 st.output_unclamped, out, float(st.saturated), self.mode)
+
+    def _idle_rezero(self, t_ns: int, out: float, phi_d: float, phi_d_dot: float) -> None:
+        """Idle at zero pressure — reference at rest at 0 (no goal pending) and 0 Pa commanded —
+        for :attr:`REZERO_AFTER` s: the FREE is at rest at its zero, so the next sample
+        re-captures the rotation zero (the IMU heading's drift is dropped), counted in
+        :attr:`rezeros` and logged.  Not while the FREE is held away from rest: any pressure
+        restarts the wait."""
+        idle = (out <= 0.0 and phi_d == 0.0 and phi_d_dot == 0.0 and not self.pending
+                and getattr(self.estimator, 'auto_zero', False))
+        if not idle:
+            self._idle_since = None
+            return
+        if self._idle_since is None:
+            self._idle_since = t_ns
+            return
+        if (t_ns - self._idle_since) * 1e-9 >= self.REZERO_AFTER:
+            drift = self.phi
+            self.estimator.reset()
+            self.pid.reset()
+            self.rezeros += 1
+            self._idle_since = None
+            self.log('info', f'rotation zero re-captured at the next sample: idle at 0 Pa for {self.REZERO_AFTER:g} '
+                     f's, the FREE at rest (the estimate read {drift:+.4f} rad)')
 
     RESUME_FRESH_NS = 50_000_000   # a sample received at most this long after its stamp is fresh
 

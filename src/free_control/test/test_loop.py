@@ -612,3 +612,29 @@ def test_vented_timer_ticks_publish_fresh_rotation_and_the_resumed_trajectory():
     silent = [c.tick(last + a * 1_000_000) for a in ages_ms]
     assert all(o.safe and o.pressure == 0.0 for o in silent)
     assert [o.measured for o in silent] == [a < 100 for a in ages_ms]   # sensor_timeout 0.1 s
+
+
+def test_idle_at_zero_pressure_recaptures_the_drifting_heading_zero():
+    """Set-point 0 and 0 Pa: the FREE sits at rest while the IMU's heading drifts away
+    (0.2 deg/s, the BNO055's).  After REZERO_AFTER s of that the zero is taken again, so φ
+    reads the rest as 0 again instead of the drift of the whole idle time; a FREE held by
+    pressure (a set-point) is never re-zeroed."""
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, nominal_period=0.002, log=log)
+    drift = math.radians(0.2)                      # rad/s; heading grows: the PI commands 0 Pa
+    n = int(3.0 * ControlLoop.REZERO_AFTER * 500)  # 3 x REZERO_AFTER of idle
+    for k in range(n):
+        t = k * MS2
+        c.imu_sample(t, _q(drift * t * 1e-9), (0.0, 0.0, 0.0), rx_ns=t)
+        assert c.control(t).pressure == 0.0
+    # re-captured every REZERO_AFTER s: φ never reads more than one period's drift (plus one sample)
+    assert c.rezeros >= 2 and any('zero re-captured' in m for _, m in log)
+    assert abs(c.phi) <= drift * ControlLoop.REZERO_AFTER + 1e-6
+    held = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, nominal_period=0.002)
+    held.imu_sample(0, _q(0.0), (0.0, 0.0, 0.0), rx_ns=0)
+    held.set_setpoint(0, 0.3)
+    for k in range(n):
+        t = k * MS2
+        held.imu_sample(t, _q(0.3), (0.0, 0.0, 0.0), rx_ns=t)
+        held.control(t)
+    assert held.rezeros == 0 and held.phi == pytest.approx(0.3)
