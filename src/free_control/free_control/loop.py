@@ -52,8 +52,12 @@ it continues from the last command (the integral absorbs the change of the P and
 over the gap, :meth:`PidController.initialize_output`) — without it the proportional term
 of the error the gap left behind (the rig's watchdog vented meanwhile) made the first
 command jump (23.7 → 33 kPa after a 1 s SIGSTOP).  The transfer waits for a fresh
-rotation: the samples queued during the freeze arrive over the first cycles, oldest first,
-and until the newest is fresh the last command is held (:meth:`ControlLoop._resume`).
+rotation: the samples queued during the freeze arrive over the first cycles, oldest first
+(and the first cycle may run before any of them is delivered, with the sample taken before
+the freeze as the newest), so until a sample received after the freeze is fresh the last
+command is held (:meth:`ControlLoop._resume`).  The transfer cycle adds one nominal
+period of I (``Ki e T``), not the time the command was held: so the first command after a
+freeze is within ``Ki |e| T`` of the last one before it, and ordinary control follows.
 Resetting the integral instead would drop the pressure the FREE is holding.  The gap is
 counted and logged.
 
@@ -91,6 +95,13 @@ sensor: 0 Pa until :meth:`enable`), counted in :attr:`plant_faults`:
   limit) for ``response_timeout`` s while the rotation moves less than
   ``response_min_motion`` towards the reference from its lowest point (burst, disconnected
   or blocked FREE); the window restarts at a new lowest point and after a freeze.
+
+Zero re-capture
+---------------
+An IMU's fused heading drifts while the FREE sits at rest.  The rotation zero is taken again
+from the next sample after :attr:`ControlLoop.REZERO_AFTER` s at 0 Pa: on :meth:`ControlLoop.enable`
+after a vent or fault that long, and while idle (set-point 0, no goal pending, 0 Pa commanded:
+:meth:`ControlLoop._idle_rezero`); counted in :attr:`ControlLoop.rezeros`.
 
 Safety: sensor silent longer than ``sensor_timeout`` (confirmed on two consecutive
 checks, see :meth:`ControlLoop.sensor_silent`) → mode FAULT, command 0 Pa, logged; control
@@ -215,6 +226,7 @@ class ControlLoop:
         self._stuck_since: Optional[int] = None   # command at its upper limit since (ns) ...
         self._stuck_u0 = 0.0                      # ... with the actuated rotation u = σφ then
         self._resume_since: Optional[int] = None   # a freeze ended then: resume pending (_resume)
+        self._idle_since: Optional[int] = None     # idle at 0 Pa, reference 0, since (_idle_rezero)
 
     # ------------------------------------------------------------ configuration
     def set_gains(self, gains: PidGains) -> None:
@@ -346,6 +358,7 @@ class ControlLoop:
         self._gap_since = None
         self._stuck_since = None
         self._resume_since = None
+        self._idle_since = None
         self.last_update_ns = None   # no PID step over the fault's length after enable
 
     # ------------------------------------------------------------ sensing
@@ -641,6 +654,10 @@ class ControlLoop:
             if held is not None:
                 return ControlOutput(t_ns, held, self.phi, self.phi_dot, phi_d, phi_d_dot,
                                      self._state_tuple(self.pid.last_state, held))
+            # the transfer cycle: one nominal period of I on top of the last command, not the
+            # time the command was held (late wake-ups while the backlog drained; the error
+            # over it is that of stale samples)
+            dt = nominal
         limit = self._driver_limit(t_ns)
         if dt > 0.0:
             out = self.pid.update(s * phi_d, s * self.phi, dt, setpoint_rate=s * phi_d_dot,
@@ -652,6 +669,8 @@ class ControlLoop:
             out = min(max(ff * g.feedforward_gain, g.output_min), g.output_max)
         self.last_command = out
         st = self.pid.last_state
+        if dt > 0.0:
+            self._idle_rezero(t_ns, out, phi_d, phi_d_dot)
         if dt > 0.0 and self._not_responding(t_ns, s * phi_d, s * self.phi, out, limit):
             return self.safe_output(t_ns)
         return ControlOutput(t_ns, out, self.phi, self.phi_dot, phi_d, phi_d_dot, self._state_tuple(st, st.output))
@@ -660,17 +679,43 @@ class ControlLoop:
         return (st.error, st.error_rate, st.p_term, st.i_term, st.d_term, st.feedforward,
                 st.output_unclamped, out, float(st.saturated), self.mode)
 
+    def _idle_rezero(self, t_ns: int, out: float, phi_d: float, phi_d_dot: float) -> None:
+        """Idle at zero pressure — reference at rest at 0 (no goal pending) and 0 Pa commanded —
+        for :attr:`REZERO_AFTER` s: the FREE is at rest at its zero, so the next sample
+        re-captures the rotation zero (the IMU heading's drift is dropped), counted in
+        :attr:`rezeros` and logged.  Not while the FREE is held away from rest: any pressure
+        restarts the wait."""
+        idle = (out <= 0.0 and phi_d == 0.0 and phi_d_dot == 0.0 and not self.pending
+                and getattr(self.estimator, 'auto_zero', False))
+        if not idle:
+            self._idle_since = None
+            return
+        if self._idle_since is None:
+            self._idle_since = t_ns
+            return
+        if (t_ns - self._idle_since) * 1e-9 >= self.REZERO_AFTER:
+            drift = self.phi
+            self.estimator.reset()
+            self.pid.reset()
+            self.rezeros += 1
+            self._idle_since = None
+            self.log('info', f'rotation zero re-captured at the next sample: idle at 0 Pa for {self.REZERO_AFTER:g} '
+                     f's, the FREE at rest (the estimate read {drift:+.4f} rad)')
+
     RESUME_FRESH_NS = 50_000_000   # a sample received at most this long after its stamp is fresh
 
     def _resume(self, t_ns: int, r: float, u: float, ff: float) -> Optional[float]:
         """After a freeze: the samples that queued up meanwhile arrive over the first cycles,
-        oldest first (the transport's threads were stopped too), so the rotation is stale
-        until the newest sample is fresh (received within :data:`RESUME_FRESH_NS` of its
-        stamp; at most ``sensor_timeout`` is waited for that).  Until then the last command
-        is held (returned); then the PID is re-initialised to continue from it with the
-        present error (bumpless transfer) and None is returned."""
+        oldest first (the transport's threads were stopped too), and the first cycles may
+        even run before any of them is delivered — the newest sample is then the one taken
+        before the freeze.  So the rotation is fresh only with a sample *received after the
+        freeze ended* (at or after the resume's first cycle) within :data:`RESUME_FRESH_NS`
+        of its stamp; at most ``sensor_timeout`` is waited for one.  Until then the last
+        command is held (returned); then the PID is re-initialised to continue from it with
+        the present error (bumpless transfer) and None is returned."""
         rx, stamp = self.last_sample_rx, self.last_sample_ns
-        fresh = rx is not None and stamp is not None and rx - stamp <= self.RESUME_FRESH_NS
+        fresh = (rx is not None and stamp is not None and rx >= self._resume_since
+                 and rx - stamp <= self.RESUME_FRESH_NS)
         if not fresh and (t_ns - self._resume_since) * 1e-9 < self.sensor_timeout:
             return self.last_command
         self._resume_since = None

@@ -470,6 +470,46 @@ def test_resume_waits_for_fresh_samples_before_the_bumpless_transfer():
     assert max(abs(d) for d in steps) <= ki * 0.873 * 0.002 + 1.0, (last, outs)   # one period of I at most
 
 
+def test_resume_before_the_backlog_arrives_and_after_a_late_cycle_is_still_bumpless():
+    """The first cycles after a freeze may run before the transport delivers any queued
+    sample (its threads were stopped too): the newest sample is then the one taken just
+    before the freeze, received on time, but 1 s old.  The loop must not take it for fresh
+    (a transfer on it, then the backlog's fallen-back rotation: a P jump of Kp x 0.4 rad).
+    And the cycle that finally sees a fresh sample may itself be late (20 ms): the held
+    time is not integrated at the old error either."""
+    kp, ki = 10342.0, 94803.0
+    c = ControlLoop(PidGains(kp=kp, ki=ki, output_max=P_MAX), 1.0, nominal_period=0.002, sensor_timeout=0.5)
+    t = 0
+    for _ in range(5):
+        c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+        c.control(t)
+        t += MS2
+    c.set_setpoint(t, 0.873)
+    for _ in range(100):                    # mid-step at 0.4 rad
+        c.imu_sample(t, _q(0.4), (0.0, 0.0, 0.0), rx_ns=t)
+        last = c.control(t).pressure
+        t += MS2
+    t_freeze = t
+    t += 1000 * MS2 // 2                    # frozen 1 s
+    outs = [c.control(t).pressure]          # before the backlog: no new sample yet
+    t += MS2
+    outs.append(c.control(t).pressure)
+    t += MS2
+    for k in range(0, 450, 90):             # the backlog (FREE fallen back to 0) drains, its
+        for j in range(90):                 # newest samples (the last 0.1 s) not delivered yet
+            c.imu_sample(t_freeze + (k + j) * MS2, _q(0.0 if k + j > 150 else 0.4), (0.0, 0.0, 0.0), rx_ns=t)
+        outs.append(c.control(t).pressure)
+        t += MS2
+    t += 10 * MS2                           # a late cycle (20 ms) sees the first fresh sample
+    c.imu_sample(t, _q(0.0), (0.0, 0.0, 0.0), rx_ns=t)
+    outs.append(c.control(t).pressure)
+    assert c.long_periods == 1
+    steps = [b - a for a, b in zip([last] + outs, outs)]
+    # held until the fresh sample, then one nominal period of I at the 0.873 rad error
+    assert all(d == 0.0 for d in steps[:-1]), steps
+    assert 0.0 < steps[-1] <= ki * 0.873 * 0.002 + 1.0, (last, outs)
+
+
 def test_enable_after_a_long_vent_recaptures_the_zero_a_short_one_keeps_it():
     """An IMU's heading drifts while the vented FREE sits at rest: after >= REZERO_AFTER s at
     0 Pa the zero is taken again from the next sample (the FREE at rest reads 0); after a
@@ -572,3 +612,29 @@ def test_vented_timer_ticks_publish_fresh_rotation_and_the_resumed_trajectory():
     silent = [c.tick(last + a * 1_000_000) for a in ages_ms]
     assert all(o.safe and o.pressure == 0.0 for o in silent)
     assert [o.measured for o in silent] == [a < 100 for a in ages_ms]   # sensor_timeout 0.1 s
+
+
+def test_idle_at_zero_pressure_recaptures_the_drifting_heading_zero():
+    """Set-point 0 and 0 Pa: the FREE sits at rest while the IMU's heading drifts away
+    (0.2 deg/s, the BNO055's).  After REZERO_AFTER s of that the zero is taken again, so φ
+    reads the rest as 0 again instead of the drift of the whole idle time; a FREE held by
+    pressure (a set-point) is never re-zeroed."""
+    log = Log()
+    c = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, nominal_period=0.002, log=log)
+    drift = math.radians(0.2)                      # rad/s; heading grows: the PI commands 0 Pa
+    n = int(3.0 * ControlLoop.REZERO_AFTER * 500)  # 3 x REZERO_AFTER of idle
+    for k in range(n):
+        t = k * MS2
+        c.imu_sample(t, _q(drift * t * 1e-9), (0.0, 0.0, 0.0), rx_ns=t)
+        assert c.control(t).pressure == 0.0
+    # re-captured every REZERO_AFTER s: φ never reads more than one period's drift (plus one sample)
+    assert c.rezeros >= 2 and any('zero re-captured' in m for _, m in log)
+    assert abs(c.phi) <= drift * ControlLoop.REZERO_AFTER + 1e-6
+    held = ControlLoop(PidGains(kp=10342.0, ki=94803.0, output_max=P_MAX), 1.0, nominal_period=0.002)
+    held.imu_sample(0, _q(0.0), (0.0, 0.0, 0.0), rx_ns=0)
+    held.set_setpoint(0, 0.3)
+    for k in range(n):
+        t = k * MS2
+        held.imu_sample(t, _q(0.3), (0.0, 0.0, 0.0), rx_ns=t)
+        held.control(t)
+    assert held.rezeros == 0 and held.phi == pytest.approx(0.3)
