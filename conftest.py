@@ -62,6 +62,40 @@ def pytest_collection_modifyitems(config, items):
         names = getattr(item, 'fixturenames', ())
         if ('ros_domain' in names or 'module_ros_domain' in names) and not item.get_closest_marker('system'):
             item.add_marker(system)
+    if hasattr(config, 'workerinput') or _xdist_workers(config):   # a worker, or the controller
+        _longest_first(items)
+
+
+def _xdist_workers(config) -> int:
+    try:
+        return int(config.getoption('numprocesses') or 0)
+    except (ValueError, TypeError):   # no xdist, or -n auto/logical before it is resolved
+        return 0 if config.getoption('numprocesses', None) in (None, 0, '0') else 1
+
+
+def _longest_first(items):
+    """Parallel run (``-n``, ``--dist loadfile``: a file's tests on one worker): the files
+    whose tests start graphs go first, the browser test's file first of all, so that the
+    many short pure-Python files fill the workers' ends instead of one long file running
+    alone at the end of the run."""
+    rank = {}
+    for item in items:
+        r = 0 if item.get_closest_marker('live_console') else 1 if item.get_closest_marker('system') else 2
+        f = item.nodeid.split('::', 1)[0]
+        rank[f] = min(rank.get(f, 2), r)
+    order = {id(it): k for k, it in enumerate(items)}
+    items.sort(key=lambda it: (rank[it.nodeid.split('::', 1)[0]], order[id(it)]))
+
+
+def pytest_configure(config):
+    """A parallel worker (pytest-xdist) gets a ROS domain of its own for the tests that do
+    not ask for one (``ros_domain``): pure tests that start a node process never meet
+    another worker's.  201 + worker number: outside the 1-100 the ``ros_domain`` fixture
+    allocates, below Fast DDS's 232."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+    if worker.startswith('gw') and worker[2:].isdigit():
+        os.environ['ROS_DOMAIN_ID'] = str(201 + int(worker[2:]) % 30)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
 def _domain(monkeypatch):

@@ -21,8 +21,8 @@ Every output carries the image's stamp.  Per frame where the cap is found:
 * ``camera/cap_pose``  PoseWithCovarianceStamped (position.z = s, orientation = φ about z,
   covariance[14] = var s, covariance[35] = var φ; x/y/roll/pitch unobserved: variance 1e6;
   only when φ is measured; s unmeasured: z = 0 with variance 1e6);
-* ``camera/quality``   JointState ['quality', 'valid'] for every frame (video modes): the
-  tracker's quality value 0..1 and 1/0 for a valid / flagged frame.
+* ``camera/quality``   JointState ['quality', 'valid'] for every frame: the tracker's quality
+  value 0..1 (mode cap: its confidence) and 1/0 for a valid / flagged frame.
 
 A frame where it is not found (ring not found, line not found, occluded, line mass off),
 or whose confidence is below ``min_confidence``, publishes nothing: it is counted by
@@ -152,8 +152,9 @@ class CameraTrackerNode(Node):
         self.pub_rot = self.create_publisher(JointState, contract.CAMERA_ROTATION, contract.BENCH_QOS)
         self.pub_ext = self.create_publisher(JointState, contract.CAMERA_EXTENSION, contract.BENCH_QOS)
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, contract.CAMERA_CAP_POSE, contract.BENCH_QOS)
-        self.pub_quality = self.create_publisher(JointState, contract.CAMERA_QUALITY, contract.BENCH_QOS) \
-            if self.video is not None else None
+        # every mode says how good each frame was (cap mode: the tracker's confidence), so the
+        # camera chain's topics are the same whatever the mode (the recorder records them all)
+        self.pub_quality = self.create_publisher(JointState, contract.CAMERA_QUALITY, contract.BENCH_QOS)
         self.status_pub = StatusPublisher(self, 'camera tracker')
         self.create_subscription(Image, contract.CAMERA_IMAGE, self._on_image, latest_qos(depth))
         self.create_timer(diag_period, self._diagnostics)
@@ -183,6 +184,8 @@ class CameraTrackerNode(Node):
             self.dlog.warning(f'camera tracker: frame dropped: {exc}')
             return
         self.last_result = res
+        self._publish_quality(msg.header.stamp, res.confidence if res.found else 0.0,
+                              res.found and res.confidence >= self.min_conf)
         if not res.found:
             self.dlog.warning(f'camera tracker: cap not found ({res.reason}); frame skipped')
             return
@@ -210,17 +213,20 @@ class CameraTrackerNode(Node):
         m: Measurement = measure_frame(self.video, gray)
         self.video_frames += 1
         self.last_result = m
-        q = JointState()
-        q.header.stamp = stamp
-        q.name = ['quality', 'valid']
-        q.position = [float(m.quality), 1.0 if m.valid else 0.0]
-        self.pub_quality.publish(q)
+        self._publish_quality(stamp, m.quality, m.valid)
         if not m.valid:
             self.video_counts.add(m.reason)
             self.dlog.warning(f'camera tracker: frame flagged ({m.reason}, quality {m.quality:.2f}); not published')
             return
         self.video_valid += 1
         self._publish(stamp, m.rotation, m.extension, m.var_rotation, m.var_extension)
+
+    def _publish_quality(self, stamp, quality: float, valid: bool):
+        q = JointState()
+        q.header.stamp = stamp
+        q.name = ['quality', 'valid']
+        q.position = [float(quality), 1.0 if valid else 0.0]
+        self.pub_quality.publish(q)
 
     def _publish(self, stamp, rotation, extension, var_rotation, var_extension):
         self.found_period += 1

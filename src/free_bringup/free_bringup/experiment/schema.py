@@ -162,21 +162,28 @@ def _sweep(m, w, entry, e):
                                   hi_open=True)
 
 
-def _pressure_program(m, w, entry, e):
-    if 'points' not in entry:
-        raise m.error(w, 'missing key points (list of [time s, pressure psi])')
-    pts = _list(m, w + ('points',), entry['points'], '[time s, pressure psi] pairs')
+def _timed(m, w, entry, key: str, noun: str, what: str, value) -> list:
+    """``entry[key]``: [time s, value] pairs, times strictly increasing from 0 s; each value
+    checked by ``value(where, v)``.  ``noun``: what one pair is called in the errors."""
+    if key not in entry:
+        raise m.error(w, f'missing key {key} (list of [time s, {what}])')
+    items = _list(m, w + (key,), entry[key], f'[time s, {what}] pairs')
     out, last = [], -1.0
-    for i, pt in enumerate(pts):
-        wi = w + ('points', i)
-        if not isinstance(pt, list) or len(pt) != 2:
-            raise m.error(wi, f'a point is [time s, pressure psi], got {pt!r}')
-        t = number(m, wi, pt[0], 0.0, MAX_DURATION, unit='s')
+    for i, it in enumerate(items):
+        wi = w + (key, i)
+        if not isinstance(it, list) or len(it) != 2:
+            raise m.error(wi, f'a {noun} is [time s, {what}], got {it!r}')
+        t = number(m, wi, it[0], 0.0, MAX_DURATION, unit='s')
         if t <= last:
-            raise m.error(wi, f'point times must increase strictly from 0 s: {t:g} after {last:g}')
-        out.append([t, number(m, wi, pt[1], 0.0, e['p_max_psi'], unit='psi (p_max_psi)')])
+            raise m.error(wi, f'{noun} times must increase strictly from 0 s: {t:g} after {last:g}')
+        out.append([t, value(wi, it[1])])
         last = t
-    e['points'] = out
+    return out
+
+
+def _pressure_program(m, w, entry, e):
+    e['points'] = _timed(m, w, entry, 'points', 'point', 'pressure psi', lambda wi, v: number(
+        m, wi, v, 0.0, e['p_max_psi'], unit='psi (p_max_psi)'))
     _hold(m, w, entry, e, 1.0)
 
 
@@ -213,22 +220,12 @@ def _excitation(m, w, entry, e):
 def _module(m, w, entry, e):
     from free_drivers.module.motions import VENT, motions
     names = list(motions()) + [VENT]
-    if 'motions' not in entry:
-        raise m.error(w, 'missing key motions (list of [time s, motion name])')
-    mv = _list(m, w + ('motions',), entry['motions'], '[time s, motion name] pairs')
-    out, last = [], -1.0
-    for i, it in enumerate(mv):
-        wi = w + ('motions', i)
-        if not isinstance(it, list) or len(it) != 2:
-            raise m.error(wi, f'a motion is [time s, name], got {it!r}')
-        t = number(m, wi, it[0], 0.0, MAX_DURATION, unit='s')
-        if t <= last:
-            raise m.error(wi, f'motion times must increase strictly from 0 s: {t:g} after {last:g}')
-        if it[1] not in names:
-            raise m.error(wi, f'unknown motion {it[1]!r}; expected one of {", ".join(names)}')
-        out.append([t, it[1]])
-        last = t
-    e['motions'] = out
+
+    def motion(wi, v):
+        if v not in names:
+            raise m.error(wi, f'unknown motion {v!r}; expected one of {", ".join(names)}')
+        return v
+    e['motions'] = _timed(m, w, entry, 'motions', 'motion', 'motion name', motion)
     e['pressure_psi'] = number(m, w + ('pressure_psi',), entry.get('pressure_psi', 5.0), 0.0, e['p_max_psi'],
                                unit='psi (p_max_psi)', lo_open=True)
     e['ramp_psi_per_s'] = number(m, w + ('ramp_psi_per_s',), entry.get('ramp_psi_per_s', 0.0), 0.0, 1e4,
