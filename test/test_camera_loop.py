@@ -143,7 +143,11 @@ def test_camera_that_stops_degrades_to_imu_only_and_the_loop_goes_on(ros_domain,
         level, message, _ = next(m for m in modes[n:] if m[2] == 'imu_only')
         assert (level[0] if isinstance(level, bytes) else level) == 1 and 'IMU only' in message
         t_kill = time.monotonic()
-        log, _ = proc.communicate(timeout=300)
+        # the controller's 1 Hz diagnostics say which estimate phi is: listen to the run's end
+        end = time.monotonic() + 300
+        while proc.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        log, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
