@@ -90,11 +90,13 @@ def _longest_first(items):
 def pytest_configure(config):
     """A parallel worker (pytest-xdist) gets a ROS domain of its own for the tests that do
     not ask for one (``ros_domain``): pure tests that start a node process never meet
-    another worker's.  201 + worker number: outside the 1-100 the ``ros_domain`` fixture
-    allocates, below Fast DDS's 232."""
+    another worker's.  Allocated like the fixture's (1-100, a lock file naming this worker's
+    pid, free again once the worker is gone): domains above 101 put DDS ports in Linux's
+    ephemeral range."""
     worker = os.environ.get('PYTEST_XDIST_WORKER', '')
-    if worker.startswith('gw') and worker[2:].isdigit():
-        os.environ['ROS_DOMAIN_ID'] = str(201 + int(worker[2:]) % 30)
+    if worker.startswith('gw'):
+        dom, _path = _allocate_domain()
+        os.environ['ROS_DOMAIN_ID'] = str(dom)
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
