@@ -121,8 +121,12 @@ def test_razor_ahrs_ned_output_is_published_enu_flu(mode, spawn, probe, tmp_path
     try:
         imu = probe.collect(Imu, '/imu/data')
         spawn('razor_imu', _params(link, format='ypr'))
-        probe.spin_until(lambda: len(imu) >= 30, WAIT, 'imu/data')
-        m0, m1 = imu[5][1], imu[-1][1]
+        # the rate over >= 1 s of stamps after the first 20 samples: lines the emulator wrote
+        # while the driver was still starting arrive as one burst (once: 0.57 rad/s measured
+        # over the first 30 samples)
+        probe.spin_until(lambda: len(imu) >= 20 and _stamp(imu[-1][1]) - _stamp(imu[20 if len(imu) > 20 else -1][1])
+                         >= 1.0, WAIT, 'imu/data')
+        m0, m1 = imu[20][1], imu[-1][1]
         yaw0 = euler_zyx_from_quat(_q(m0))[2]
         yaw1 = euler_zyx_from_quat(_q(m1))[2]
         # ENU yaw grows with a CCW turn (publishing 90° − yaw would turn it the other way)
